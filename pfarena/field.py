@@ -1,0 +1,156 @@
+"""Potentials and their analytic gradients, vectorised over points ``(K, 2)``.
+
+Pure numpy (plus scipy's KD-tree for neighbour search); nothing here knows about robots,
+batteries or pymunk. The controller calls these with N robot positions and the renderer with
+every pixel of a frame.
+
+The terms, with ``d = |p - c|``:
+
+* obstacle Gaussian (eq. 1):   ``A * exp(-d^2 / (2 sigma^2))``
+* robot Gaussian (eq. 17):     ``(A/5) * exp(-d^2 / (sigma^2/16))`` -- the same function with
+  another amplitude and denominator, see :func:`gaussian_potential`
+* attractor (eqs. 2 and 3):    ``k * d^2 - w / (d^2 + eps^2)``, with ``k = alpha`` for a goal and
+  ``k = gamma_i = beta / B_i`` for a charger, see :func:`attractor_potential`.
+
+Two corrections to the paper (see docs/paper-notes.md):
+
+* The gradient of ``-w/d^2`` is ``+2 w (p - c) / d^4``; the paper's eqs. 7-8 print ``/d^3``.
+* ``-w/d^2`` is singular at the target. We soften it to ``-w/(d^2 + eps^2)``, whose gradient
+  ``2 w (p - c) / (d^2 + eps^2)^2`` is zero (finite) exactly on the target and is bounded by
+  ``w * 3*sqrt(3) / (8 eps^3)`` everywhere.
+
+Gaussians are cut off at the radius where they fall below ``tol`` of their peak
+(:func:`gaussian_cutoff`). Small problems are evaluated densely; large ones find the centre
+within the cutoff of each point with a KD-tree, so cost grows with the number of close pairs,
+not with K*M.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Above this many point-centre pairs the neighbour search uses a KD-tree instead of dense arrays.
+DENSE_PAIR_LIMIT = 1 << 14
+
+
+def gaussian_cutoff(denom: float, tol: float) -> float:
+    """Distance beyond which ``exp(-d^2/denom) < tol``: ``sqrt(denom * ln(1/tol))``."""
+    return math.sqrt(denom * math.log(1.0 / tol))
+
+
+def _as_points(points) -> np.ndarray:
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim == 1:
+        p = p.reshape(1, 2)
+    return p
+
+
+def close_pairs(points: np.ndarray, centres: np.ndarray, cutoff: float):
+    """Indices ``(i, j)`` with ``|points[i] - centres[j]| <= cutoff``, and the offsets
+    ``points[i] - centres[j]`` as ``(P, 2)``. Deterministic order (sorted by i, then j)."""
+    k, m = len(points), len(centres)
+    if k == 0 or m == 0:
+        return np.empty(0, np.intp), np.empty(0, np.intp), np.empty((0, 2))
+    if k * m <= DENSE_PAIR_LIMIT or not math.isfinite(cutoff):
+        diff = points[:, None, :] - centres[None, :, :]
+        d2 = np.einsum("kmj,kmj->km", diff, diff)
+        i, j = np.nonzero(d2 <= cutoff * cutoff)
+        return i, j, diff[i, j]
+    from scipy.spatial import cKDTree
+
+    sdm = cKDTree(points).sparse_distance_matrix(cKDTree(centres), cutoff, output_type="ndarray")
+    order = np.lexsort((sdm["j"], sdm["i"]))
+    i = sdm["i"][order].astype(np.intp)
+    j = sdm["j"][order].astype(np.intp)
+    return i, j, points[i] - centres[j]
+
+
+def gaussian_potential(points, centres, amplitude: float, denom: float, tol: float = 0.0) -> np.ndarray:
+    """``sum_j amplitude * exp(-|p - c_j|^2 / denom)`` at points ``(K, 2)`` -> ``(K,)``.
+
+    ``denom`` is ``2 sigma^2`` for obstacles (eq. 1) and ``sigma^2/16`` for robots (eq. 17).
+    With ``tol > 0`` terms below ``tol * amplitude`` are dropped (see :func:`gaussian_cutoff`).
+
+    >>> float(gaussian_potential([[0.0, 0.0]], [[0.0, 0.0]], 10.0, 2.0)[0])
+    10.0
+    """
+    p = _as_points(points)
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    cut = gaussian_cutoff(denom, tol) if tol > 0 else math.inf
+    i, j, diff = close_pairs(p, c, cut)
+    vals = amplitude * np.exp(-np.einsum("pj,pj->p", diff, diff) / denom)
+    return np.bincount(i, weights=vals, minlength=len(p))
+
+
+def gaussian_gradient(points, centres, amplitude: float, denom: float, tol: float = 0.0) -> np.ndarray:
+    """Gradient of :func:`gaussian_potential` at points ``(K, 2)`` -> ``(K, 2)``:
+    ``sum_j -(2/denom) (p - c_j) * amplitude * exp(-|p - c_j|^2 / denom)``."""
+    p = _as_points(points)
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    cut = gaussian_cutoff(denom, tol) if tol > 0 else math.inf
+    i, j, diff = close_pairs(p, c, cut)
+    w = (-2.0 * amplitude / denom) * np.exp(-np.einsum("pj,pj->p", diff, diff) / denom)
+    out = np.empty((len(p), 2))
+    out[:, 0] = np.bincount(i, weights=w * diff[:, 0], minlength=len(p))
+    out[:, 1] = np.bincount(i, weights=w * diff[:, 1], minlength=len(p))
+    return out
+
+
+def attractor_potential(points, targets, strength, well: float = 1.0, eps: float = 0.5) -> np.ndarray:
+    """``k * d^2 - w / (d^2 + eps^2)`` with ``d = |p - t|``; -> ``(K,)``.
+
+    ``targets`` is one point ``(2,)`` or one per point ``(K, 2)``; ``strength`` ``k`` is a scalar
+    or ``(K,)``. ``eps > 0`` keeps the value finite at ``d = 0`` (the paper's eps is 0).
+
+    >>> float(attractor_potential([[3.0, 4.0]], [0.0, 0.0], 0.05, eps=0.0)[0])
+    1.21
+    """
+    p = _as_points(points)
+    diff = p - np.asarray(targets, dtype=np.float64)
+    d2 = np.einsum("kj,kj->k", diff, diff)
+    return np.asarray(strength) * d2 - well / (d2 + eps * eps)
+
+
+def attractor_gradient(points, targets, strength, well: float = 1.0, eps: float = 0.5) -> np.ndarray:
+    """Gradient of :func:`attractor_potential`: ``2 k (p - t) + 2 w (p - t) / (d^2 + eps^2)^2``.
+
+    The second term is the corrected eq. 7/8 (``d^4``, not ``d^3``, in the unsoftened limit).
+    Exactly on the target it is zero, so the force there is finite.
+
+    >>> attractor_gradient([[0.0, 0.0]], [0.0, 0.0], 0.05).tolist()
+    [[0.0, 0.0]]
+    """
+    p = _as_points(points)
+    diff = p - np.asarray(targets, dtype=np.float64)
+    d2 = np.einsum("kj,kj->k", diff, diff)
+    s = d2 + eps * eps
+    coef = 2.0 * np.asarray(strength) + 2.0 * well / (s * s)
+    return diff * coef[:, None]
+
+
+def paper_attractor_gradient(points, targets, strength, well: float = 1.0) -> np.ndarray:
+    """The gradient exactly as printed in eqs. 7-8 (``/d^3``) -- wrong; kept to show the typo.
+
+    Not used by the simulator. ``tests/test_field.py`` shows it disagrees with finite differences.
+    """
+    p = _as_points(points)
+    diff = p - np.asarray(targets, dtype=np.float64)
+    d = np.sqrt(np.einsum("kj,kj->k", diff, diff))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coef = 2.0 * np.asarray(strength) + 2.0 * well / d**3
+    return diff * coef[:, None]
+
+
+def well_gradient_bound(well: float, eps: float) -> float:
+    """Largest magnitude of the softened well's gradient, reached at ``d = eps/sqrt(3)``."""
+    return well * 3.0 * math.sqrt(3.0) / (8.0 * eps**3)
+
+
+def nearest(points, centres) -> np.ndarray:
+    """Index of the nearest centre ``(M, 2)`` to each point ``(K, 2)`` -> ``(K,)`` (ties: lowest index)."""
+    p = _as_points(points)
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    diff = p[:, None, :] - c[None, :, :]
+    return np.argmin(np.einsum("kmj,kmj->km", diff, diff), axis=1)

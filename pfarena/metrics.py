@@ -1,0 +1,111 @@
+"""What a run is judged by, collected from snapshots and their events (outside the model).
+
+``MetricsCollector.update(snap)`` is called once per snapshot; ``result()`` returns a
+JSON-ready dict (no NaN, ids as keys)::
+
+    {"steps", "time", "robots": {id: {goal_arrivals, home_arrivals, trips, charges, min_battery,
+     final_battery, depleted, distance, stalled_steps, contacts: {robot, obstacle, wall}}},
+     "contacts": {robot_robot, robot_obstacle, robot_wall}, "totals": {...}}
+
+A *trip* is a goal arrival followed by a home arrival. Robot-robot contacts count once per
+pair in ``contacts.robot_robot`` and once for each of the two robots in their own counts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_CONTACT_KEY = {"robot-robot": "robot", "robot-obstacle": "obstacle", "robot-wall": "wall"}
+
+
+class MetricsCollector:
+    """Accumulates per-robot counters from a Simulation's snapshots."""
+
+    def __init__(self, sim):
+        self.ids = sim.robot_ids
+        self.dt = sim.dt
+        n = len(self.ids)
+        self._index = {rid: i for i, rid in enumerate(self.ids)}
+        self.goal = np.zeros(n, dtype=np.int64)
+        self.home = np.zeros(n, dtype=np.int64)
+        self.trips = np.zeros(n, dtype=np.int64)
+        self.charges = np.zeros(n, dtype=np.int64)
+        self.stalled_steps = np.zeros(n, dtype=np.int64)
+        self.contacts = np.zeros((n, 3), dtype=np.int64)
+        self.pair_contacts = {"robot_robot": 0, "robot_obstacle": 0, "robot_wall": 0}
+        self.min_battery = np.full(n, np.inf)
+        self._been_to_goal = np.zeros(n, dtype=bool)
+        self.depleted_at: dict[str, int] = {}
+        self.last = None
+
+    def update(self, snap) -> None:
+        self.last = snap
+        np.minimum(self.min_battery, snap.batteries, out=self.min_battery)
+        self.stalled_steps += snap.modes == 5
+        for ev in snap.events:
+            i = self._index[ev.robot]
+            if ev.kind == "goal":
+                self.goal[i] += 1
+                self._been_to_goal[i] = True
+            elif ev.kind == "home":
+                self.home[i] += 1
+                if self._been_to_goal[i]:
+                    self.trips[i] += 1
+                    self._been_to_goal[i] = False
+            elif ev.kind == "charge":
+                self.charges[i] += 1
+            elif ev.kind == "depleted":
+                self.depleted_at.setdefault(ev.robot, ev.step)
+            elif ev.kind == "contact":
+                key = _CONTACT_KEY[ev.detail]
+                self.pair_contacts[ev.detail.replace("-", "_")] += 1
+                self.contacts[i, ("robot", "obstacle", "wall").index(key)] += 1
+                if key == "robot":
+                    self.contacts[self._index[ev.other], 0] += 1
+
+    def result(self) -> dict:
+        snap = self.last
+        robots = {}
+        for i, rid in enumerate(self.ids):
+            robots[rid] = {
+                "goal_arrivals": int(self.goal[i]),
+                "home_arrivals": int(self.home[i]),
+                "trips": int(self.trips[i]),
+                "charges": int(self.charges[i]),
+                "min_battery": round(float(self.min_battery[i]), 6),
+                "final_battery": round(float(snap.batteries[i]), 6),
+                "depleted": rid in self.depleted_at,
+                "depleted_at_step": self.depleted_at.get(rid),
+                "distance": round(float(snap.odometer[i]), 6),
+                "stalled_steps": int(self.stalled_steps[i]),
+                "contacts": {"robot": int(self.contacts[i, 0]), "obstacle": int(self.contacts[i, 1]),
+                             "wall": int(self.contacts[i, 2])},
+            }
+        totals = {
+            "trips": int(self.trips.sum()),
+            "goal_arrivals": int(self.goal.sum()),
+            "home_arrivals": int(self.home.sum()),
+            "charges": int(self.charges.sum()),
+            "depleted": len(self.depleted_at),
+            "min_battery": round(float(self.min_battery.min()), 6),
+            "contacts": int(sum(self.pair_contacts.values())),
+            "stalled_steps": int(self.stalled_steps.sum()),
+            "distance": round(float(snap.odometer.sum()), 6),
+        }
+        return {"steps": int(snap.step), "time": round(float(snap.time), 9), "robots": robots,
+                "contacts": dict(self.pair_contacts), "totals": totals}
+
+
+def story_ok(metrics: dict) -> tuple[bool, list[str]]:
+    """The `pfarena check` verdict: no contact, no depletion, and every robot completed a
+    goal -> home trip. Returns (ok, reasons)."""
+    reasons = []
+    for rid, m in metrics["robots"].items():
+        if m["depleted"]:
+            reasons.append(f"{rid}: battery ran flat at step {m['depleted_at_step']}")
+        c = m["contacts"]
+        if c["robot"] or c["obstacle"] or c["wall"]:
+            reasons.append(f"{rid}: contacts robot={c['robot']} obstacle={c['obstacle']} wall={c['wall']}")
+        if m["trips"] < 1:
+            reasons.append(f"{rid}: no goal->home trip completed")
+    return not reasons, reasons

@@ -1,0 +1,203 @@
+"""PNG frames with Pillow: a function of a snapshot, drawn over a cached static layer.
+
+The static layer (heatmap of the obstacle potential, obstacles, home/goal/charger markers) is
+computed once per renderer. Each frame copies it and draws trails, robots, battery bars and a
+HUD line. Images are palette ("P") images: drawing and PNG encoding of one byte per pixel is
+several times faster than RGB, and 200 heatmap shades are plenty.
+
+Coordinates: a fixed viewport of the whole world, y up, ``scale`` pixels per world unit.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from .. import field as F
+from ..level import Level
+from . import style
+
+HEAT_LEVELS = 200
+HUD_HEIGHT = 18
+MAX_FRAME_PIXELS = 16_000_000
+
+
+class _Palette:
+    """A 256-entry palette: 0..HEAT_LEVELS-1 heatmap, then named colours."""
+
+    def __init__(self, cmap_name: str):
+        from matplotlib import colormaps  # lazily: only the palette needs it
+
+        cmap = colormaps[cmap_name]
+        lut = (np.asarray(cmap(np.linspace(0.0, 0.7, HEAT_LEVELS)))[:, :3] * 255).round().astype(np.uint8)
+        self.colors: list[tuple[int, int, int]] = [tuple(int(v) for v in c) for c in lut]
+        self.index: dict[tuple[int, int, int], int] = {}
+
+    def __call__(self, rgb: tuple[int, int, int]) -> int:
+        if rgb not in self.index:
+            if len(self.colors) >= 256:
+                raise ValueError("palette full")
+            self.index[rgb] = len(self.colors)
+            self.colors.append(rgb)
+        return self.index[rgb]
+
+    def flat(self) -> list[int]:
+        out = [v for c in self.colors for v in c]
+        return out + [0] * (768 - len(out))
+
+
+class FrameRenderer:
+    """Draws snapshots of one level.
+
+    Feed every snapshot to :meth:`observe` (cheap: it keeps the last ``trail`` positions for the
+    trails) and call :meth:`render` for the ones to draw.
+    """
+
+    def __init__(self, level: Level, scale: float = 40.0, trail: int = 40, field_layer: bool = True):
+        self.level = level
+        self.scale = float(scale)
+        self.width = max(1, round(level.width * self.scale))
+        self.world_h = max(1, round(level.height * self.scale))
+        self.height = self.world_h + HUD_HEIGHT
+        if self.width * self.height > MAX_FRAME_PIXELS:
+            raise ValueError(f"frame of {self.width}x{self.height} pixels is over the {MAX_FRAME_PIXELS}-pixel limit; "
+                             "lower --scale")
+        self.pal = _Palette(style.HEATMAP_CMAP)
+        self.n = len(level.robots)
+        # Cycle robot colours; fixed colours are allocated once so every frame shares one palette.
+        self.robot_idx = [self.pal(style.robot_color(i)) for i in range(min(self.n, len(style.ROBOT_COLORS)))]
+        c = {name: self.pal(getattr(style, name)) for name in (
+            "OBSTACLE", "OBSTACLE_EDGE", "HOME", "GOAL", "CHARGER", "INK", "PAPER", "HUD_BG", "BATTERY_OK",
+            "BATTERY_LOW", "BATTERY_BAD", "STALLED_RING", "CHARGING_RING", "DEPLETED")}
+        self.c = c
+        try:
+            self.font = ImageFont.load_default(size=13)
+        except TypeError:  # Pillow without FreeType sizes
+            self.font = ImageFont.load_default()
+        self.trail: deque[np.ndarray] = deque(maxlen=max(1, trail))
+        self.radii = np.array([r.radius for r in level.robots]) * self.scale
+        self.threshold = level.switch_threshold
+        self.base = self._static_layer(field_layer)
+
+    # -- coordinates -------------------------------------------------------------------------
+
+    def to_px(self, xy: np.ndarray) -> np.ndarray:
+        """World ``(K, 2)`` -> pixel ``(K, 2)`` (y flipped, HUD strip on top)."""
+        xy = np.asarray(xy, dtype=np.float64)
+        out = np.empty_like(xy)
+        out[..., 0] = xy[..., 0] * self.scale
+        out[..., 1] = HUD_HEIGHT + self.world_h - xy[..., 1] * self.scale
+        return out
+
+    def pixel_centres(self) -> np.ndarray:
+        """World coordinates of every pixel of the world area, ``(H*W, 2)``, row-major from the top."""
+        xs = (np.arange(self.width) + 0.5) / self.scale
+        ys = self.level.height - (np.arange(self.world_h) + 0.5) / self.scale
+        gx, gy = np.meshgrid(xs, ys)
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
+    def heat_indices(self, values: np.ndarray, vmin: float | None = None, vmax: float | None = None) -> np.ndarray:
+        """Map potential values ``(H*W,)`` to palette indices ``(H, W)`` (uint8), on a square-root
+        scale so that the Gaussians' tails stay visible."""
+        v = np.asarray(values, dtype=np.float64)
+        lo = np.nanmin(v) if vmin is None else vmin
+        hi = np.nanmax(v) if vmax is None else vmax
+        t = np.sqrt(np.clip((v - lo) / (hi - lo), 0.0, 1.0)) if hi > lo else np.zeros_like(v)
+        idx = np.clip((t * (HEAT_LEVELS - 1)).round(), 0, HEAT_LEVELS - 1).astype(np.uint8)
+        return idx.reshape(self.world_h, self.width)
+
+    # -- layers ------------------------------------------------------------------------------
+
+    def _static_layer(self, field_layer: bool) -> Image.Image:
+        lv, fp = self.level, self.level.field
+        img = Image.new("P", (self.width, self.height), 0)
+        img.putpalette(self.pal.flat())
+        if field_layer and lv.obstacles:
+            obs = np.array([[o.x, o.y] for o in lv.obstacles])
+            pot = F.gaussian_potential(self.pixel_centres(), obs, fp.obstacle_amplitude,
+                                       2.0 * fp.obstacle_sigma**2, fp.cutoff_tolerance)
+            heat = self.heat_indices(pot, 0.0, max(fp.obstacle_amplitude, 1e-12))
+            img.paste(Image.fromarray(heat, "P"), (0, HUD_HEIGHT))
+        self._draw_static(ImageDraw.Draw(img))
+        return img
+
+    def _draw_static(self, d: ImageDraw.ImageDraw) -> None:
+        lv, s, c = self.level, self.scale, self.c
+        d.rectangle([0, 0, self.width, HUD_HEIGHT - 1], fill=c["HUD_BG"])
+        for o in lv.obstacles:
+            (px, py), = self.to_px([[o.x, o.y]])
+            r = o.radius * s
+            d.ellipse([px - r, py - r, px + r, py + r], fill=c["OBSTACLE"], outline=c["OBSTACLE_EDGE"])
+        m = max(4.0, 0.35 * s)
+        for p in lv.homes:
+            (px, py), = self.to_px([[p.x, p.y]])
+            d.rectangle([px - m, py - m, px + m, py + m], outline=c["HOME"], width=max(2, int(m / 3)))
+        for p in lv.goals:
+            (px, py), = self.to_px([[p.x, p.y]])
+            pts = []
+            for k in range(10):
+                ang = np.pi / 2 + k * np.pi / 5
+                rr = m * 1.3 if k % 2 == 0 else m * 0.55
+                pts.append((px + rr * np.cos(ang), py - rr * np.sin(ang)))
+            d.polygon(pts, fill=c["GOAL"], outline=c["INK"])
+        for p in lv.chargers:
+            (px, py), = self.to_px([[p.x, p.y]])
+            d.rectangle([px - m, py - m * 0.7, px + m, py + m * 0.7], fill=c["CHARGER"], outline=c["INK"])
+            d.line([px + m * 0.15, py - m * 0.55, px - m * 0.35, py + m * 0.05, px + m * 0.35, py - m * 0.05,
+                    px - m * 0.15, py + m * 0.55], fill=c["INK"], width=2)
+
+    def heatmap_image(self, values: np.ndarray, vmin=None, vmax=None) -> Image.Image:
+        """A full-frame base with ``values`` (H*W,) as the heatmap under the static markers."""
+        img = Image.new("P", (self.width, self.height), 0)
+        img.putpalette(self.pal.flat())
+        img.paste(Image.fromarray(self.heat_indices(values, vmin, vmax), "P"), (0, HUD_HEIGHT))
+        self._draw_static(ImageDraw.Draw(img))
+        return img
+
+    def observe(self, snap) -> None:
+        """Record a snapshot's positions for the trails (call for every step, in order)."""
+        self.trail.append(self.to_px(snap.positions))
+
+    def render(self, snap, base: Image.Image | None = None) -> Image.Image:
+        """Draw one snapshot (its trail comes from the snapshots passed to :meth:`observe`)."""
+        img = (base or self.base).copy()
+        d = ImageDraw.Draw(img)
+        c = self.c
+        px = self.to_px(snap.positions)
+        if not self.trail or self.trail[-1] is not None and not np.array_equal(self.trail[-1], px):
+            self.trail.append(px)
+        ncol = len(self.robot_idx)
+        if len(self.trail) > 1:
+            tr = np.stack(self.trail, axis=1)  # (N, T, 2)
+            for i in range(self.n):
+                d.line([tuple(p) for p in tr[i]], fill=self.robot_idx[i % ncol], width=2)
+        bat = snap.batteries
+        bw = max(8.0, 1.6 * float(self.radii.max(initial=0.2 * self.scale)))
+        for i in range(self.n):
+            x, y = px[i]
+            r = self.radii[i]
+            mode = int(snap.modes[i])
+            fill = c["DEPLETED"] if mode == 4 else self.robot_idx[i % ncol]
+            ring = {3: c["CHARGING_RING"], 5: c["STALLED_RING"]}.get(mode, c["INK"])
+            d.ellipse([x - r, y - r, x + r, y + r], fill=fill, outline=ring, width=2 if mode in (3, 5) else 1)
+            # battery bar above the robot
+            top = y - r - 6
+            d.rectangle([x - bw / 2, top, x + bw / 2, top + 3], fill=c["PAPER"], outline=c["INK"])
+            frac = max(0.0, min(1.0, bat[i] / 100.0))
+            col = c["BATTERY_OK"] if bat[i] >= self.threshold else (c["BATTERY_LOW"] if bat[i] > 10 else c["BATTERY_BAD"])
+            if frac > 0:
+                d.rectangle([x - bw / 2, top, x - bw / 2 + bw * frac, top + 3], fill=col)
+        hud = f"step {snap.step}  t={snap.time:.1f}s  " + "  ".join(
+            f"{rid} {b:.0f}%" for rid, b in zip((r.id for r in self.level.robots[:8]), bat[:8]))
+        if self.n > 8:
+            hud += f"  (+{self.n - 8} more, min {bat.min():.0f}%)"
+        d.text((4, 3), hud, fill=c["INK"], font=self.font)
+        return img
+
+
+def save_png(img: Image.Image, path: str | os.PathLike) -> None:
+    """Write a PNG with fast compression (frames are many; zlib level 1 is ~5x faster than 6)."""
+    img.save(path, format="PNG", compress_level=1)

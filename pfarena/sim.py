@@ -1,0 +1,309 @@
+"""The fixed-dt loop: physics + controller + battery + tasks, emitting immutable snapshots.
+
+A control step, for all robots at once (numpy masks, no Python loop over robots):
+
+1. switch mode: latch ``to_charger`` for robots whose battery fell below ``beta/alpha``;
+2. pick each robot's attractor terms and the gradient of its field at its position;
+3. command ``-grad U`` clipped to ``max_step`` (zero while charging or depleted) and hand the
+   velocity ``step/dt`` to the physics, which turns it into forces and steps with substeps;
+4. drain batteries by the distance actually travelled and the time spent; flat -> depleted;
+5. arrivals: at a charger with ``B < beta/alpha`` -> charge; at the task target -> swap goal/home;
+6. stall detection: net motion below ``stall_distance`` over ``stall_window`` steps.
+
+Time is an integer tick ``step``; ``time = step * dt``. Randomness comes from one
+``np.random.default_rng(seed)`` per simulation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator
+
+import numpy as np
+
+from .controller import Controller
+from .level import Level
+from .physics import World
+
+#: Robot modes, as reported in snapshots and traces (index = code).
+MODES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled")
+TO_GOAL, TO_HOME, TO_CHARGER, CHARGING, DEPLETED, STALLED = range(len(MODES))
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened at a control step.
+
+    ``kind``: ``goal``, ``home`` (arrivals), ``charge`` (charging began), ``charged`` (full again),
+    ``depleted``, ``stall``, ``unstall``, or ``contact``. ``robot`` is a robot id; ``other`` the id of
+    the place or body involved (for contacts, the other robot, obstacle or wall); ``detail``
+    holds the contact kind; ``value`` the contact impulse or the battery level.
+    """
+
+    step: int
+    kind: str
+    robot: str
+    other: str = ""
+    detail: str = ""
+    value: float = 0.0
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The state after ``step`` control steps. Arrays are fresh copies, ``(N, ...)`` in level order."""
+
+    step: int
+    time: float
+    positions: np.ndarray  # (N, 2) world units
+    velocities: np.ndarray  # (N, 2) units/s
+    batteries: np.ndarray  # (N,) percent
+    modes: np.ndarray  # (N,) int8, index into MODES
+    targets: np.ndarray  # (N,) int, index into Simulation.place_ids
+    odometer: np.ndarray  # (N,) distance travelled so far
+    events: tuple[Event, ...] = ()
+
+
+class Simulation:
+    """One run of a level. ``seed=None`` uses ``level.run.seed``.
+
+    >>> from pfarena.level import load_level  # doctest: +SKIP
+    >>> sim = Simulation(load_level("levels/paper.json"))  # doctest: +SKIP
+    >>> for snap in sim.run(100): pass  # doctest: +SKIP
+    """
+
+    def __init__(self, level: Level, seed: int | None = None):
+        self.level = level
+        self.seed = level.run.seed if seed is None else int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.ctrl = Controller(level)
+        self.world = World(level)
+        self.dt = level.run.dt
+        n = self.n = len(level.robots)
+        self.robot_ids = tuple(r.id for r in level.robots)
+
+        places = [*level.homes, *level.goals, *level.chargers]
+        self.place_ids = tuple(p.id for p in places)
+        self.place_kinds = tuple(["home"] * len(level.homes) + ["goal"] * len(level.goals)
+                                 + ["charger"] * len(level.chargers))
+        self.place_pos = np.array([[p.x, p.y] for p in places], dtype=np.float64)
+        index = {p: k for k, p in enumerate(self.place_ids)}
+        self.goal_idx = np.array([index[r.goal] for r in level.robots], dtype=np.intp)
+        self.home_idx = np.array([index[r.home] for r in level.robots], dtype=np.intp)
+        first_charger = len(level.homes) + len(level.goals)
+        self.charger_idx = np.arange(first_charger, len(places), dtype=np.intp)
+        self.has_chargers = len(self.charger_idx) > 0
+        self.threshold = level.switch_threshold
+
+        c = level.controller
+        self.arrival_r2 = c.arrival_radius**2
+        self.window = c.stall_window
+        self.stall_distance = c.stall_distance
+        b = level.battery
+        self.drain_unit, self.drain_time = b.drain_per_unit, b.drain_per_second
+        self.instant = b.charging == "instant"
+        self.charge_rate = b.charge_rate
+
+        self.step_count = 0
+        self._pos = self.world.positions
+        self.battery = np.array([r.battery for r in level.robots], dtype=np.float64)
+        self.heading_home = np.zeros(n, dtype=bool)  # task: False -> goal, True -> home
+        self.to_charger = np.zeros(n, dtype=bool)  # switch-mode latch
+        self.charging = np.zeros(n, dtype=bool)
+        self.depleted = np.zeros(n, dtype=bool)
+        self.stalled = np.zeros(n, dtype=bool)
+        self.charger_of = np.full(n, -1 if not self.has_chargers else self.charger_idx[0], dtype=np.intp)
+        self.odometer = np.zeros(n)
+        self._history = np.repeat(self._pos[None], self.window, axis=0)
+        self._last_events: tuple[Event, ...] = ()
+        from .metrics import MetricsCollector
+
+        self._metrics = MetricsCollector(self)
+        self._update_chargers()
+        self._metrics.update(self.snapshot())
+
+    # -- read-only state ---------------------------------------------------------------------
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self._pos.copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return self.world.velocities
+
+    @property
+    def batteries(self) -> np.ndarray:
+        return self.battery.copy()
+
+    @property
+    def time(self) -> float:
+        return self.step_count * self.dt
+
+    @property
+    def task_targets(self) -> np.ndarray:
+        """Place index of each robot's goal or home, whichever its shuttle heads for."""
+        return np.where(self.heading_home, self.home_idx, self.goal_idx)
+
+    @property
+    def targets(self) -> np.ndarray:
+        """Place index of each robot's current attractor (goal, home or charger)."""
+        return np.where(self.to_charger | self.charging, self.charger_of, self.task_targets)
+
+    @property
+    def modes(self) -> np.ndarray:
+        m = np.where(self.heading_home, TO_HOME, TO_GOAL)
+        m = np.where(self.to_charger, TO_CHARGER, m)
+        m = np.where(self.stalled, STALLED, m)
+        m = np.where(self.charging, CHARGING, m)
+        m = np.where(self.depleted, DEPLETED, m)
+        return m.astype(np.int8)
+
+    def mode_names(self) -> list[str]:
+        return [MODES[m] for m in self.modes]
+
+    def snapshot(self) -> Snapshot:
+        return Snapshot(self.step_count, self.time, self._pos.copy(), self.world.velocities,
+                        self.battery.copy(), self.modes, self.targets, self.odometer.copy(),
+                        self._last_events)
+
+    def metrics(self) -> dict:
+        """Run metrics so far (see :mod:`pfarena.metrics`)."""
+        return self._metrics.result()
+
+    # -- the field a robot sees --------------------------------------------------------------
+
+    def _terms(self):
+        charger_pos = self.place_pos[self.charger_of] if self.has_chargers else None
+        task_pos = self.place_pos[self.task_targets]
+        return self.ctrl.attractors(task_pos, charger_pos, self.battery, self.to_charger | self.charging)
+
+    def _view(self, i: int, points):
+        if not 0 <= i < self.n:
+            raise IndexError(f"robot index {i} out of range 0..{self.n - 1}")
+        pos, k, w = self._terms()
+        others = np.delete(self._pos, i, axis=0)
+        return self.ctrl.view(i, points, others, pos[i], k[i], w[i])
+
+    def potential(self, i: int, points) -> np.ndarray:
+        """U_i at ``points`` ``(K, 2)`` -> ``(K,)``: the field robot i sees now (its charger term
+        scaled by its battery, the other robots included, itself excluded)."""
+        return self._view(i, points)[0]
+
+    def gradient(self, i: int, points) -> np.ndarray:
+        """grad U_i at ``points`` ``(K, 2)`` -> ``(K, 2)``."""
+        return self._view(i, points)[1]
+
+    # -- the loop ----------------------------------------------------------------------------
+
+    def _update_chargers(self) -> None:
+        """Nearest charger per robot; a latched (switch-mode) robot keeps the one it chose."""
+        if not self.has_chargers:
+            return
+        cp = self.place_pos[self.charger_idx]
+        diff = self._pos[:, None, :] - cp[None, :, :]
+        near = self.charger_idx[np.argmin(np.einsum("ncj,ncj->nc", diff, diff), axis=1)]
+        keep = self.to_charger | self.charging
+        self.charger_of = np.where(keep, self.charger_of, near)
+
+    def step(self) -> Snapshot:
+        """Advance one control step and return the new snapshot."""
+        events: list[Event] = []
+        step_no = self.step_count + 1
+        active = ~(self.depleted | self.charging)
+
+        self._update_chargers()
+        if self.ctrl.mode == "switch" and self.has_chargers:
+            latch = active & ~self.to_charger & (self.battery < self.threshold)
+            self.to_charger |= latch
+
+        pos, k, w = self._terms()
+        grad = self.ctrl.team_gradient(self._pos, pos, k, w)
+        cmd = self.ctrl.command(grad, self.rng)
+        cmd[~active] = 0.0
+        contacts = self.world.step(cmd / self.dt)
+
+        new_pos = self.world.positions
+        moved = np.sqrt(np.einsum("ij,ij->i", new_pos - self._pos, new_pos - self._pos))
+        self._pos = new_pos
+        self.odometer += moved
+        self.step_count = step_no
+
+        # battery
+        drain = self.drain_unit * moved + np.where(self.charging | self.depleted, 0.0, self.drain_time * self.dt)
+        self.battery = np.maximum(self.battery - drain, 0.0)
+        flat = (self.battery <= 0.0) & ~self.depleted
+        self.depleted |= flat
+        self.to_charger &= ~self.depleted
+
+        # charging
+        if self.has_chargers:
+            cpos = self.place_pos[self.charger_of]
+            dc = self._pos - cpos
+            at_charger = np.einsum("ij,ij->i", dc, dc) <= self.arrival_r2
+            start = at_charger & ~self.charging & ~self.depleted & (self.battery < self.threshold)
+            if self.instant:
+                self.battery = np.where(start, 100.0, self.battery)
+                done = start
+            else:
+                self.charging |= start
+                self.battery = np.where(self.charging, np.minimum(self.battery + self.charge_rate * self.dt, 100.0),
+                                        self.battery)
+                done = self.charging & (self.battery >= 100.0)
+                self.charging &= ~done
+            self.to_charger &= ~done
+        else:
+            start = done = np.zeros(self.n, dtype=bool)
+
+        # task arrivals (not while heading to or sitting at a charger)
+        task_pos = self.place_pos[self.task_targets]
+        dt_ = self._pos - task_pos
+        arrived = (np.einsum("ij,ij->i", dt_, dt_) <= self.arrival_r2) & ~(self.to_charger | self.charging | self.depleted)
+        was_home = self.heading_home.copy()
+        self.heading_home ^= arrived
+
+        # stalls
+        slot = step_no % self.window
+        net = self._pos - self._history[slot]
+        self._history[slot] = self._pos
+        progress = np.einsum("ij,ij->i", net, net)
+        stalled = (step_no >= self.window) & (progress < self.stall_distance**2) & ~(self.charging | self.depleted)
+        stalled &= ~(arrived | start)
+        new_stall, end_stall = stalled & ~self.stalled, self.stalled & ~stalled
+        self.stalled = stalled
+
+        # events: loops run over the robots an event happened to, not over all robots
+        ids, pids = self.robot_ids, self.place_ids
+        for i in np.flatnonzero(arrived):
+            kind = "home" if was_home[i] else "goal"
+            target = self.home_idx[i] if was_home[i] else self.goal_idx[i]
+            events.append(Event(step_no, kind, ids[i], pids[target]))
+        for i in np.flatnonzero(start):
+            events.append(Event(step_no, "charge", ids[i], pids[self.charger_of[i]], value=float(self.battery[i])))
+        for i in np.flatnonzero(done):
+            events.append(Event(step_no, "charged", ids[i], pids[self.charger_of[i]], value=float(self.battery[i])))
+        for i in np.flatnonzero(flat):
+            events.append(Event(step_no, "depleted", ids[i]))
+        for i in np.flatnonzero(new_stall):
+            events.append(Event(step_no, "stall", ids[i], pids[self.targets[i]]))
+        for i in np.flatnonzero(end_stall):
+            events.append(Event(step_no, "unstall", ids[i]))
+        lv = self.level
+        for c in contacts:
+            if c.kind == "robot-robot":
+                other = ids[c.b]
+            elif c.kind == "robot-obstacle":
+                other = lv.obstacles[c.b].id
+            else:
+                other = ("wall-left", "wall-right", "wall-bottom", "wall-top")[c.b]
+            events.append(Event(step_no, "contact", ids[c.a], other, c.kind, c.impulse))
+
+        self._last_events = tuple(events)
+        snap = self.snapshot()
+        self._metrics.update(snap)
+        return snap
+
+    def run(self, steps: int | None = None) -> Iterator[Snapshot]:
+        """Yield the snapshot after each of ``steps`` control steps (default ``level.run.steps``)."""
+        steps = self.level.run.steps if steps is None else int(steps)
+        for _ in range(steps):
+            yield self.step()
