@@ -1,0 +1,54 @@
+"""Helpers shared by the subcommands: loading a level with its file name in errors, progress bars."""
+
+from __future__ import annotations
+
+import sys
+
+
+class UsageError(ValueError):
+    """Bad command-line input detected after parsing (exit 2)."""
+
+
+def load(path: str):
+    """Load a level for a command; LevelError messages get the file name in front."""
+    from ..level import LevelError, load_level
+
+    try:
+        return load_level(path)
+    except LevelError as e:
+        e.file = path
+        raise
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such level file") from None
+    except IsADirectoryError:
+        raise UsageError(f"{path}: is a directory, not a level file") from None
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise UsageError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise UsageError(f"expected a number >= 1, got {v}")
+    return v
+
+
+def nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise UsageError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise UsageError(f"expected a number >= 0, got {v}")
+    return v
+
+
+def progress(total: int, desc: str, enabled: bool | None = None):
+    """A tqdm bar on stderr with an ETA; silent when stderr is not a terminal (or enabled=False)."""
+    from tqdm import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, file=sys.stderr,
+                dynamic_ncols=True, leave=False)

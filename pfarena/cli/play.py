@@ -1,0 +1,180 @@
+"""``pfarena play LEVEL --frames DIR``: run a level and write PNG frames, metrics, a trace, a GIF.
+
+Frames are taken of the state at steps 0, K, 2K, ... below N (``--every K``, ``--steps N``), so
+there are ``ceil(N / K)`` of them, named ``frame_00000.png``, ``frame_00001.png``, ... Every output
+is built under a temporary name and moved into place only when the whole run succeeded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+from pathlib import Path
+
+from .common import UsageError, load, nonneg_int, positive_int, progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser("play", help="run a level and write PNG frames (and metrics, trace, GIF)",
+                       description="Run a level and write a PNG frame sequence.")
+    p.add_argument("level", help="level JSON file, e.g. levels/paper.json")
+    p.add_argument("--frames", metavar="DIR", help="write frame_00000.png, ... into DIR")
+    p.add_argument("--every", metavar="K", type=positive_int, help="one frame every K control steps "
+                   "(default: the level's run.frame_every)")
+    p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
+    p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
+    p.add_argument("--metrics", metavar="FILE", help="write run metrics as JSON")
+    p.add_argument("--trace", metavar="FILE", help="write a CSV row per robot per control step")
+    p.add_argument("--gif", metavar="FILE", help="write an animated GIF of the frames")
+    p.add_argument("--scale", metavar="PX_PER_UNIT", type=float, default=40.0,
+                   help="pixels per world unit (default 40: 800 px for a 20-unit world)")
+    p.add_argument("--fps", type=float, default=20.0, help="GIF frame rate (default 20)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR / existing files")
+    p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None,
+                   help="progress bar (default: on when stderr is a terminal)")
+    p.set_defaults(func=run)
+
+
+TRACE_COLUMNS = ("step", "time", "robot", "x", "y", "vx", "vy", "battery", "target", "mode")
+
+
+def _check_file_target(path: str | None, overwrite: bool) -> None:
+    if path and Path(path).exists() and not overwrite:
+        raise UsageError(f"{path}: exists (pass --overwrite to replace it)")
+
+
+def run(args) -> int:
+    from ..output import AtomicDir, AtomicFile
+
+    level = load(args.level)
+    steps = args.steps or level.run.steps
+    every = args.every or level.run.frame_every
+    if not (args.scale > 0 and args.scale <= 200):
+        raise UsageError(f"--scale: must be in (0, 200], got {args.scale:g}")
+    if not (0 < args.fps <= 100):
+        raise UsageError(f"--fps: must be in (0, 100], got {args.fps:g}")
+    for f in (args.metrics, args.trace, args.gif):
+        _check_file_target(f, args.overwrite)
+
+    from ..render.frames import FrameRenderer, save_png
+    from ..sim import MODES, Simulation
+
+    want_frames = bool(args.frames or args.gif)
+    renderer = FrameRenderer(level, scale=args.scale) if want_frames else None
+    sim = Simulation(level, seed=args.seed)
+
+    with contextlib.ExitStack() as stack:
+        frames_dir = None
+        if args.frames:
+            frames_dir = stack.enter_context(AtomicDir(args.frames, overwrite=args.overwrite))
+        elif args.gif:
+            import tempfile
+
+            frames_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="pfarena-frames-")))
+        trace = None
+        if args.trace:
+            fh = stack.enter_context(AtomicFile(args.trace, "w", newline=""))
+            trace = csv.writer(fh)
+            trace.writerow(TRACE_COLUMNS)
+        bar = stack.enter_context(progress(steps, "play", args.progress))
+        ids, pids = sim.robot_ids, sim.place_ids
+        n_frames = 0
+        writer = stack.enter_context(_FrameWriter()) if want_frames else None
+
+        def frame(snap):
+            nonlocal n_frames
+            img = renderer.render(snap)
+            writer.submit(save_png, img, frames_dir / f"frame_{n_frames:05d}.png")
+            n_frames += 1
+
+        snap = sim.snapshot()
+        if renderer:
+            renderer.observe(snap)
+        for k in range(steps):
+            if renderer and k % every == 0:
+                frame(snap)
+            snap = sim.step()
+            if renderer:
+                renderer.observe(snap)
+            if trace:
+                _trace_rows(trace, snap, ids, pids, MODES)
+            bar.update(1)
+        if writer:
+            writer.drain()
+        metrics = sim.metrics()
+        metrics["frames"] = n_frames
+        metrics["every"] = every
+        metrics["seed"] = sim.seed
+        metrics["level"] = level.name
+        if args.gif:
+            with AtomicFile(args.gif, "wb") as fh:
+                _write_gif(fh, frames_dir, n_frames, args.fps)
+        if args.metrics:
+            with AtomicFile(args.metrics, "w") as fh:
+                json.dump(metrics, fh, indent=2, allow_nan=False)
+                fh.write("\n")
+    t = metrics["totals"]
+    where = f" to {args.frames}" if args.frames else ""
+    print(f"{level.name}: {steps} steps, {n_frames} frames{where}; trips {t['trips']}, charges {t['charges']}, "
+          f"depleted {t['depleted']}, contacts {t['contacts']}, min battery {t['min_battery']:.1f}%")
+    return 0
+
+
+def _trace_rows(trace, snap, ids, pids, modes) -> None:
+    pos, vel, bat = snap.positions, snap.velocities, snap.batteries
+    tgt, mode = snap.targets, snap.modes
+    step, time = snap.step, round(snap.time, 9)
+    trace.writerows(
+        (step, time, ids[i], repr(float(pos[i, 0])), repr(float(pos[i, 1])), repr(float(vel[i, 0])),
+         repr(float(vel[i, 1])), repr(float(bat[i])), pids[tgt[i]] if tgt[i] >= 0 else "", modes[mode[i]])
+        for i in range(len(ids)))
+
+
+def _write_gif(fh, frames_dir: Path, n: int, fps: float) -> None:
+    from PIL import Image
+
+    if n == 0:
+        raise RuntimeError("no frames to put in the GIF")
+
+    def frames():
+        for k in range(1, n):
+            with Image.open(frames_dir / f"frame_{k:05d}.png") as im:
+                im.load()
+                yield im
+
+    first = Image.open(frames_dir / "frame_00000.png")
+    first.load()
+    first.save(fh, format="GIF", save_all=True, append_images=frames(), duration=round(1000 / fps), loop=0)
+
+
+class _FrameWriter:
+    """Encodes PNGs on a small thread pool (zlib releases the GIL), bounded so memory stays flat."""
+
+    def __init__(self, workers: int = 2, depth: int = 8):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.pool = ThreadPoolExecutor(max_workers=workers)
+        self.pending = []
+        self.depth = depth
+
+    def __enter__(self):
+        return self
+
+    def submit(self, fn, *a) -> None:
+        self.pending.append(self.pool.submit(fn, *a))
+        if len(self.pending) > self.depth:
+            self.pending.pop(0).result()
+
+    def drain(self) -> None:
+        while self.pending:
+            self.pending.pop(0).result()
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None:
+            for f in self.pending:
+                f.cancel()
+        self.pool.shutdown(wait=True)
+        if exc_type is None:
+            self.drain()
+        return False
