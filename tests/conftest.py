@@ -1,0 +1,56 @@
+"""Shared test setup: a headless matplotlib backend and small level fixtures."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import pytest  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+LEVELS = REPO / "levels"
+
+
+def _base_level() -> dict:
+    """A minimal valid level dict: a 20 x 20 world, one robot, one home, goal and charger."""
+    return {
+        "format": "pfarena-level",
+        "version": 1,
+        "name": "test",
+        "world": {"width": 20, "height": 20},
+        "obstacles": [],
+        "robots": [{"id": "r1", "x": 5.0, "y": 10.0, "radius": 0.2, "battery": 100}],
+        "homes": [{"id": "home", "x": 3.0, "y": 10.0}],
+        "goals": [{"id": "goal", "x": 17.0, "y": 10.0}],
+        "chargers": [{"id": "charger", "x": 10.0, "y": 3.0}],
+    }
+
+
+@pytest.fixture
+def make_level():
+    """Factory ``make_level(overrides=None, **top)`` -> validated Level.
+
+    ``top`` replaces top-level keys of the base level (e.g. ``robots=[...]``, ``chargers=[]``);
+    ``overrides`` is a ``{"section.key": value}`` dict applied with ``Level.with_overrides``.
+    """
+    from pfarena.level import parse_level
+
+    def build(overrides: dict | None = None, **top):
+        data = copy.deepcopy(_base_level())
+        data.update(copy.deepcopy(top))
+        level = parse_level(data)
+        return level.with_overrides(overrides) if overrides else level
+
+    return build
+
+
+@pytest.fixture(scope="session")
+def paper_level():
+    """levels/paper.json, loaded."""
+    from pfarena.level import load_level
+
+    return load_level(LEVELS / "paper.json")
