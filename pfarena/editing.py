@@ -1,0 +1,615 @@
+"""Editing operations on a level's JSON form: add, move, resize, delete and edit items, undo/redo,
+inline validation through the loader, and atomic saving.
+
+This module is the model behind the level editor (:mod:`pfarena.editor_gui`) and the scripted
+``pfarena level`` commands. It imports no GUI library, prints nothing and picks no exit codes.
+
+The state is a *draft*: a plain ``dict`` in level format v1 (what :meth:`Level.to_dict` returns),
+which may be invalid while someone is building it (a robot dragged into an obstacle, a level with
+no goal yet). Every operation is a pure function ``draft -> new draft`` that never mutates its
+input (unchanged lists are shared, changed ones copied), so undo is a stack of earlier drafts.
+
+Validation (:func:`validate`) asks the loader, :func:`pfarena.level.parse_level`, and reports its
+one-line message verbatim, plus the ids of the items at fault: the item the loader's JSON path
+points at, any ids quoted in its message, and every item a full geometric scan finds overlapping
+or out of bounds (the loader stops at the first problem; the editor wants to colour them all).
+
+Coordinates and radii are world units; battery is percent in (0, 100].
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from .level import FORMAT, VERSION, Level, LevelError, parse_json_text, parse_level, save_level
+
+#: The item lists of a level, in file order.
+KINDS = ("obstacles", "robots", "homes", "goals", "chargers")
+#: Singular names (as typed on the command line) -> list key.
+KIND_OF = {"obstacle": "obstacles", "robot": "robots", "home": "homes", "goal": "goals", "charger": "chargers"}
+#: Prefix of automatically chosen ids, per kind.
+ID_PREFIX = {"obstacles": "o", "robots": "r", "homes": "h", "goals": "g", "chargers": "c"}
+#: Kinds whose items are circles with a radius (the others are points).
+CIRCLES = ("obstacles", "robots")
+
+DEFAULT_OBSTACLE_RADIUS = 1.0
+DEFAULT_ROBOT_RADIUS = 0.2
+DEFAULT_BATTERY = 100.0
+MIN_RADIUS = 0.02
+
+#: Editable fields per kind (``id`` renames and updates robots' references).
+FIELDS = {
+    "obstacles": ("id", "x", "y", "radius"),
+    "robots": ("id", "x", "y", "radius", "battery", "goal", "home"),
+    "homes": ("id", "x", "y"),
+    "goals": ("id", "x", "y"),
+    "chargers": ("id", "x", "y"),
+}
+
+# Messages of the loader that only mean "not finished yet" (a draft may be saved by the CLI).
+_INCOMPLETE_PATHS = ("robots", "homes", "goals")
+
+
+class EditError(ValueError):
+    """An edit that cannot be done as asked (unknown id, bad value). One line, no JSON path."""
+
+
+# --------------------------------------------------------------------------------------------
+# Creating and reading drafts
+# --------------------------------------------------------------------------------------------
+
+
+def new_level(width: float = 20.0, height: float = 20.0, name: str = "untitled") -> dict:
+    """An empty draft of ``width x height`` world units (not yet valid: it has no robot, home or goal)."""
+    for label, v in (("width", width), ("height", height)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise EditError(f"world {label} must be a positive number, got {v!r}")
+    return {"format": FORMAT, "version": VERSION, "name": name,
+            "world": {"width": float(width), "height": float(height)},
+            "obstacles": [], "robots": [], "homes": [], "goals": [], "chargers": []}
+
+
+def from_level(level: Level) -> dict:
+    """The draft of a valid level (a fresh dict; editing it never touches ``level``)."""
+    return level.to_dict()
+
+
+def check_shape(data: Any) -> dict:
+    """Check that a parsed JSON value has the shape the editing operations rely on (world size
+    and, per item, a string id and finite numbers), and fill in missing item lists.
+
+    Geometry, references and emptiness are *not* checked here: a draft with a robot inside an
+    obstacle opens fine and is shown in red. Raises LevelError naming the JSON path otherwise.
+    """
+    if not isinstance(data, dict):
+        raise LevelError("(top level)", "must be an object")
+    world = data.get("world")
+    if not isinstance(world, dict):
+        raise LevelError("world", "missing or not an object")
+    for k in ("width", "height"):
+        v = world.get(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise LevelError(f"world.{k}", f"must be a positive number, got {v!r}")
+    out = dict(data)
+    for kind in KINDS:
+        items = out.get(kind, [])
+        if not isinstance(items, list):
+            raise LevelError(kind, "must be an array")
+        for i, item in enumerate(items):
+            if not isinstance(item, dict):
+                raise LevelError(f"{kind}[{i}]", "must be an object")
+            if not isinstance(item.get("id"), str):
+                raise LevelError(f"{kind}[{i}].id", "missing or not a string")
+            for k in ("x", "y") + (("radius",) if kind in CIRCLES else ()) + (("battery",) if kind == "robots" else ()):
+                v = item.get(k)
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise LevelError(f"{kind}[{i}].{k}", f"must be a finite number, got {v!r}")
+        out[kind] = items
+    return out
+
+
+def load_draft(path: str | os.PathLike) -> dict:
+    """Read a level file as a draft: strict JSON (the loader's reader), shape-checked by
+    :func:`check_shape`, but possibly invalid as a level. Raises LevelError or OSError."""
+    with open(path, "rb") as fh:
+        return check_shape(parse_json_text(fh.read()))
+
+
+# --------------------------------------------------------------------------------------------
+# Queries
+# --------------------------------------------------------------------------------------------
+
+
+def items(data: dict, kind: str) -> list[dict]:
+    """The items of one kind (``KINDS``), as stored in the draft (do not mutate)."""
+    return data.get(kind, [])
+
+
+def find(data: dict, item_id: str) -> tuple[str, int]:
+    """``(kind, index)`` of the item with this id; EditError if there is none."""
+    for kind in KINDS:
+        for i, it in enumerate(items(data, kind)):
+            if it.get("id") == item_id:
+                return kind, i
+    raise EditError(f"no item has id {item_id!r}")
+
+
+def get(data: dict, item_id: str) -> dict:
+    """The item with this id (do not mutate)."""
+    kind, i = find(data, item_id)
+    return data[kind][i]
+
+
+def kind_of(data: dict, item_id: str) -> str:
+    return find(data, item_id)[0]
+
+
+def all_ids(data: dict) -> set[str]:
+    return {it["id"] for kind in KINDS for it in items(data, kind)}
+
+
+def world_size(data: dict) -> tuple[float, float]:
+    """``(width, height)`` in world units."""
+    return float(data["world"]["width"]), float(data["world"]["height"])
+
+
+def next_id(data: dict, kind: str) -> str:
+    """The first free id ``<prefix><n>`` for a kind, e.g. ``r6`` after ``r1..r5``."""
+    kind = _kind(kind)
+    used = all_ids(data)
+    prefix = ID_PREFIX[kind]
+    n = len(items(data, kind)) + 1
+    while f"{prefix}{n}" in used:
+        n += 1
+    # prefer the lowest unused number when there are gaps
+    for k in range(1, n):
+        if f"{prefix}{k}" not in used:
+            return f"{prefix}{k}"
+    return f"{prefix}{n}"
+
+
+def hit_test(data: dict, x: float, y: float, tolerance: float = 0.3) -> str | None:
+    """Id of the item under ``(x, y)``: places and robots first (they are drawn on top), then
+    obstacles; the nearest wins. ``tolerance`` (world units) is the pick radius of a point item and
+    the minimum pick radius of a circle."""
+    best: tuple[int, float, str] | None = None
+    for rank, kind in enumerate(("homes", "goals", "chargers", "robots", "obstacles")):
+        group = 0 if kind != "obstacles" else 1
+        for it in items(data, kind):
+            d = math.hypot(it["x"] - x, it["y"] - y)
+            reach = max(float(it.get("radius", 0.0)), tolerance) if kind in CIRCLES else tolerance
+            if d <= reach:
+                key = (group, d, it["id"])
+                if best is None or key < best:
+                    best = key
+    return best[2] if best else None
+
+
+# --------------------------------------------------------------------------------------------
+# Operations: draft -> new draft (the input is never mutated)
+# --------------------------------------------------------------------------------------------
+
+
+def _kind(kind: str) -> str:
+    k = KIND_OF.get(kind, kind)
+    if k not in KINDS:
+        raise EditError(f"unknown item kind {kind!r}; expected one of {', '.join(KIND_OF)}")
+    return k
+
+
+def _number(name: str, v: Any, *, positive: bool = False) -> float:
+    if isinstance(v, str):
+        try:
+            v = float(v)
+        except ValueError:
+            raise EditError(f"{name} must be a number, got {v!r}") from None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise EditError(f"{name} must be a finite number, got {v!r}")
+    if positive and not v > 0:
+        raise EditError(f"{name} must be > 0, got {v!r}")
+    return float(v)
+
+
+def _check_id(data: dict, new_id: str, old_id: str | None = None) -> str:
+    if not isinstance(new_id, str) or not new_id or len(new_id) > 64 or any(
+            c.isspace() or not c.isprintable() for c in new_id):
+        raise EditError(f"id must be 1 to 64 printable characters without spaces, got {new_id!r}")
+    if new_id != old_id and new_id in all_ids(data):
+        raise EditError(f"id {new_id!r} is already used")
+    return new_id
+
+
+def _replace_item(data: dict, kind: str, i: int, item: dict | None) -> dict:
+    out = dict(data)
+    lst = list(data[kind])
+    if item is None:
+        del lst[i]
+    else:
+        lst[i] = item
+    out[kind] = lst
+    return out
+
+
+def add_item(data: dict, kind: str, x: float, y: float, *, item_id: str | None = None,
+             radius: float | None = None, battery: float | None = None, goal: str | None = None,
+             home: str | None = None) -> tuple[dict, str]:
+    """Add an item at ``(x, y)``; returns ``(new_draft, id)``. Defaults: id :func:`next_id`,
+    obstacle radius 1, robot radius 0.2 (or that of the last robot), battery 100. A robot's
+    ``goal``/``home`` default to the loader's (the first goal/home) and are then not written."""
+    kind = _kind(kind)
+    x, y = _number("x", x), _number("y", y)
+    item_id = _check_id(data, item_id) if item_id is not None else next_id(data, kind)
+    item: dict[str, Any] = {"id": item_id, "x": x, "y": y}
+    if kind == "obstacles":
+        item["radius"] = _number("radius", DEFAULT_OBSTACLE_RADIUS if radius is None else radius, positive=True)
+    elif radius is not None:
+        if kind != "robots":
+            raise EditError(f"a {kind[:-1]} is a point and has no radius")
+    if kind == "robots":
+        prev = items(data, "robots")
+        default_r = prev[-1]["radius"] if prev else DEFAULT_ROBOT_RADIUS
+        item["radius"] = _number("radius", default_r if radius is None else radius, positive=True)
+        b = _number("battery", DEFAULT_BATTERY if battery is None else battery, positive=True)
+        if b > 100:
+            raise EditError(f"battery must be in (0, 100], got {b:g}")
+        item["battery"] = b
+        for key, ref, target in (("goal", goal, "goals"), ("home", home, "homes")):
+            if ref is not None:
+                if ref not in {p["id"] for p in items(data, target)}:
+                    raise EditError(f"no {key} has id {ref!r}")
+                item[key] = ref
+    else:
+        if battery is not None:
+            raise EditError(f"only robots have a battery, not a {kind[:-1]}")
+        if goal is not None or home is not None:
+            raise EditError(f"only robots serve a goal and a home, not a {kind[:-1]}")
+    out = dict(data)
+    out[kind] = [*items(data, kind), item]
+    return out, item_id
+
+
+def move_item(data: dict, item_id: str, x: float, y: float) -> dict:
+    """Move an item's centre to ``(x, y)``."""
+    kind, i = find(data, item_id)
+    item = dict(data[kind][i], x=_number("x", x), y=_number("y", y))
+    return _replace_item(data, kind, i, item)
+
+
+def resize_item(data: dict, item_id: str, radius: float | None = None, *, factor: float | None = None) -> dict:
+    """Set a circle's radius, or multiply it by ``factor``; clamped to at least ``MIN_RADIUS``."""
+    kind, i = find(data, item_id)
+    if kind not in CIRCLES:
+        raise EditError(f"{item_id!r} is a {kind[:-1]}, which has no radius")
+    old = float(data[kind][i]["radius"])
+    if factor is not None:
+        new = old * _number("factor", factor, positive=True)
+    else:
+        new = _number("radius", radius, positive=True)
+    new = max(MIN_RADIUS, round(new, 6))
+    return _replace_item(data, kind, i, dict(data[kind][i], radius=new))
+
+
+def delete_item(data: dict, item_id: str) -> dict:
+    """Remove an item. Robots that named a deleted goal or home explicitly lose that reference
+    and fall back to the first goal/home (the loader's default), so no reference dangles."""
+    kind, i = find(data, item_id)
+    out = _replace_item(data, kind, i, None)
+    if kind in ("goals", "homes"):
+        key = kind[:-1]
+        robots = items(out, "robots")
+        if any(r.get(key) == item_id for r in robots):
+            out["robots"] = [{k: v for k, v in r.items() if k != key} if r.get(key) == item_id else r
+                             for r in robots]
+    return out
+
+
+def referencing(data: dict, item_id: str) -> list[str]:
+    """Ids of robots that name this goal/home explicitly."""
+    return [r["id"] for r in items(data, "robots") if r.get("goal") == item_id or r.get("home") == item_id]
+
+
+def set_field(data: dict, item_id: str, name: str, value: Any) -> dict:
+    """Set one field of an item (see :data:`FIELDS`). Values may be strings (as typed in a text
+    box). Renaming a goal/home updates the robots that reference it. An empty goal/home string
+    removes the robot's explicit reference (the first goal/home is then used)."""
+    kind, i = find(data, item_id)
+    if name not in FIELDS[kind]:
+        raise EditError(f"a {kind[:-1]} has no field {name!r}; fields: {', '.join(FIELDS[kind])}")
+    item = dict(data[kind][i])
+    if name == "id":
+        new_id = _check_id(data, str(value).strip(), item_id)
+        item["id"] = new_id
+        out = _replace_item(data, kind, i, item)
+        if kind in ("goals", "homes") and new_id != item_id:
+            key = kind[:-1]
+            out["robots"] = [dict(r, **{key: new_id}) if r.get(key) == item_id else r for r in items(out, "robots")]
+        return out
+    if name in ("x", "y"):
+        item[name] = _number(name, value)
+    elif name == "radius":
+        item[name] = _number(name, value, positive=True)
+    elif name == "battery":
+        b = _number(name, value, positive=True)
+        if b > 100:
+            raise EditError(f"battery must be in (0, 100], got {b:g}")
+        item[name] = b
+    elif name in ("goal", "home"):
+        ref = str(value).strip()
+        if not ref:
+            item.pop(name, None)
+        else:
+            if ref not in {p["id"] for p in items(data, name + "s")}:
+                raise EditError(f"no {name} has id {ref!r}")
+            item[name] = ref
+    return _replace_item(data, kind, i, item)
+
+
+def set_world(data: dict, width: float, height: float) -> dict:
+    """Change the world size (items outside it become invalid, not moved)."""
+    out = dict(data)
+    out["world"] = dict(data["world"], width=_number("width", width, positive=True),
+                        height=_number("height", height, positive=True))
+    return out
+
+
+def set_name(data: dict, name: str) -> dict:
+    return dict(data, name=str(name))
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Validation:
+    """The verdict on a draft.
+
+    ``message`` is the loader's one-line message (``""`` when valid); ``path`` its JSON path;
+    ``faults`` maps each offending item id to a short reason (the loader's for the item it
+    named); ``level`` is the parsed :class:`Level` when valid. ``incomplete`` is true when the
+    only thing the loader objects to is a missing robot, home or goal (a draft in progress).
+    """
+
+    ok: bool
+    message: str = ""
+    path: str = ""
+    faults: dict[str, str] = field(default_factory=dict)
+    level: Level | None = None
+    incomplete: bool = False
+
+    @property
+    def fault_ids(self) -> frozenset[str]:
+        return frozenset(self.faults)
+
+
+_PATH_ITEM = re.compile(r"^(obstacles|robots|homes|goals|chargers)\[(\d+)\]")
+_QUOTED = re.compile(r"'([^']*)'")
+
+
+def validate(data: dict) -> Validation:
+    """Validate a draft with the loader, and find every item at fault (see module docstring)."""
+    faults = geometry_faults(data)
+    try:
+        level = parse_level(copy.deepcopy(data))
+    except LevelError as e:
+        path, msg = e.path, str(e)
+        ids = set()
+        m = _PATH_ITEM.match(path or "")
+        if m:
+            lst = items(data, m.group(1))
+            k = int(m.group(2))
+            if k < len(lst) and isinstance(lst[k], dict) and isinstance(lst[k].get("id"), str):
+                ids.add(lst[k]["id"])
+        known = all_ids(data)
+        ids.update(q for q in _QUOTED.findall(e.message) if q in known)
+        # the loader's reason wins for the items it named
+        for i in ids:
+            faults[i] = e.message
+        incomplete = path in _INCOMPLETE_PATHS and "at least one" in e.message and not faults
+        return Validation(False, msg, path, faults, None, incomplete)
+    if faults:  # the scan is stricter than the loader in no case we know of; report it anyway
+        first = next(iter(faults.items()))
+        return Validation(False, f"{first[0]}: {first[1]}", "", faults, None, False)
+    return Validation(True, "", "", {}, level, False)
+
+
+def geometry_faults(data: dict) -> dict[str, str]:
+    """Every item that is out of bounds or overlaps something, ``{id: reason}``: robots against
+    obstacles, robots and the walls; obstacle centres and places outside the world; places
+    inside obstacles. A uniform grid of cell ``2 * max radius`` keeps this O(n), not O(n^2).
+    Uses the loader's rules (strict ``<`` for overlaps) so that the two agree."""
+    w, h = world_size(data)
+    out: dict[str, str] = {}
+    obs = [o for o in items(data, "obstacles")]
+    robots = [r for r in items(data, "robots")]
+    circles = [(o["id"], float(o["x"]), float(o["y"]), float(o["radius"]), True) for o in obs]
+    circles += [(r["id"], float(r["x"]), float(r["y"]), float(r["radius"]), False) for r in robots]
+    rmax = max((c[3] for c in circles), default=1.0)
+    cell = max(2.0 * rmax, 1e-6)
+    grid: dict[tuple[int, int], list[int]] = {}
+    for k, (_, x, y, _, _) in enumerate(circles):
+        grid.setdefault((math.floor(x / cell), math.floor(y / cell)), []).append(k)
+
+    def note(i: str, why: str) -> None:
+        out.setdefault(i, why)
+
+    for oid, x, y, r, is_obs in circles:
+        if is_obs:
+            if not (0 <= x <= w and 0 <= y <= h):
+                note(oid, f"obstacle {oid!r} lies outside the {w:g} x {h:g} world")
+        elif not (r <= x <= w - r and r <= y <= h - r):
+            note(oid, f"robot {oid!r} lies outside the {w:g} x {h:g} world")
+    for k, (rid, x, y, r, is_obs) in enumerate(circles):
+        if is_obs:
+            continue
+        cx, cy = math.floor(x / cell), math.floor(y / cell)
+        for gx in (cx - 1, cx, cx + 1):
+            for gy in (cy - 1, cy, cy + 1):
+                for j in grid.get((gx, gy), ()):
+                    if j == k:
+                        continue
+                    oid, ox, oy, orad, o_is_obs = circles[j]
+                    if math.hypot(x - ox, y - oy) < r + orad:
+                        what = "obstacle" if o_is_obs else "robot"
+                        note(rid, f"robot {rid!r} overlaps {what} {oid!r}")
+                        note(oid, f"{what} {oid!r} overlaps robot {rid!r}")
+    for kind in ("homes", "goals", "chargers"):
+        for p in items(data, kind):
+            px, py = float(p["x"]), float(p["y"])
+            if not (0 <= px <= w and 0 <= py <= h):
+                note(p["id"], f"{kind[:-1]} {p['id']!r} lies outside the {w:g} x {h:g} world")
+                continue
+            cx, cy = math.floor(px / cell), math.floor(py / cell)
+            for gx in (cx - 1, cx, cx + 1):
+                for gy in (cy - 1, cy, cy + 1):
+                    for j in grid.get((gx, gy), ()):
+                        oid, ox, oy, orad, o_is_obs = circles[j]
+                        if o_is_obs and math.hypot(px - ox, py - oy) < orad:
+                            note(p["id"], f"{kind[:-1]} {p['id']!r} lies inside obstacle {oid!r}")
+                            note(oid, f"obstacle {oid!r} covers {kind[:-1]} {p['id']!r}")
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Saving
+# --------------------------------------------------------------------------------------------
+
+
+def save(data: dict, path: str | os.PathLike) -> Level:
+    """Validate and atomically write a draft with :func:`pfarena.level.save_level` (temporary
+    sibling, fsync, ``os.replace``). An invalid draft is not written: LevelError with the
+    loader's message. Returns the saved Level (which :func:`load_level` reads back equal)."""
+    v = validate(data)
+    if not v.ok:
+        raise LevelError(v.path, v.message[len(v.path) + 2:] if v.path and v.message.startswith(v.path + ": ")
+                         else v.message)
+    save_level(v.level, path)
+    return v.level
+
+
+def save_draft(data: dict, path: str | os.PathLike) -> None:
+    """Atomically write a draft that may be *incomplete* (no robot, home or goal yet) but has no
+    other problem; used by ``pfarena level new/add/rm``. Anything else invalid: LevelError."""
+    import json
+
+    from .output import AtomicFile
+
+    v = validate(data)
+    if v.ok:
+        save_level(v.level, path)
+        return
+    if not v.incomplete:
+        raise LevelError(v.path, v.message[len(v.path) + 2:] if v.path and v.message.startswith(v.path + ": ")
+                         else v.message)
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    with AtomicFile(path, "w") as fh:
+        fh.write(text)
+
+
+# --------------------------------------------------------------------------------------------
+# Undo/redo
+# --------------------------------------------------------------------------------------------
+
+
+class Editor:
+    """A draft with an undo/redo history.
+
+    ``editor.do(add_item, "robots", 3, 4)`` applies an operation (any function ``draft, *args ->
+    draft`` or ``-> (draft, value)``), records the previous draft for :meth:`undo`, clears the
+    redo stack and returns the operation's value (or None). Consecutive operations that pass the
+    same ``merge`` key (a drag, a run of scroll-wheel steps) become one undo step.
+    """
+
+    def __init__(self, data: dict, path: str | os.PathLike | None = None, limit: int = 500):
+        self.state = check_shape(data)
+        self.path = os.fspath(path) if path is not None else None
+        self.limit = limit
+        self._undo: list[dict] = []
+        self._redo: list[dict] = []
+        self._merge: object = None
+        self._saved_state: dict | None = None
+        self._validation: tuple[dict, Validation] | None = None
+
+    @classmethod
+    def open(cls, path: str | os.PathLike) -> "Editor":
+        ed = cls(load_draft(path), path)
+        ed._saved_state = ed.state
+        return ed
+
+    @classmethod
+    def create(cls, path: str | os.PathLike | None, width: float, height: float) -> "Editor":
+        name = "untitled"
+        return cls(new_level(width, height, name), path)
+
+    # -- history -----------------------------------------------------------------------------
+
+    def do(self, op: Callable, *args, merge: object = None, **kwargs):
+        result = op(self.state, *args, **kwargs)
+        new, value = result if isinstance(result, tuple) else (result, None)
+        if new is self.state:
+            return value
+        if merge is None or merge != self._merge:
+            self._undo.append(self.state)
+            if len(self._undo) > self.limit:
+                del self._undo[0]
+        self._merge = merge
+        self._redo.clear()
+        self.state = new
+        return value
+
+    def undo(self) -> bool:
+        if not self._undo:
+            return False
+        self._redo.append(self.state)
+        self.state = self._undo.pop()
+        self._merge = None
+        return True
+
+    def redo(self) -> bool:
+        if not self._redo:
+            return False
+        self._undo.append(self.state)
+        self.state = self._redo.pop()
+        self._merge = None
+        return True
+
+    def end_merge(self) -> None:
+        """Close the current merge group (the next operation starts a new undo step)."""
+        self._merge = None
+
+    @property
+    def can_undo(self) -> bool:
+        return bool(self._undo)
+
+    @property
+    def can_redo(self) -> bool:
+        return bool(self._redo)
+
+    @property
+    def dirty(self) -> bool:
+        return self.state is not self._saved_state
+
+    # -- validation and saving ---------------------------------------------------------------
+
+    def validation(self) -> Validation:
+        """:func:`validate` of the current state (cached until the state changes)."""
+        if self._validation is None or self._validation[0] is not self.state:
+            self._validation = (self.state, validate(self.state))
+        return self._validation[1]
+
+    def save(self, path: str | os.PathLike | None = None) -> Level:
+        """Save atomically (see :func:`save`); remembers the path. Raises LevelError if invalid,
+        OSError if the file cannot be written (the old file is then untouched)."""
+        path = os.fspath(path) if path is not None else self.path
+        if path is None:
+            raise EditError("no file name to save to")
+        level = save(self.state, path)
+        self.path = path
+        self._saved_state = self.state
+        return level

@@ -1,0 +1,113 @@
+"""pfarena.generate.random_level: valid, deterministic, no overlapping spawns, reachable targets."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+
+from pfarena.generate import GenerateError, default_size, occupancy, random_level, reachable_ids
+from pfarena.level import dumps_level, parse_level
+
+
+def _bfs_component(free: np.ndarray, start: tuple[int, int]) -> np.ndarray:
+    """Independent 4-connected flood fill (plain BFS) from one cell."""
+    seen = np.zeros_like(free)
+    q = deque([start])
+    seen[start] = True
+    ny, nx = free.shape
+    while q:
+        j, i = q.popleft()
+        for dj, di in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            a, b = j + dj, i + di
+            if 0 <= a < ny and 0 <= b < nx and free[a, b] and not seen[a, b]:
+                seen[a, b] = True
+                q.append((a, b))
+    return seen
+
+
+@pytest.mark.parametrize("n,m,seed", [(5, 5, 0), (40, 30, 1), (12, 60, 2)])
+def test_all_targets_and_spawns_share_one_free_component(n, m, seed):
+    level = random_level(n, m, seed)
+    r = max(rb.radius for rb in level.robots)
+    obs = np.array([[o.x, o.y, o.radius] for o in level.obstacles]).reshape(-1, 3)
+    blocked, h = occupancy(level.width, level.height, obs, r)
+    things = [*level.robots, *level.homes, *level.goals, *level.chargers]
+    cells = [(int(t.y / h), int(t.x / h)) for t in things]
+    free = ~blocked
+    assert all(free[c] for c in cells)
+    comp = _bfs_component(free, cells[0])
+    assert all(comp[c] for c in cells), "some target is not reachable from the first robot"
+    # every free cell is clear of the inflated obstacles at its centre, so the robot disc fits there
+    for (j, i) in cells:
+        cx, cy = (i + 0.5) * h, (j + 0.5) * h
+        for o in level.obstacles:
+            assert math.hypot(cx - o.x, cy - o.y) >= o.radius + r
+    assert all(reachable_ids(level).values())
+
+
+def test_walled_off_pocket_is_not_used(monkeypatch):
+    # A closed ring of obstacles encloses the centre: the pocket inside is free space, but it is
+    # not the largest component, so no spawn or target may be put there.
+    import pfarena.generate as G
+
+    ring = np.array([[10 + 4 * math.cos(a), 10 + 4 * math.sin(a), 1.0]
+                     for a in np.linspace(0, 2 * np.pi, 16, endpoint=False)])
+    monkeypatch.setattr(G, "_place_obstacles", lambda rng, n, w, h, r: ring)
+    blocked, h = occupancy(20, 20, ring, 0.2)
+    centre = (int(10 / h), int(10 / h))
+    assert not blocked[centre]
+    pocket = _bfs_component(~blocked, centre)
+    assert pocket.sum() > 100  # a real pocket, big enough for robots
+    level = G.random_level(120, 16, 5, size=20)
+    for t in [*level.robots, *level.homes, *level.goals, *level.chargers]:
+        assert math.hypot(t.x - 10, t.y - 10) > 3, f"{t.id} was placed inside the walled-off pocket"
+    assert all(reachable_ids(level).values())
+
+
+def test_no_two_spawns_overlap_and_all_inside():
+    level = random_level(400, 40, 11)
+    pos = np.array([[r.x, r.y] for r in level.robots])
+    rad = np.array([r.radius for r in level.robots])
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(pos).query_pairs(2 * rad.max() - 1e-12)
+    assert not pairs
+    assert (pos - rad[:, None] >= 0).all()
+    assert (pos[:, 0] + rad <= level.width).all() and (pos[:, 1] + rad <= level.height).all()
+
+
+def test_deterministic_per_seed_and_seed_matters():
+    a = dumps_level(random_level(60, 15, 42))
+    assert a == dumps_level(random_level(60, 15, 42))
+    assert a != dumps_level(random_level(60, 15, 43))
+
+
+def test_round_trips_through_the_loader():
+    level = random_level(25, 10, 3, size=(30, 18))
+    assert (level.width, level.height) == (30, 18)
+    assert parse_level(level.to_dict()) == level
+
+
+def test_thousand_robots_is_valid():
+    level = random_level(1000, 100, 0)
+    assert len(level.robots) == 1000 and len(level.obstacles) == 100
+    assert level.width == default_size(1000, 100)
+    assert {r.goal for r in level.robots} <= {g.id for g in level.goals}
+    assert all(reachable_ids(level).values())
+
+
+def test_too_crowded_is_a_clear_error():
+    with pytest.raises(GenerateError, match="larger --size"):
+        random_level(500, 0, 0, size=5)
+    with pytest.raises(GenerateError, match="obstacles"):
+        random_level(1, 400, 0, size=10)
+
+
+def test_bad_counts():
+    with pytest.raises(GenerateError):
+        random_level(0, 3, 0)
+    with pytest.raises(GenerateError):
+        random_level(3, -1, 0)
