@@ -46,6 +46,17 @@ class Controller:
         self.rob_denom = fp.robot_sigma_factor * fp.obstacle_sigma**2
         self.obstacles = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
         self.rob_cut = F.gaussian_cutoff(self.rob_denom, self.tol)
+        self.obs_cut = F.gaussian_cutoff(self.obs_denom, self.tol)
+        n, m = len(level.robots), len(self.obstacles)
+        # Small teams: obstacles and robots in one dense pass with per-centre parameters.
+        self.dense = n * (n + m) <= F.DENSE_PAIR_LIMIT
+        self._coef = np.concatenate([np.full(m, -2.0 * self.obs_amp / self.obs_denom),
+                                     np.full(n, -2.0 * self.rob_amp / self.rob_denom)])
+        self._inv_denom = np.concatenate([np.full(m, 1.0 / self.obs_denom), np.full(n, 1.0 / self.rob_denom)])
+        self._cut2 = np.concatenate([np.full(m, self.obs_cut**2), np.full(n, self.rob_cut**2)])
+        self._obs_tree = None
+        self._alpha_col = None
+        self._well_cache: dict[tuple[int, int], np.ndarray] = {}
 
     # -- the terms -----------------------------------------------------------------------------
 
@@ -61,32 +72,65 @@ class Controller:
         or latched), or None when the level has none. ``to_charger`` (N,) bool: switch-mode latch.
         """
         n = len(task_pos)
-        gamma = self.gamma(battery)
-        if charger_pos is None:
-            pos = task_pos[:, None, :]
-            k = np.full((n, 1), self.alpha)
-            w = np.full((n, 1), self.well)
-            return pos, k, w
-        if self.mode == "sum":
+        if charger_pos is not None and self.mode == "sum":
             pos = np.stack([task_pos, charger_pos], axis=1)
-            k = np.stack([np.full(n, self.alpha), gamma], axis=1)
-            w = np.full((n, 2), self.well)
-            return pos, k, w
+            k = np.stack([np.full(n, self.alpha), self.gamma(battery)], axis=1)
+            return pos, k, self._wells(n, 2)
+        if charger_pos is None or not np.count_nonzero(to_charger):
+            return task_pos[:, None, :], self._alphas(n), self._wells(n, 1)
         pos = np.where(to_charger[:, None], charger_pos, task_pos)[:, None, :]
-        k = np.where(to_charger, gamma, self.alpha)[:, None]
-        w = np.full((n, 1), self.well)
-        return pos, k, w
+        k = np.where(to_charger, self.gamma(battery), self.alpha)[:, None]
+        return pos, k, self._wells(n, 1)
+
+    def _alphas(self, n: int) -> np.ndarray:
+        if self._alpha_col is None or len(self._alpha_col) != n:
+            self._alpha_col = np.full((n, 1), self.alpha)
+        return self._alpha_col
+
+    def _wells(self, n: int, t: int) -> np.ndarray:
+        key = (n, t)
+        if key not in self._well_cache:
+            self._well_cache[key] = np.full((n, t), self.well)
+        return self._well_cache[key]
 
     # -- field of the whole team, at the robots ----------------------------------------------
 
     def team_gradient(self, positions: np.ndarray, att_pos, att_k, att_w) -> np.ndarray:
         """grad U_i at p_i for every robot, ``(N, 2)``. A robot's own Gaussian has zero gradient
         at its centre, so including it changes nothing and needs no mask."""
-        g = F.gaussian_gradient(positions, self.obstacles, self.obs_amp, self.obs_denom, self.tol)
+        if self.dense:
+            centres = np.concatenate([self.obstacles, positions])
+            g = F.gaussian_mix_gradient(positions, centres, self._coef, self._inv_denom, self._cut2)
+        else:
+            g = self._sparse_gaussians(positions)
         for t in range(att_pos.shape[1]):
             g += F.attractor_gradient(positions, att_pos[:, t], att_k[:, t], att_w[:, t], self.eps)
-        g += F.gaussian_gradient(positions, positions, self.rob_amp, self.rob_denom, self.tol)
         return g
+
+    def _sparse_gaussians(self, positions: np.ndarray) -> np.ndarray:
+        """Obstacle and robot Gaussians for large teams: neighbours within the cutoffs from KD-trees
+        (the obstacles' tree is built once), so the cost grows with close pairs, not N*(N+M)."""
+        from scipy.spatial import cKDTree
+
+        n = len(positions)
+        g = np.zeros((n, 2))
+        if len(self.obstacles):
+            if self._obs_tree is None:
+                self._obs_tree = cKDTree(self.obstacles)
+            sdm = cKDTree(positions).sparse_distance_matrix(self._obs_tree, self.obs_cut, output_type="ndarray")
+            self._accumulate(g, positions, self.obstacles, sdm["i"], sdm["j"], self.obs_amp, self.obs_denom)
+        if n > 1:
+            i, j = F.neighbour_pairs(positions, self.rob_cut)
+            self._accumulate(g, positions, positions, i, j, self.rob_amp, self.rob_denom)
+        return g
+
+    @staticmethod
+    def _accumulate(g, points, centres, i, j, amp, denom) -> None:
+        i = i.astype(np.intp)
+        diff = points[i] - centres[j.astype(np.intp)]
+        w = (-2.0 * amp / denom) * np.exp(-np.einsum("pj,pj->p", diff, diff) / denom)
+        g[:, 0] += np.bincount(i, weights=w * diff[:, 0], minlength=len(g))
+        g[:, 1] += np.bincount(i, weights=w * diff[:, 1], minlength=len(g))
 
     def command(self, grad: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Gradient-descent step ``-grad U`` clipped to ``max_step`` (plus optional seeded noise,
@@ -94,7 +138,7 @@ class Controller:
         step = -grad
         if self.noise > 0 and rng is not None:
             step = step + rng.normal(0.0, self.noise, size=step.shape)
-        norm = np.sqrt(np.einsum("ij,ij->i", step, step))
+        norm = np.hypot(step[:, 0], step[:, 1])
         scale = np.minimum(1.0, self.max_step / np.maximum(norm, 1e-300))
         return step * scale[:, None]
 

@@ -90,12 +90,49 @@ def gaussian_gradient(points, centres, amplitude: float, denom: float, tol: floa
     p = _as_points(points)
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     cut = gaussian_cutoff(denom, tol) if tol > 0 else math.inf
+    if len(p) * len(c) <= DENSE_PAIR_LIMIT:
+        # Dense fast path (small teams): a handful of whole-array operations, no index lists.
+        diff = p[:, None, :] - c[None, :, :]
+        d2 = np.einsum("kmj,kmj->km", diff, diff)
+        w = np.exp(d2 * (-1.0 / denom))
+        w *= -2.0 * amplitude / denom
+        if math.isfinite(cut):
+            w[d2 > cut * cut] = 0.0
+        return np.einsum("km,kmj->kj", w, diff)
     i, j, diff = close_pairs(p, c, cut)
     w = (-2.0 * amplitude / denom) * np.exp(-np.einsum("pj,pj->p", diff, diff) / denom)
     out = np.empty((len(p), 2))
     out[:, 0] = np.bincount(i, weights=w * diff[:, 0], minlength=len(p))
     out[:, 1] = np.bincount(i, weights=w * diff[:, 1], minlength=len(p))
     return out
+
+
+def gaussian_mix_gradient(points: np.ndarray, centres: np.ndarray, coef: np.ndarray, inv_denom: np.ndarray,
+                          cut2: np.ndarray) -> np.ndarray:
+    """Dense gradient of a sum of Gaussians with per-centre parameters, ``(K, 2)``.
+
+    Centre j contributes ``coef_j * (p - c_j) * exp(-|p - c_j|^2 * inv_denom_j)`` where
+    ``coef_j = -2 A_j / denom_j``, and nothing beyond ``|p - c_j|^2 > cut2_j``. Used by the
+    controller to evaluate obstacles (eq. 1) and robots (eq. 17) in one pass for small teams.
+    """
+    diff = points[:, None, :] - centres[None, :, :]
+    d2 = np.einsum("kmj,kmj->km", diff, diff)
+    w = np.exp(d2 * -inv_denom)
+    w *= coef
+    w[d2 > cut2] = 0.0
+    return np.einsum("km,kmj->kj", w, diff)
+
+
+def neighbour_pairs(points: np.ndarray, cutoff: float):
+    """Pairs ``(i, j)``, both orders, ``i != j``, of points within ``cutoff`` (KD-tree).
+
+    The order is deterministic for the same input (the tree is), which keeps sums bit-identical."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(points).query_pairs(cutoff, output_type="ndarray")
+    i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.intp)
+    j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.intp)
+    return i, j
 
 
 def attractor_potential(points, targets, strength, well: float = 1.0, eps: float = 0.5) -> np.ndarray:

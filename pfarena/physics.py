@@ -5,8 +5,8 @@ No pymunk object escapes this module; callers get fresh numpy arrays.
 
 Robots are dynamic circles with infinite moment (they do not spin), obstacles static circles,
 and the world is closed by four thick static walls whose inner faces lie on the world's
-border. All static shapes hang off ``space.static_body`` so that ``pymunk.batch`` returns
-exactly the robot bodies, in insertion (= level) order.
+border. Every obstacle and wall has its own static body, so the body ids of a pymunk arbiter name
+exactly what touched what.
 
 Driving model. A robot's command is a desired velocity ``v* = step / dt`` for the control step.
 Its drive applies, during the first substep, the force ``F = m (v* - v) / h`` (clipped to
@@ -40,6 +40,8 @@ CONTACT_KINDS = {(ROBOT, ROBOT): "robot-robot", (ROBOT, OBSTACLE): "robot-obstac
 
 _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 _FORCE_FIELD = pb.BodyFields.FORCE
+_ARB_FIELDS = (pb.ArbiterFields.BODY_A_ID | pb.ArbiterFields.BODY_B_ID | pb.ArbiterFields.TOTAL_IMPULSE
+               | pb.ArbiterFields.IS_FIRST_CONTACT)
 
 
 @dataclass(frozen=True)
@@ -83,18 +85,11 @@ class World:
         space.gravity = (0.0, 0.0)
         space.damping = 1.0
         self.space = space
-        self._kind_of: dict[pymunk.Shape, tuple[int, int]] = {}
 
-        sb = space.static_body
-        for j, o in enumerate(level.obstacles):
-            self._static(pymunk.Circle(sb, o.radius, (o.x, o.y)), OBSTACLE, j, ph)
-        w, hgt, r = level.width, level.height, WALL_RADIUS
-        walls = [((-r, -r), (-r, hgt + r)), ((w + r, -r), (w + r, hgt + r)),
-                 ((-r, -r), (w + r, -r)), ((-r, hgt + r), (w + r, hgt + r))]
-        for j, (a, b) in enumerate(walls):
-            self._static(pymunk.Segment(sb, a, b, r), WALL, j, ph)
-
+        # Robots first (pymunk.batch then lists them first, in level order), then one static body per
+        # obstacle and wall, so that an arbiter's body ids say exactly what touched what.
         self.bodies = []
+        self._who: dict[int, tuple[int, int]] = {}
         for i, rb in enumerate(level.robots):
             body = pymunk.Body(self.mass, math.inf)
             body.position = (rb.x, rb.y)
@@ -102,13 +97,32 @@ class World:
             shape.elasticity, shape.friction = ph.elasticity, ph.friction
             shape.collision_type = ROBOT
             space.add(body, shape)
-            self._kind_of[shape] = (ROBOT, i)
+            self._who[body.id] = (ROBOT, i)
             self.bodies.append(body)
+        for j, o in enumerate(level.obstacles):
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            body.position = (o.x, o.y)
+            self._static(body, pymunk.Circle(body, o.radius), OBSTACLE, j, ph)
+        w, hgt, r = level.width, level.height, WALL_RADIUS
+        walls = [((-r, -r), (-r, hgt + r)), ((w + r, -r), (w + r, hgt + r)),
+                 ((-r, -r), (w + r, -r)), ((-r, hgt + r), (w + r, hgt + r))]
+        for j, (a, b) in enumerate(walls):
+            body = pymunk.Body(body_type=pymunk.Body.STATIC)
+            self._static(body, pymunk.Segment(body, a, b, r), WALL, j, ph)
 
+        # Contacts: a collision handler's `begin` marks the substep; only then are the space's
+        # arbiters read in bulk (ids, first-contact flag, impulse), so a step without new contacts
+        # costs nothing and a crowded one no Python call per persisting contact.
         self._pending: list[Contact] = []
         self._substep = 0
+        self._dirty = False
         for other in (ROBOT, OBSTACLE, WALL):
-            space.on_collision(ROBOT, other, post_solve=self._post_solve)
+            space.on_collision(ROBOT, other, begin=self._begin)
+        alay = pb.get_arbiter_layout(_ARB_FIELDS)
+        self._arb_buf = pb.Buffer()
+        self._arb_int = (alay.int_stride, alay[pb.ArbiterFields.BODY_A_ID][0], alay[pb.ArbiterFields.BODY_B_ID][0],
+                         alay[pb.ArbiterFields.IS_FIRST_CONTACT][0])
+        self._arb_float = (alay.float_stride, alay[pb.ArbiterFields.TOTAL_IMPULSE][0])
 
         self._buf = pb.Buffer()
         layout = pb.get_body_layout(_IO_FIELDS)
@@ -116,42 +130,56 @@ class World:
         self._vel_slice = slice(layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.VELOCITY][0] + 2)
         self._stride = layout.float_stride
         self._force_buf = pb.Buffer()
-        # pymunk.batch iterates bodies in its own order, which includes the static body. Map it
-        # once to level order, and check on every read that it has not changed.
+        # pymunk.batch iterates bodies in its own order, static bodies included. Map it once to
+        # level order (bodies are never added or removed afterwards, so it stays valid).
         self._buf.clear()
         pb.get_space_bodies(self.space, _IO_FIELDS, self._buf)
-        self._native_ids = np.frombuffer(self._buf.int_buf(), dtype=np.uintp).copy()
-        where = {int(bid): k for k, bid in enumerate(self._native_ids)}
-        self._rows = np.array([where[int(b.id)] for b in self.bodies], dtype=np.intp)
-        self._force_rec = np.zeros((len(self._native_ids), 2))
+        native = np.frombuffer(self._buf.int_buf(), dtype=np.uintp).copy()
+        where = {int(bid): k for k, bid in enumerate(native)}
+        rows = np.array([where[int(b.id)] for b in self.bodies], dtype=np.intp)
+        self._rows = slice(0, self.n) if np.array_equal(rows, np.arange(self.n)) else rows
+        self._force_rec = np.zeros((len(native), 2))
         self._read()
 
-    def _static(self, shape, kind: int, index: int, ph) -> None:
+    def _static(self, body, shape, kind: int, index: int, ph) -> None:
         shape.elasticity, shape.friction = ph.elasticity, ph.friction
         shape.collision_type = kind
-        self.space.add(shape)
-        self._kind_of[shape] = (kind, index)
+        self.space.add(body, shape)
+        self._who[body.id] = (kind, index)
 
-    def _post_solve(self, arbiter, space, data) -> None:
-        if not arbiter.is_first_contact:
-            return
-        sa, sb = arbiter.shapes
-        ka, ia = self._kind_of[sa]
-        kb, ib = self._kind_of[sb]
-        if ka != ROBOT:
-            ka, ia, kb, ib = kb, ib, ka, ia
-        imp = arbiter.total_impulse
-        self._pending.append(Contact(CONTACT_KINDS[(ka, kb)], ia, ib, math.hypot(imp.x, imp.y), self._substep))
+    def _begin(self, arbiter, space, data) -> None:
+        self._dirty = True
+
+    def _collect(self) -> None:
+        """Read the arbiters after a substep in which a contact began; record the first contacts."""
+        self._dirty = False
+        self._arb_buf.clear()
+        pb.get_space_arbiters(self.space, _ARB_FIELDS, self._arb_buf)
+        si, ia, ib, ifirst = self._arb_int
+        ints = np.frombuffer(self._arb_buf.int_buf(), dtype=np.uintp).reshape(-1, si)
+        sf, fimp = self._arb_float
+        floats = np.frombuffer(self._arb_buf.float_buf(), dtype=np.float64).reshape(-1, sf)
+        who = self._who
+        for k in np.flatnonzero(ints[:, ifirst]):
+            ka, xa = who[int(ints[k, ia])]
+            kb, xb = who[int(ints[k, ib])]
+            if ka != ROBOT:
+                ka, xa, kb, xb = kb, xb, ka, xa
+            if ka != ROBOT:
+                continue
+            if kb == ROBOT and xb < xa:
+                xa, xb = xb, xa
+            imp = float(np.hypot(floats[k, fimp], floats[k, fimp + 1]))
+            self._pending.append(Contact(CONTACT_KINDS[(ka, kb)], xa, xb, imp, self._substep))
 
     def _read(self) -> None:
         self._buf.clear()
         pb.get_space_bodies(self.space, _IO_FIELDS, self._buf)
-        ids = np.frombuffer(self._buf.int_buf(), dtype=np.uintp)
-        if not np.array_equal(ids, self._native_ids):  # pragma: no cover - pymunk changed its order
-            raise RuntimeError("pymunk body order changed between steps")
+        # Bodies are never added or removed after construction, so pymunk's order is the one mapped
+        # in __init__ (checked there); robots come first in practice, which makes this a slice.
         rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, self._stride)[self._rows]
-        self._pos = rec[:, self._pos_slice]
-        self._vel = rec[:, self._vel_slice]
+        self._pos = rec[:, self._pos_slice].copy()
+        self._vel = rec[:, self._vel_slice].copy()
 
     @property
     def positions(self) -> np.ndarray:
@@ -169,9 +197,9 @@ class World:
         Returns the contacts that began during the step.
         """
         force = (velocity_command - self._vel) * (self.mass / self.h)
-        mag = np.sqrt(np.einsum("ij,ij->i", force, force))
+        mag = np.hypot(force[:, 0], force[:, 1])
         over = mag > self.max_force
-        if over.any():
+        if np.count_nonzero(over):
             force[over] *= (self.max_force / mag[over])[:, None]
         self._force_rec[self._rows] = force
         self._force_buf.set_float_buf(self._force_rec.tobytes())
@@ -181,6 +209,8 @@ class World:
         for _ in range(self.substeps):
             step(h)
             self._substep += 1
+            if self._dirty:
+                self._collect()
         self._read()
         out, self._pending = self._pending, []
         return out

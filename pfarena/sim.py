@@ -93,11 +93,14 @@ class Simulation:
         self.charger_idx = np.arange(first_charger, len(places), dtype=np.intp)
         self.has_chargers = len(self.charger_idx) > 0
         self.threshold = level.switch_threshold
+        self.switch = level.controller.mode == "switch" and self.has_chargers
+        self.inv_dt = 1.0 / self.dt
 
         c = level.controller
         self.arrival_r2 = c.arrival_radius**2
         self.window = c.stall_window
         self.stall_distance = c.stall_distance
+        self.stall_d2 = c.stall_distance**2
         b = level.battery
         self.drain_unit, self.drain_time = b.drain_per_unit, b.drain_per_second
         self.instant = b.charging == "instant"
@@ -113,11 +116,14 @@ class Simulation:
         self.stalled = np.zeros(n, dtype=bool)
         self.charger_of = np.full(n, -1 if not self.has_chargers else self.charger_idx[0], dtype=np.intp)
         self.odometer = np.zeros(n)
+        self._none = np.zeros(n, dtype=bool)
+        self._charger_tree = None
         self._history = np.repeat(self._pos[None], self.window, axis=0)
         self._last_events: tuple[Event, ...] = ()
         from .metrics import MetricsCollector
 
         self._metrics = MetricsCollector(self)
+        self._refresh_places()
         self._update_chargers()
         self._metrics.update(self.snapshot())
 
@@ -151,12 +157,12 @@ class Simulation:
 
     @property
     def modes(self) -> np.ndarray:
-        m = np.where(self.heading_home, TO_HOME, TO_GOAL)
-        m = np.where(self.to_charger, TO_CHARGER, m)
-        m = np.where(self.stalled, STALLED, m)
-        m = np.where(self.charging, CHARGING, m)
-        m = np.where(self.depleted, DEPLETED, m)
-        return m.astype(np.int8)
+        m = self.heading_home.astype(np.int8)  # TO_GOAL = 0, TO_HOME = 1
+        for mask, code in ((self.to_charger, TO_CHARGER), (self.stalled, STALLED), (self.charging, CHARGING),
+                           (self.depleted, DEPLETED)):
+            if np.count_nonzero(mask):
+                m[mask] = code
+        return m
 
     def mode_names(self) -> list[str]:
         return [MODES[m] for m in self.modes]
@@ -173,9 +179,14 @@ class Simulation:
     # -- the field a robot sees --------------------------------------------------------------
 
     def _terms(self):
-        charger_pos = self.place_pos[self.charger_of] if self.has_chargers else None
-        task_pos = self.place_pos[self.task_targets]
-        return self.ctrl.attractors(task_pos, charger_pos, self.battery, self.to_charger | self.charging)
+        charger_pos = self._charger_pos if self.has_chargers else None
+        return self.ctrl.attractors(self._task_pos, charger_pos, self.battery, self.to_charger | self.charging)
+
+    def _refresh_places(self) -> None:
+        """Cache each robot's task-target and charger positions (they change only on events)."""
+        self._task_pos = self.place_pos[self.task_targets]
+        if self.has_chargers:
+            self._charger_pos = self.place_pos[self.charger_of]
 
     def _view(self, i: int, points):
         if not 0 <= i < self.n:
@@ -197,94 +208,124 @@ class Simulation:
 
     def _update_chargers(self) -> None:
         """Nearest charger per robot; a latched (switch-mode) robot keeps the one it chose."""
-        if not self.has_chargers:
-            return
+        if len(self.charger_idx) < 2:
+            return  # zero or one charger: nothing to choose
         cp = self.place_pos[self.charger_idx]
-        diff = self._pos[:, None, :] - cp[None, :, :]
-        near = self.charger_idx[np.argmin(np.einsum("ncj,ncj->nc", diff, diff), axis=1)]
+        if len(cp) * self.n <= 4096:
+            diff = self._pos[:, None, :] - cp[None, :, :]
+            nearest = np.argmin(np.einsum("ncj,ncj->nc", diff, diff), axis=1)
+        else:  # many robots and chargers: a KD-tree over the (static) chargers
+            if self._charger_tree is None:
+                from scipy.spatial import cKDTree
+
+                self._charger_tree = cKDTree(cp)
+            nearest = self._charger_tree.query(self._pos)[1]
+        near = self.charger_idx[nearest]
         keep = self.to_charger | self.charging
         self.charger_of = np.where(keep, self.charger_of, near)
+        self._charger_pos = self.place_pos[self.charger_of]
 
     def step(self) -> Snapshot:
         """Advance one control step and return the new snapshot."""
-        events: list[Event] = []
         step_no = self.step_count + 1
-        active = ~(self.depleted | self.charging)
+        busy = self.depleted | self.charging  # robots that do not move this step
 
         self._update_chargers()
-        if self.ctrl.mode == "switch" and self.has_chargers:
-            latch = active & ~self.to_charger & (self.battery < self.threshold)
-            self.to_charger |= latch
+        if self.switch:
+            self.to_charger |= ~busy & (self.battery < self.threshold)
 
         pos, k, w = self._terms()
         grad = self.ctrl.team_gradient(self._pos, pos, k, w)
         cmd = self.ctrl.command(grad, self.rng)
-        cmd[~active] = 0.0
-        contacts = self.world.step(cmd / self.dt)
+        if np.count_nonzero(busy):
+            cmd[busy] = 0.0
+        contacts = self.world.step(cmd * self.inv_dt)
 
         new_pos = self.world.positions
-        moved = np.sqrt(np.einsum("ij,ij->i", new_pos - self._pos, new_pos - self._pos))
+        delta = new_pos - self._pos
+        moved = np.hypot(delta[:, 0], delta[:, 1])
         self._pos = new_pos
         self.odometer += moved
         self.step_count = step_no
 
-        # battery
-        drain = self.drain_unit * moved + np.where(self.charging | self.depleted, 0.0, self.drain_time * self.dt)
-        self.battery = np.maximum(self.battery - drain, 0.0)
-        flat = (self.battery <= 0.0) & ~self.depleted
-        self.depleted |= flat
-        self.to_charger &= ~self.depleted
+        # battery: distance always costs; time costs unless charging or flat
+        drain = self.drain_unit * moved
+        drain += np.where(busy, 0.0, self.drain_time * self.dt)
+        battery = self.battery - drain
+        flat = battery <= 0.0
+        flat &= ~self.depleted
+        np.maximum(battery, 0.0, out=battery)
+        any_flat = np.count_nonzero(flat)
+        if any_flat:
+            self.depleted |= flat
+            self.to_charger &= ~self.depleted
 
-        # charging
+        # charging at the robot's charger, only when below the switch threshold
         if self.has_chargers:
-            cpos = self.place_pos[self.charger_of]
-            dc = self._pos - cpos
-            at_charger = np.einsum("ij,ij->i", dc, dc) <= self.arrival_r2
-            start = at_charger & ~self.charging & ~self.depleted & (self.battery < self.threshold)
+            dc = self._pos - self._charger_pos
+            start = np.einsum("ij,ij->i", dc, dc) <= self.arrival_r2
+            start &= battery < self.threshold
+            start &= ~(self.charging | self.depleted)
             if self.instant:
-                self.battery = np.where(start, 100.0, self.battery)
+                battery[start] = 100.0
                 done = start
             else:
                 self.charging |= start
-                self.battery = np.where(self.charging, np.minimum(self.battery + self.charge_rate * self.dt, 100.0),
-                                        self.battery)
-                done = self.charging & (self.battery >= 100.0)
+                ch = self.charging
+                battery[ch] = np.minimum(battery[ch] + self.charge_rate * self.dt, 100.0)
+                done = ch & (battery >= 100.0)
                 self.charging &= ~done
             self.to_charger &= ~done
         else:
-            start = done = np.zeros(self.n, dtype=bool)
+            start = done = self._none
+        self.battery = battery
 
         # task arrivals (not while heading to or sitting at a charger)
-        task_pos = self.place_pos[self.task_targets]
-        dt_ = self._pos - task_pos
-        arrived = (np.einsum("ij,ij->i", dt_, dt_) <= self.arrival_r2) & ~(self.to_charger | self.charging | self.depleted)
-        was_home = self.heading_home.copy()
-        self.heading_home ^= arrived
+        dt_ = self._pos - self._task_pos
+        arrived = np.einsum("ij,ij->i", dt_, dt_) <= self.arrival_r2
+        arrived &= ~(self.to_charger | self.charging | self.depleted)
+        was_home = self.heading_home
+        task = None
+        if np.count_nonzero(arrived):
+            task = self.task_targets
+            self.heading_home = was_home ^ arrived
+            self._task_pos = self.place_pos[self.task_targets]
 
-        # stalls
+        # stalls: net motion over the last `window` steps
         slot = step_no % self.window
         net = self._pos - self._history[slot]
         self._history[slot] = self._pos
-        progress = np.einsum("ij,ij->i", net, net)
-        stalled = (step_no >= self.window) & (progress < self.stall_distance**2) & ~(self.charging | self.depleted)
-        stalled &= ~(arrived | start)
-        new_stall, end_stall = stalled & ~self.stalled, self.stalled & ~stalled
+        stalled = np.einsum("ij,ij->i", net, net) < self.stall_d2
+        stalled &= ~(self.charging | self.depleted | arrived | start)
+        if step_no < self.window:
+            stalled[:] = False
+        changed = stalled ^ self.stalled
         self.stalled = stalled
 
-        # events: loops run over the robots an event happened to, not over all robots
+        events = ()
+        if contacts or any_flat or np.count_nonzero(arrived | start | done | changed):
+            events = self._events(step_no, arrived, was_home, task, start, done, flat, stalled & changed,
+                                  changed & ~stalled, contacts)
+        self._last_events = events
+        snap = self.snapshot()
+        self._metrics.update(snap)
+        return snap
+
+    def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, contacts):
+        """Build the step's events; loops run over the robots an event happened to, not over all robots."""
+        events: list[Event] = []
         ids, pids = self.robot_ids, self.place_ids
         for i in np.flatnonzero(arrived):
-            kind = "home" if was_home[i] else "goal"
-            target = self.home_idx[i] if was_home[i] else self.goal_idx[i]
-            events.append(Event(step_no, kind, ids[i], pids[target]))
+            events.append(Event(step_no, "home" if was_home[i] else "goal", ids[i], pids[task[i]]))
         for i in np.flatnonzero(start):
             events.append(Event(step_no, "charge", ids[i], pids[self.charger_of[i]], value=float(self.battery[i])))
         for i in np.flatnonzero(done):
             events.append(Event(step_no, "charged", ids[i], pids[self.charger_of[i]], value=float(self.battery[i])))
         for i in np.flatnonzero(flat):
             events.append(Event(step_no, "depleted", ids[i]))
+        targets = self.targets
         for i in np.flatnonzero(new_stall):
-            events.append(Event(step_no, "stall", ids[i], pids[self.targets[i]]))
+            events.append(Event(step_no, "stall", ids[i], pids[targets[i]]))
         for i in np.flatnonzero(end_stall):
             events.append(Event(step_no, "unstall", ids[i]))
         lv = self.level
@@ -296,11 +337,7 @@ class Simulation:
             else:
                 other = ("wall-left", "wall-right", "wall-bottom", "wall-top")[c.b]
             events.append(Event(step_no, "contact", ids[c.a], other, c.kind, c.impulse))
-
-        self._last_events = tuple(events)
-        snap = self.snapshot()
-        self._metrics.update(snap)
-        return snap
+        return tuple(events)
 
     def run(self, steps: int | None = None) -> Iterator[Snapshot]:
         """Yield the snapshot after each of ``steps`` control steps (default ``level.run.steps``)."""

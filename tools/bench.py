@@ -1,0 +1,140 @@
+"""pfarena benchmark: control steps/s against bare pymunk in the same run, as ratios.
+
+    python tools/bench.py            # paper.json, 100 and 1,000 robots, frame output
+    python tools/bench.py --quick    # shorter runs
+
+For each scene it times ``Simulation.step()`` (field, controller, physics with substeps, battery,
+tasks, events, snapshot) and then bare ``pymunk.Space.step`` on the *same* space, with the same
+bodies in the state the simulation left them, for the same number of substeps: the floor no
+controller can beat. The ratio ``bare / pfarena`` says how much of a step is pfarena's own work.
+
+Timings never appear in tests: the machines are shared and noisy. Numbers go in README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from pfarena.level import load_level, parse_level  # noqa: E402
+from pfarena.sim import Simulation  # noqa: E402
+
+
+def lattice_level(n_robots: int, n_obstacles: int, seed: int = 0):
+    """A generated scene: robots on a jittered lattice in the lower half, obstacles scattered in the
+    middle band, homes along the bottom, goals along the top, a charger per 25 robots. The density
+    stays like paper.json's (world side grows with sqrt(n))."""
+    import numpy as np
+
+    try:  # prefer the project's random level generator when it exists
+        from pfarena.generate import random_level
+
+        return random_level(n_robots, n_obstacles, seed)
+    except Exception:  # noqa: BLE001 - fall back to the lattice below
+        pass
+    rng = np.random.default_rng(seed)
+    side = max(20.0, math.sqrt(n_robots) * 3.0)
+    cols = math.ceil(math.sqrt(n_robots * 2))
+    gap = side / (cols + 1)
+    robots = []
+    for k in range(n_robots):
+        r, c = divmod(k, cols)
+        x = gap * (c + 1) + rng.uniform(-0.1, 0.1) * gap
+        y = gap * (r + 1) * 0.5 + 0.5
+        robots.append({"id": f"r{k}", "x": float(x), "y": float(min(y, side * 0.45)), "radius": 0.2,
+                       "battery": float(rng.uniform(50, 100))})
+    obstacles = []
+    for k in range(n_obstacles):
+        obstacles.append({"id": f"o{k}", "x": float(rng.uniform(0.1, 0.9) * side),
+                          "y": float(rng.uniform(0.52, 0.7) * side), "radius": float(rng.uniform(0.5, 1.0))})
+    n_places = max(1, n_robots // 25)
+    homes = [{"id": f"h{k}", "x": side * (k + 0.5) / n_places, "y": 1.0} for k in range(n_places)]
+    goals = [{"id": f"g{k}", "x": side * (k + 0.5) / n_places, "y": side - 1.0} for k in range(n_places)]
+    chargers = [{"id": f"c{k}", "x": side * (k + 0.5) / n_places, "y": side * 0.48} for k in range(n_places)]
+    for k, r in enumerate(robots):
+        r["goal"] = goals[k % n_places]["id"]
+        r["home"] = homes[k % n_places]["id"]
+    base = load_level(ROOT / "levels" / "paper.json").to_dict()
+    base.update(name=f"bench-{n_robots}", world={"width": side, "height": side}, robots=robots,
+                obstacles=obstacles, homes=homes, goals=goals, chargers=chargers)
+    return parse_level(base)
+
+
+def time_steps(level, steps: int, warmup: int = 20) -> dict:
+    """Time pfarena's control steps, then bare pymunk on the same space for as many substeps."""
+    sim = Simulation(level)
+    for _ in range(warmup):
+        sim.step()
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    t_pf = time.perf_counter() - t0
+    space, h, n_sub = sim.world.space, sim.world.h, sim.world.substeps
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for _ in range(n_sub):
+            space.step(h)
+    t_bare = time.perf_counter() - t0
+    return {"robots": len(level.robots), "obstacles": len(level.obstacles), "substeps": n_sub,
+            "steps": steps, "pfarena_steps_per_s": steps / t_pf, "bare_steps_per_s": steps / t_bare,
+            "ratio": t_pf / t_bare}
+
+
+def time_frames(level, frames: int, scale: float = 40.0) -> dict:
+    """PNG frames/s at the given scale (render + encode + write, with play's writer pool), and the
+    same sim steps without frames, in the same run."""
+    from pfarena.cli.play import _FrameWriter
+    from pfarena.render.frames import FrameRenderer, save_png
+
+    sim = Simulation(level)
+    fr = FrameRenderer(level, scale=scale)
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        with _FrameWriter() as w:
+            for k in range(frames):
+                snap = sim.step()
+                fr.observe(snap)
+                w.submit(save_png, fr.render(snap), os.path.join(d, f"frame_{k:05d}.png"))
+            w.drain()
+        t = time.perf_counter() - t0
+    return {"frames": frames, "size": f"{fr.width}x{fr.height}", "frames_per_s": frames / t}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument("--sweep", action="store_true", help="also run the sweep benchmark (tools/bench_sweep.py)")
+    args = ap.parse_args(argv)
+    q = 0.25 if args.quick else 1.0
+    paper = load_level(ROOT / "levels" / "paper.json")
+    rows = [("paper.json", time_steps(paper, int(3000 * q)))]
+    rows.append(("100 robots", time_steps(lattice_level(100, 40), int(1000 * q))))
+    rows.append(("1,000 robots", time_steps(lattice_level(1000, 200), int(200 * q))))
+    print(f"{'scene':<14}{'robots':>7}{'obst':>6}{'sub':>5}{'pfarena steps/s':>17}{'bare pymunk':>13}{'ratio':>8}")
+    for name, r in rows:
+        print(f"{name:<14}{r['robots']:>7}{r['obstacles']:>6}{r['substeps']:>5}{r['pfarena_steps_per_s']:>17,.0f}"
+              f"{r['bare_steps_per_s']:>13,.0f}{r['ratio']:>7.1f}x")
+    f = time_frames(paper, int(300 * q))
+    print(f"frames: {f['frames_per_s']:.0f} PNG frames/s at {f['size']} (paper.json, render + encode + write)")
+    if args.sweep:
+        try:
+            sys.path.insert(0, str(ROOT / "tools"))
+            from bench_sweep import bench_sweep
+
+            s = bench_sweep()
+            print("sweep:", s)
+        except ImportError as e:
+            print(f"sweep benchmark unavailable: {e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
