@@ -1,111 +1,426 @@
-"""Output that never loses data: directories and files are built under a temporary sibling name
-and moved into place only when the whole run succeeded.
+"""Output that never loses data: every output is built under a hidden temporary sibling name and
+moved into place only when the whole run succeeded.
 
-* :class:`AtomicDir` -- a frame directory. A non-empty target is refused unless ``overwrite``;
-  on success the old directory (if any) is swapped out and removed; on any failure (an exception,
-  Ctrl-C, a full disk) the temporary directory is removed and the target is untouched.
-* :class:`AtomicFile` -- a text or binary file, written to ``NAME.tmp-PID``, fsynced, then
-  ``os.replace``-d over the target.
+* :class:`AtomicFile` -- ``with AtomicFile(path, "w") as fh:`` the file is written to
+  ``.NAME.tmp-PID-XXXXXXXX`` next to ``path``, fsynced, then ``os.replace``-d over ``path``.
+  If the block raises (an error, Ctrl-C, a full disk) the temporary file is removed and ``path``
+  is untouched.
+* :class:`AtomicDir` -- ``with AtomicDir(dir, overwrite) as tmp:`` the same for a directory (of
+  frames). A non-empty ``dir`` is refused unless ``overwrite``; on success the old directory is
+  swapped out and removed.
+* :class:`Outputs` -- a set of outputs of one run, committed together. Nothing appears until the
+  ``with Outputs() as outs:`` block ends without an exception; then every output is moved into place
+  in the order it was declared (declare the file that claims completion, e.g. metrics, last). If any
+  move fails, the ones already made are rolled back, so the old outputs survive. On failure every
+  temporary is removed, and so are the parent directories that were created for them.
 
-Neither uses any string from a level: output names are chosen by the caller (and by pfarena:
+Targets are checked when they are declared, before any work is done: a path under a regular file,
+a directory given as a file (or the reverse), the current directory or one of its ancestors as a
+directory to replace, the same path given twice, an output inside another output directory, and an
+output that would overwrite an input (:meth:`Outputs.protect`) all raise :class:`OutputError`.
+
+Nothing here uses any string from a level: output names are chosen by the caller (and by pfarena:
 ``frame_00000.png``, ...).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import signal
+import threading
 import uuid
 from pathlib import Path
+
+__all__ = ["OutputError", "AtomicFile", "AtomicDir", "Outputs"]
 
 
 class OutputError(ValueError):
     """An output path that cannot be used as asked (refused before anything is written)."""
 
 
-def _check_parent(path: Path) -> None:
-    for parent in [path.parent, *path.parent.parents]:
+def _abspath(path: str | os.PathLike) -> Path:
+    """Absolute and lexically normalised (``..`` and ``.`` removed), symlinks kept."""
+    return Path(os.path.abspath(os.fspath(path)))
+
+
+def _hidden_sibling(target: Path, tag: str) -> Path:
+    # Keep the temporary name short enough for NAME_MAX (255) even when the target's name is long.
+    return target.parent / f".{target.name[:120]}.{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def _check_parent(path: Path, given: str) -> None:
+    """Raise OutputError if the nearest existing ancestor of ``path`` is not a directory."""
+    for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise OutputError(f"{path}: cannot create it: {parent} is a file, not a directory")
+                raise OutputError(f"{given}: cannot create it: {parent} is a file, not a directory")
+            return
+        if parent.is_symlink():  # a dangling symlink in the way
+            raise OutputError(f"{given}: cannot create it: {parent} is a broken symbolic link")
+
+
+def _missing_parents(path: Path) -> list[Path]:
+    """The ancestors of ``path`` that do not exist yet, outermost first."""
+    missing = []
+    for parent in path.parents:
+        if parent.exists() or parent.is_symlink():
             break
+        missing.append(parent)
+    return missing[::-1]
 
 
-class AtomicDir:
-    """``with AtomicDir(target, overwrite) as tmp:`` write into ``tmp``; committed on clean exit."""
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
 
-    def __init__(self, target: str | os.PathLike, overwrite: bool = False):
-        self.target = Path(target)
-        self.overwrite = overwrite
+
+def _remove_empty_dirs(dirs: list[Path]) -> None:
+    for d in reversed(dirs):  # innermost first
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+def _fsync_dir(path: Path) -> None:
+    """Make a rename in ``path`` durable (best effort: not every platform can open a directory)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT/SIGTERM while outputs are moved or cleaned up, so a second Ctrl-C cannot leave
+    a half-committed or half-removed output. A held signal is re-raised when the block ends (so
+    Ctrl-C still ends in KeyboardInterrupt). Only the main thread can install handlers; elsewhere
+    this is a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held: list[int] = []
+
+    def hold(signum, frame):
+        held.append(signum)
+
+    old = {}
+    for s in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[s] = signal.signal(s, hold)
+        except (ValueError, OSError):  # pragma: no cover - platform without the signal
+            pass
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if held:
+            signal.raise_signal(held[0])
+
+
+class _Staged:
+    """One output built at ``tmp`` and moved to ``target`` on commit (two phases, with rollback)."""
+
+    kind = "output"
+
+    def __init__(self, target: str | os.PathLike):
+        self.given = os.fspath(target)
+        self.target = _abspath(target)
+        _check_parent(self.target, self.given)
+        self.tmp = _hidden_sibling(self.target, "tmp")
+        self._created: list[Path] = []  # parent directories we made
+        self._old: Path | None = None  # the previous output, moved aside during commit
+        self._swapped = False
+        self.ready = False  # True once the content is completely written
+
+    # -- phase 0: make room -------------------------------------------------------------------
+    def _make_parents(self) -> None:
+        missing = _missing_parents(self.target)
+        try:
+            self.target.parent.mkdir(parents=True, exist_ok=True)
+        finally:
+            self._created = [d for d in missing if d.exists()]
+
+    # -- phase 1: swap in (reversible) --------------------------------------------------------
+    def swap_in(self) -> None:
+        if not self.ready:
+            raise RuntimeError(f"{self.given}: output was declared but never written")
         t = self.target
         if t.exists() or t.is_symlink():
-            if not t.is_dir():
-                raise OutputError(f"{t}: exists and is not a directory")
-            if any(t.iterdir()) and not overwrite:
-                raise OutputError(f"{t}: directory is not empty (pass --overwrite to replace it)")
-        _check_parent(t)
-        self.tmp = t.parent / f".{t.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+            self._old = _hidden_sibling(t, "old")
+            os.replace(t, self._old)
+        os.replace(self.tmp, t)
+        self._swapped = True
 
-    def __enter__(self) -> Path:
-        self.target.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp.mkdir()
-        return self.tmp
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is not None:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            return False
-        try:
-            self.commit()
-        except BaseException:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            raise
-        return False
-
-    def commit(self) -> None:
+    def rollback(self) -> None:
         t = self.target
-        if t.exists():
-            old = t.parent / f".{t.name}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-            os.replace(t, old)
-            try:
-                os.replace(self.tmp, t)
-            except BaseException:
-                os.replace(old, t)
-                raise
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(self.tmp, t)
+        if self._swapped:
+            with contextlib.suppress(OSError):
+                os.replace(t, self.tmp)
+            self._swapped = False
+        if self._old is not None:
+            with contextlib.suppress(OSError):
+                os.replace(self._old, t)
+            self._old = None
+
+    # -- phase 2: forget the old one ----------------------------------------------------------
+    def finalize(self) -> None:
+        if self._old is not None:
+            _remove(self._old)
+            self._old = None
+        _fsync_dir(self.target.parent)
+
+    def abort(self) -> None:
+        _remove(self.tmp)
+        _remove_empty_dirs(self._created)
+        self._created = []
+
+    def retarget(self, exc: BaseException) -> None:
+        """Name the user's path, not the hidden temporary one, in an OSError."""
+        for attr in ("filename", "filename2"):
+            name = getattr(exc, attr, None)
+            if isinstance(name, (str, os.PathLike)):
+                s, tmp = os.fspath(name), os.fspath(self.tmp)
+                if s == tmp or s.startswith(tmp + os.sep):
+                    setattr(exc, attr, self.given + s[len(tmp):])
 
 
-class AtomicFile:
-    """``with AtomicFile(path, "w") as fh:`` -- the file appears only if the block succeeds."""
+def _commit_all(items: list[_Staged]) -> None:
+    done: list[_Staged] = []
+    try:
+        for item in items:
+            done.append(item)
+            item.swap_in()
+    except BaseException:
+        for item in reversed(done):
+            item.rollback()
+        raise
+    for item in items:
+        item.finalize()
 
-    def __init__(self, target: str | os.PathLike, mode: str = "w", newline: str | None = None):
-        self.target = Path(target)
+
+class AtomicFile(_Staged):
+    """``with AtomicFile(path, "w") as fh:`` -- the file appears only if the block succeeds.
+
+    ``mode`` is ``"w"`` (UTF-8 text, ``newline`` as for :func:`open`) or ``"wb"``. Inside an
+    :class:`Outputs` transaction (``outs.file(...)``) the block only finishes the temporary file;
+    the transaction moves it into place.
+    """
+
+    kind = "file"
+
+    def __init__(self, target: str | os.PathLike, mode: str = "w", newline: str | None = None,
+                 *, _deferred: bool = False):
+        if mode not in ("w", "wb"):
+            raise ValueError(f"AtomicFile mode must be 'w' or 'wb', got {mode!r}")
+        super().__init__(target)
         if self.target.is_dir():
-            raise OutputError(f"{self.target}: is a directory")
-        _check_parent(self.target)
+            raise OutputError(f"{self.given}: is a directory, expected a file name")
         self.mode = mode
         self.newline = newline
-        self.tmp = self.target.parent / f".{self.target.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         self.fh = None
+        self._deferred = _deferred
 
     def __enter__(self):
-        self.target.parent.mkdir(parents=True, exist_ok=True)
+        if self.fh is not None or self.ready:
+            raise RuntimeError(f"{self.given}: output is already being written")
+        self._make_parents()
         kw = {} if "b" in self.mode else {"encoding": "utf-8", "newline": self.newline}
-        self.fh = open(self.tmp, self.mode, **kw)
+        try:
+            self.fh = open(self.tmp, self.mode, **kw)
+        except BaseException:
+            self.abort()
+            raise
         return self.fh
+
+    def _finish(self) -> None:
+        fh = self.fh
+        try:
+            fh.flush()
+            os.fsync(fh.fileno())
+        finally:
+            fh.close()
+        self.ready = True
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         fh = self.fh
         try:
             if exc_type is None:
-                fh.flush()
-                os.fsync(fh.fileno())
-            fh.close()
-            if exc_type is None:
-                os.replace(self.tmp, self.target)
+                self._finish()
+                if not self._deferred:
+                    with _signals_deferred():
+                        _commit_all([self])
+        except BaseException as e:
+            self.retarget(e)
+            with _signals_deferred():
+                self.abort()
+            raise
         finally:
-            if self.tmp.exists():
-                self.tmp.unlink()
+            if not fh.closed:
+                with contextlib.suppress(OSError):
+                    fh.close()
+            self.fh = None
+        if exc_type is not None:
+            if exc is not None:
+                self.retarget(exc)
+            with _signals_deferred():
+                self.abort()
+        return False
+
+
+class AtomicDir(_Staged):
+    """``with AtomicDir(target, overwrite) as tmp:`` write into ``tmp``; committed on clean exit.
+
+    A target that exists and is not empty is refused unless ``overwrite``; the current directory
+    and its ancestors are always refused (they cannot be swapped out safely).
+    """
+
+    kind = "directory"
+
+    def __init__(self, target: str | os.PathLike, overwrite: bool = False, *, _deferred: bool = False):
+        given = os.fspath(target)
+        t = _abspath(target)
+        cwd = _abspath(os.getcwd())
+        if t == cwd or t in cwd.parents:
+            raise OutputError(f"{given}: refusing to replace the current directory or one of its parents")
+        if t.exists() or t.is_symlink():
+            if not t.is_dir():
+                raise OutputError(f"{given}: exists and is not a directory")
+            if any(t.iterdir()) and not overwrite:
+                raise OutputError(f"{given}: directory is not empty (pass --overwrite to replace it)")
+        super().__init__(target)
+        self.overwrite = overwrite
+        self._deferred = _deferred
+        self._open = False
+
+    def open(self) -> Path:
+        """Create the temporary directory and return it."""
+        self._make_parents()
+        try:
+            self.tmp.mkdir()
+        except BaseException:
+            self.abort()
+            raise
+        self._open = True
+        return self.tmp
+
+    def __enter__(self) -> Path:
+        return self.open()
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None:
+            if exc is not None:
+                self.retarget(exc)
+            with _signals_deferred():
+                self.abort()
+            return False
+        self.ready = True
+        if not self._deferred:
+            try:
+                with _signals_deferred():
+                    _commit_all([self])
+            except BaseException:
+                with _signals_deferred():
+                    self.abort()
+                raise
+        return False
+
+
+class Outputs:
+    """All the outputs of one run, committed together when the ``with`` block succeeds.
+
+    ::
+
+        with Outputs() as outs:
+            outs.protect(level_path)                  # never overwrite an input
+            frames = outs.dir("out/frames", overwrite) # -> the temporary directory (a Path)
+            metrics = outs.file("out/metrics.json")    # declared (and checked) now ...
+            ...
+            with metrics as fh:                        # ... written later
+                json.dump(m, fh)
+        # here every output is in place, in declaration order; on any exception, none is.
+    """
+
+    def __init__(self):
+        self._items: list[_Staged] = []
+        self._protected: list[Path] = []
+
+    def __enter__(self) -> Outputs:
+        return self
+
+    def protect(self, path: str | os.PathLike) -> None:
+        """Refuse any output that is ``path`` or a directory output that contains it."""
+        p = _abspath(path)
+        for item in self._items:
+            self._clash_protected(item, p)
+        self._protected.append(p)
+
+    @staticmethod
+    def _clash_protected(item: _Staged, p: Path) -> None:
+        if item.target == p:
+            raise OutputError(f"{item.given}: refusing to overwrite an input file")
+        if isinstance(item, AtomicDir) and item.target in p.parents:
+            raise OutputError(f"{item.given}: refusing to replace a directory that holds an input file ({p.name})")
+
+    def _check(self, new: _Staged) -> None:
+        for p in self._protected:
+            self._clash_protected(new, p)
+        for item in self._items:
+            a, b = item.target, new.target
+            if a == b:
+                raise OutputError(f"{new.given}: the same path is given for two outputs")
+            if isinstance(item, AtomicDir) and a in b.parents:
+                raise OutputError(f"{new.given}: is inside the output directory {item.given}")
+            if isinstance(new, AtomicDir) and b in a.parents:
+                raise OutputError(f"{item.given}: is inside the output directory {new.given}")
+
+    def dir(self, target: str | os.PathLike, overwrite: bool = False) -> Path:
+        """Declare an output directory and create its temporary twin now; returns the twin."""
+        d = AtomicDir(target, overwrite, _deferred=True)
+        self._check(d)
+        self._items.append(d)
+        return d.open()
+
+    def file(self, target: str | os.PathLike, mode: str = "w", newline: str | None = None) -> AtomicFile:
+        """Declare an output file; write it later with ``with outs.file(...) as fh`` (or keep the
+        returned object and ``with`` it when the content is ready)."""
+        f = AtomicFile(target, mode, newline, _deferred=True)
+        self._check(f)
+        self._items.append(f)
+        return f
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        items = self._items
+        if exc_type is None:
+            try:
+                for item in items:
+                    if isinstance(item, AtomicDir):
+                        item.ready = True
+                with _signals_deferred():
+                    _commit_all(items)
+                return False
+            except BaseException as e:
+                exc = e
+                for item in items:
+                    item.retarget(e)
+                with _signals_deferred():
+                    for item in reversed(items):
+                        item.abort()
+                raise
+        if exc is not None:
+            for item in items:
+                item.retarget(exc)
+        with _signals_deferred():
+            for item in reversed(items):
+                item.abort()
         return False

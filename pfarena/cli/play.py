@@ -45,7 +45,7 @@ def _check_file_target(path: str | None, overwrite: bool) -> None:
 
 
 def run(args) -> int:
-    from ..output import AtomicDir, AtomicFile
+    from ..output import Outputs
 
     level = load(args.level)
     steps = args.steps or level.run.steps
@@ -65,18 +65,24 @@ def run(args) -> int:
     sim = Simulation(level, seed=args.seed)
 
     with contextlib.ExitStack() as stack:
+        # All outputs are declared (and their paths checked) here, before the run; they are moved
+        # into place together, metrics last, only if everything succeeded (pfarena.output.Outputs).
+        outs = stack.enter_context(Outputs())
+        outs.protect(args.level)
         frames_dir = None
         if args.frames:
-            frames_dir = stack.enter_context(AtomicDir(args.frames, overwrite=args.overwrite))
+            frames_dir = outs.dir(args.frames, overwrite=args.overwrite)
         elif args.gif:
             import tempfile
 
             frames_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="pfarena-frames-")))
+        gif_out = outs.file(args.gif, "wb") if args.gif else None
         trace = None
         if args.trace:
-            fh = stack.enter_context(AtomicFile(args.trace, "w", newline=""))
+            fh = stack.enter_context(outs.file(args.trace, "w", newline=""))
             trace = csv.writer(fh)
             trace.writerow(TRACE_COLUMNS)
+        metrics_out = outs.file(args.metrics, "w") if args.metrics else None
         bar = stack.enter_context(progress(steps, "play", args.progress))
         ids, pids = sim.robot_ids, sim.place_ids
         n_frames = 0
@@ -108,10 +114,10 @@ def run(args) -> int:
         metrics["seed"] = sim.seed
         metrics["level"] = level.name
         if args.gif:
-            with AtomicFile(args.gif, "wb") as fh:
+            with gif_out as fh:
                 _write_gif(fh, frames_dir, n_frames, args.fps)
         if args.metrics:
-            with AtomicFile(args.metrics, "w") as fh:
+            with metrics_out as fh:
                 json.dump(metrics, fh, indent=2, allow_nan=False)
                 fh.write("\n")
     t = metrics["totals"]
