@@ -481,14 +481,20 @@ def geometry_faults(data: dict) -> dict[str, str]:
 # --------------------------------------------------------------------------------------------
 
 
+def _as_error(v: Validation) -> LevelError:
+    msg = v.message
+    if v.path and msg.startswith(v.path + ": "):
+        msg = msg[len(v.path) + 2:]
+    return LevelError(v.path, msg)
+
+
 def save(data: dict, path: str | os.PathLike) -> Level:
     """Validate and atomically write a draft with :func:`pfarena.level.save_level` (temporary
     sibling, fsync, ``os.replace``). An invalid draft is not written: LevelError with the
     loader's message. Returns the saved Level (which :func:`load_level` reads back equal)."""
     v = validate(data)
     if not v.ok:
-        raise LevelError(v.path, v.message[len(v.path) + 2:] if v.path and v.message.startswith(v.path + ": ")
-                         else v.message)
+        raise _as_error(v)
     save_level(v.level, path)
     return v.level
 
@@ -505,8 +511,11 @@ def save_draft(data: dict, path: str | os.PathLike) -> None:
         save_level(v.level, path)
         return
     if not v.incomplete:
-        raise LevelError(v.path, v.message[len(v.path) + 2:] if v.path and v.message.startswith(v.path + ": ")
-                         else v.message)
+        if v.faults and v.path in _INCOMPLETE_PATHS:  # unfinished *and* broken: name the broken item
+            fid, why = next(iter(v.faults.items()))
+            kind, i = find(data, fid)
+            raise LevelError(f"{kind}[{i}]", why)
+        raise _as_error(v)
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
     with AtomicFile(path, "w") as fh:
         fh.write(text)
