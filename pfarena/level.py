@@ -20,6 +20,7 @@ import difflib
 import json
 import math
 import os
+import re
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from typing import Any, Iterable, Mapping
@@ -32,16 +33,34 @@ MAX_FILE_BYTES = 16 * 1024 * 1024
 MAX_ENTITIES = 20_000
 MAX_NESTING = 32
 MAX_WORLD = 1.0e5
+MIN_WORLD = 1.0e-2
+MIN_RADIUS = 1.0e-3
 MAX_STEPS = 10_000_000
+MAX_ID_CHARS = 64
+MAX_TEXT_CHARS = 4096
+MAX_NOTES = 256
+#: Physics substeps per control step are bounded: see :func:`_check_costs`.
+MAX_SUBSTEPS = 10_000
+#: Fraction of the smallest radius a body may travel per substep (``pfarena.physics.TUNNEL_FRACTION``).
+SUBSTEP_TRAVEL = 0.5
+#: Robots x controller.stall_window positions the stall detector keeps.
+MAX_STALL_HISTORY = 10_000_000
 
 
 class LevelError(ValueError):
-    """A level is invalid. ``str(err)`` is one line that starts with the JSON path."""
+    """A level is invalid. ``str(err)`` is one line that starts with the JSON path.
 
-    def __init__(self, path: str, message: str):
+    ``path`` is the JSON path (``""`` for the whole document, shown as ``$``), ``message`` what
+    is wrong; ``line`` and ``column`` (1-based) are set for problems found in the JSON text."""
+
+    def __init__(self, path: str, message: str, *, line: int | None = None, column: int | None = None):
+        if len(path) > 200:
+            path = path[:200] + "..."
         self.path = path
-        self.message = message
-        super().__init__(f"{path}: {message}" if path else message)
+        self.message = " ".join(str(message).splitlines())
+        self.line = line
+        self.column = column
+        super().__init__(f"{path or '$'}: {self.message}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -71,28 +90,28 @@ PARAMS: tuple[Param, ...] = (
     Param("field", "obstacle_amplitude", "float", 10.0, "A: peak of each obstacle's Gaussian.", "potential",
           0.0, False, 1e6, paper="eq. 1"),
     Param("field", "obstacle_sigma", "float", 1.0, "sigma: spread of each obstacle's Gaussian, exp(-d^2/(2 sigma^2)).",
-          "world units", 0.0, True, 1e4, paper="eq. 1"),
+          "world units", 1e-3, False, 1e4, paper="eq. 1"),
     Param("field", "alpha", "float", 0.05, "alpha: strength of the quadratic pull to the task target (goal or home).",
-          "1/units^2", 0.0, True, 1e4, paper="eq. 2"),
+          "1/units^2", 1e-9, False, 1e4, paper="eq. 2"),
     Param("field", "beta", "float", 2.0, "beta: charger coefficient; gamma_i = beta / B_i, switch threshold B = beta/alpha.",
-          "percent/units^2", 0.0, True, 1e6, paper="eq. 3, 15-16"),
+          "percent/units^2", 1e-9, False, 1e6, paper="eq. 3, 15-16"),
     Param("field", "well_strength", "float", 1.0, "Strength of the -1/(d^2+eps^2) well at each attractor (the paper uses 1).",
           "units^2", 0.0, False, 1e6, paper="eq. 2"),
     Param("field", "epsilon", "float", 0.5, "Softening of the -1/d^2 well: -1/(d^2 + eps^2). Keeps forces finite on the target.",
-          "world units", 0.0, True, 1e3, paper="analysis 2"),
+          "world units", 1e-6, False, 1e3, paper="analysis 2"),
     Param("field", "robot_amplitude_factor", "float", 0.2, "Robot-robot Gaussian amplitude as a fraction of A (paper: 1/5).",
           "", 0.0, False, 1e3, paper="eq. 17"),
     Param("field", "robot_sigma_factor", "float", 0.0625, "Robot-robot Gaussian denominator as a fraction of sigma^2 (paper: 1/16).",
-          "", 0.0, True, 1e3, paper="eq. 17"),
+          "", 1e-3, False, 1e3, paper="eq. 17"),
     Param("field", "cutoff_tolerance", "float", 1e-6, "Gaussians are cut off where they fall below this fraction of their peak.",
-          "", 0.0, True, 0.5),
+          "", 1e-12, False, 0.5),
     # --- controller ---------------------------------------------------------------------------
     Param("controller", "mode", "choice", "switch", "sum: eq. 9 literally (all terms summed); switch: eqs. 15/16 (one active attractor).",
           choices=("sum", "switch"), paper="eq. 9 / 15-16"),
     Param("controller", "max_step", "float", 0.5, "Longest commanded displacement per control step (the paper's 0.5).",
-          "world units", 0.0, True, 1e3, paper="sec. 2.2"),
+          "world units", 1e-6, False, 1e3, paper="sec. 2.2"),
     Param("controller", "arrival_radius", "float", 0.6, "A robot within this distance of its target has arrived.",
-          "world units", 0.0, True, 1e4),
+          "world units", 1e-6, False, 1e4),
     Param("controller", "stall_window", "int", 40, "Control steps over which progress is measured to detect a stall.",
           "steps", 2, False, 100_000),
     Param("controller", "stall_distance", "float", 0.25, "A robot that moved less than this over stall_window steps is stalled.",
@@ -107,11 +126,11 @@ PARAMS: tuple[Param, ...] = (
     Param("battery", "charging", "choice", "instant", "instant: back to 100 on arrival (as in the paper); rate: charge_rate per second.",
           choices=("instant", "rate")),
     Param("battery", "charge_rate", "float", 20.0, "Charging speed when charging is 'rate'.", "percent/s",
-          0.0, True, 1e6),
+          1e-9, False, 1e6),
     # --- physics ------------------------------------------------------------------------------
-    Param("physics", "robot_mass", "float", 1.0, "Mass of every robot body.", "mass units", 0.0, True, 1e6),
+    Param("physics", "robot_mass", "float", 1.0, "Mass of every robot body.", "mass units", 1e-6, False, 1e6),
     Param("physics", "max_force", "float", 2000.0, "Actuator limit: the largest force a robot's drive applies.",
-          "mass*units/s^2", 0.0, True, 1e9),
+          "mass*units/s^2", 1e-6, False, 1e9),
     Param("physics", "elasticity", "float", 0.0, "Restitution of every contact (0: no bounce).", "", 0.0, False, 1.0),
     Param("physics", "friction", "float", 0.0, "Coulomb friction of every contact.", "", 0.0, False, 10.0),
     Param("physics", "substeps", "int", 0, "Physics substeps per control step; 0 picks the smallest safe count (no tunnelling).",
@@ -119,7 +138,7 @@ PARAMS: tuple[Param, ...] = (
     Param("physics", "solver_iterations", "int", 10, "pymunk solver iterations per substep (pinned for determinism).",
           "", 1, False, 1000),
     # --- run ----------------------------------------------------------------------------------
-    Param("run", "dt", "float", 0.1, "Simulated seconds per control step.", "s", 0.0, True, 1e3),
+    Param("run", "dt", "float", 0.1, "Simulated seconds per control step.", "s", 1e-6, False, 1e3),
     Param("run", "steps", "int", 3000, "Control steps in a default run.", "steps", 1, False, MAX_STEPS),
     Param("run", "seed", "int", 0, "Seed of the run's one random generator (used by controller.noise).", "", 0, False, 2**63 - 1),
     Param("run", "frame_every", "int", 10, "Default --every for `pfarena play`: one frame per this many steps.", "steps",
@@ -240,29 +259,146 @@ class Level:
 # JSON reading
 # --------------------------------------------------------------------------------------------
 
+ROOT = "$"  # how the top-level value is named in error messages
 
-def _reject_constant(name: str):
-    raise LevelError("", f"invalid number literal {name} (NaN and Infinity are not allowed)")
+_IDENT_KEY = re.compile(r"[A-Za-z_$][A-Za-z0-9_$]*\Z")
+#: One JSON token (after optional whitespace): a string, punctuation, a number or a bare word.
+_TOKEN = re.compile(r'[ \t\n\r]*(?:("(?:[^"\\]|\\.)*")|([{}\[\],:])'
+                    r'|(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)|(-?[A-Za-z]+))', re.S)
+_BRACKETS = re.compile(r'"(?:[^"\\]|\\.)*"|[\[\]{}]', re.S)
+_SURROGATE = re.compile("[\ud800-\udfff]")
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
+_CONTROL_TEXT = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")  # as _CONTROL, but tab and newline are fine
+#: Longest integer literal read (more digits than any finite 64-bit float has).
+MAX_INT_DIGITS = 309
+
+
+def join_path(parent: str, key: str | int) -> str:
+    """``join_path("robots", 2)`` -> ``robots[2]``; ``join_path("robots[2]", "x")`` -> ``robots[2].x``.
+
+    Keys that are not identifiers are quoted: ``notes["my key"]``. The root is ``""`` (shown as ``$``)."""
+    if isinstance(key, int):
+        return f"{parent}[{key}]"
+    if _IDENT_KEY.match(key):
+        return f"{parent}.{key}" if parent else key
+    return f"{parent}[{json.dumps(key)}]"
+
+
+def _line_col(text: str, pos: int) -> tuple[int, int]:
+    line = text.count("\n", 0, pos) + 1
+    return line, pos - (text.rfind("\n", 0, pos) + 1) + 1
+
+
+class _Literal(Exception):
+    """Raised from inside json.loads by the strict hooks; located afterwards by _scan."""
+
+
+def _scan(text: str, stop: int | None = None) -> tuple[str, int, str] | None:
+    """Walk the JSON tokens of ``text`` in order, tracking the JSON path, without recursion.
+
+    Returns ``(path, offset, problem)`` for the first duplicate key or non-finite, overflowing or
+    over-long number literal; with ``stop``, ``(path, offset, "")`` for the value being read at
+    character offset ``stop`` (used to name the path of a syntax error). None if nothing is found.
+    """
+    stack: list[list] = []  # per open container: [is_object, key or index, seen keys]
+
+    def path() -> str:
+        out = ""
+        for is_obj, k, _ in stack:
+            if k is None:
+                break
+            out = join_path(out, k)
+        return out
+
+    for m in _TOKEN.finditer(text):
+        start = m.start(m.lastindex)
+        if stop is not None and start >= stop:
+            return path(), start, ""
+        s, punct, num, word = m.groups()
+        top = stack[-1] if stack else None
+        if punct is not None:
+            if punct == "{":
+                stack.append([True, None, set()])
+            elif punct == "[":
+                stack.append([False, 0, None])
+            elif punct in "}]":
+                if stack:
+                    stack.pop()
+            elif punct == "," and top is not None:
+                if top[0]:
+                    top[1] = None
+                else:
+                    top[1] += 1
+            continue
+        if s is not None:
+            if top is not None and top[0] and top[1] is None:
+                try:
+                    key = json.loads(s)
+                except ValueError:
+                    key = s[1:-1]
+                top[1] = key
+                if key in top[2]:
+                    return path(), start, f"duplicate key {key!r} (JSON keeps only the last one)"
+                top[2].add(key)
+            continue
+        if num is not None:
+            problem = _number_problem(num)
+            if problem:
+                return path(), start, problem
+            continue
+        if word is not None and word not in ("true", "false", "null"):
+            return path(), start, f"invalid number literal {word} (NaN and Infinity are not allowed)"
+    return (path(), len(text), "") if stop is not None else None
+
+
+def _number_problem(literal: str) -> str:
+    if "." in literal or "e" in literal or "E" in literal:
+        if not math.isfinite(float(literal)):
+            return f"number literal {_clip(literal)} overflows a 64-bit float"
+        return ""
+    digits = len(literal.lstrip("-"))
+    if digits > MAX_INT_DIGITS or not math.isfinite(float(int(literal))):
+        return f"integer literal {_clip(literal)} overflows a 64-bit float"
+    return ""
+
+
+def _clip(text: str, n: int = 24) -> str:
+    return text if len(text) <= n else f"{text[:n]}... ({len(text)} characters)"
 
 
 def _parse_float(text: str) -> float:
     value = float(text)
     if not math.isfinite(value):
-        raise LevelError("", f"number literal {text} overflows a 64-bit float")
+        raise _Literal(text)
     return value
+
+
+def _parse_int(text: str) -> int:
+    if _number_problem(text):
+        raise _Literal(text)
+    return int(text)
+
+
+def _parse_constant(name: str):
+    raise _Literal(name)
 
 
 def _pairs_hook(pairs: list[tuple[str, Any]]) -> dict:
     out: dict[str, Any] = {}
     for k, v in pairs:
         if k in out:
-            raise LevelError("", f"duplicate key {k!r} in one object")
+            raise _Literal(k)
         out[k] = v
     return out
 
 
+def _located(text: str, path: str, pos: int, problem: str) -> LevelError:
+    line, col = _line_col(text, pos)
+    return LevelError(path, f"{problem} at line {line} column {col}", line=line, column=col)
+
+
 def _depth(obj: Any, limit: int) -> int:
-    """Nesting depth of a parsed JSON value, iteratively (no recursion)."""
+    """Nesting depth of a parsed JSON value, iteratively (no recursion); stops once over ``limit``."""
     stack = [(obj, 1)]
     worst = 0
     while stack:
@@ -272,58 +408,65 @@ def _depth(obj: Any, limit: int) -> int:
             return d
         if isinstance(o, dict):
             stack.extend((v, d + 1) for v in o.values())
-        elif isinstance(o, list):
+        elif isinstance(o, (list, tuple)):
             stack.extend((v, d + 1) for v in o)
     return worst
 
 
 def parse_json_text(text: str | bytes) -> Any:
-    """Strict JSON: no NaN/Infinity/overflow, no duplicate keys, bounded nesting; LevelError otherwise."""
-    if isinstance(text, bytes):
+    """Strict JSON: UTF-8, no NaN/Infinity/overflowing literals, no duplicate keys, bounded size and
+    nesting. Raises LevelError naming the JSON path and, for text-level problems, line and column."""
+    if isinstance(text, (bytes, bytearray)):
         if len(text) > MAX_FILE_BYTES:
             raise LevelError("", f"file is {len(text)} bytes, over the {MAX_FILE_BYTES}-byte limit")
         try:
-            text = text.decode("utf-8")
+            text = bytes(text).decode("utf-8-sig")
         except UnicodeDecodeError as e:
-            raise LevelError("", f"not UTF-8: invalid byte at offset {e.start}") from None
+            line = text.count(b"\n", 0, e.start) + 1
+            col = e.start - (text.rfind(b"\n", 0, e.start) + 1) + 1
+            raise LevelError("", f"not UTF-8: invalid byte 0x{text[e.start]:02x} at line {line} column {col} "
+                             f"(byte offset {e.start})", line=line, column=col) from None
+    elif text.startswith("\ufeff"):
+        text = text[1:]
     if len(text) > MAX_FILE_BYTES:
-        raise LevelError("", f"file is over the {MAX_FILE_BYTES}-byte limit")
+        raise LevelError("", f"text is {len(text)} characters, over the {MAX_FILE_BYTES} limit")
     # Bound nesting before json recurses into it (a deep file would raise RecursionError).
-    depth = 0
-    in_str = esc = False
-    for ch in text if text.count("[") + text.count("{") > MAX_NESTING else ():
-        if in_str:
-            if esc:
-                esc = False
-            elif ch == "\\":
-                esc = True
-            elif ch == '"':
-                in_str = False
-        elif ch == '"':
-            in_str = True
-        elif ch in "[{":
-            depth += 1
-            if depth > MAX_NESTING:
-                raise LevelError("", f"nesting deeper than {MAX_NESTING} levels")
-        elif ch in "]}":
-            depth -= 1
+    if text.count("[") + text.count("{") > MAX_NESTING:
+        depth = 0
+        for m in _BRACKETS.finditer(text):
+            ch = m.group()
+            if ch in "[{":
+                depth += 1
+                if depth > MAX_NESTING:
+                    path = (_scan(text, m.start()) or ("", 0, ""))[0]
+                    raise _located(text, path, m.start(), f"nesting deeper than {MAX_NESTING} levels")
+            elif ch in "]}":
+                depth -= 1
     try:
-        return json.loads(text, parse_constant=_reject_constant, parse_float=_parse_float,
+        return json.loads(text, parse_constant=_parse_constant, parse_float=_parse_float, parse_int=_parse_int,
                           object_pairs_hook=_pairs_hook)
     except json.JSONDecodeError as e:
-        raise LevelError("", f"malformed JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
-    except RecursionError:
+        path = (_scan(text, e.pos) or ("", 0, ""))[0]
+        raise _located(text, path, e.pos, f"malformed JSON: {e.msg}") from None
+    except _Literal as e:
+        found = _scan(text)
+        if found is None:  # pragma: no cover - the scanner and json disagree
+            raise LevelError("", f"invalid JSON literal or duplicate key {_clip(str(e))}") from None
+        raise _located(text, *found) from None
+    except RecursionError:  # pragma: no cover - the bracket scan above bounds the depth
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels") from None
 
 
 def load_level(path: str | os.PathLike) -> Level:
-    """Read and validate a level file. Raises LevelError (message: ``FILE: PATH: problem``-free,
-    just ``PATH: problem``) or OSError for unreadable files."""
+    """Read and validate a level file (size checked before reading).
+
+    Raises LevelError (``str(err)`` is ``JSON.PATH: problem``, without the file name) or OSError
+    for files that cannot be read."""
     size = os.path.getsize(path)
     if size > MAX_FILE_BYTES:
         raise LevelError("", f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
     with open(path, "rb") as fh:
-        data = parse_json_text(fh.read())
+        data = parse_json_text(fh.read(MAX_FILE_BYTES + 1))
     return parse_level(data)
 
 
@@ -333,15 +476,14 @@ def load_level(path: str | os.PathLike) -> Level:
 
 
 def _unknown(path: str, key: str, allowed: Iterable[str]) -> LevelError:
-    close = difflib.get_close_matches(key, list(allowed), n=1)
+    close = difflib.get_close_matches(key, sorted(allowed), n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""
-    where = f"{path}.{key}" if path else key
-    return LevelError(where, f"unknown key{hint}")
+    return LevelError(join_path(path, key), f"unknown key{hint}")
 
 
 def _obj(value: Any, path: str, required: Iterable[str], optional: Iterable[str] = ()) -> dict:
     if not isinstance(value, dict):
-        raise LevelError(path or "(top level)", f"must be an object, got {_tname(value)}")
+        raise LevelError(path, f"must be an object, got {_tname(value)}")
     required = list(required)
     allowed = set(required) | set(optional)
     for k in value:
@@ -349,7 +491,7 @@ def _obj(value: Any, path: str, required: Iterable[str], optional: Iterable[str]
             raise _unknown(path, k, allowed)
     for k in required:
         if k not in value:
-            raise LevelError(f"{path}.{k}" if path else k, "missing required field")
+            raise LevelError(join_path(path, k), "missing required field")
     return value
 
 
@@ -366,10 +508,12 @@ def _num(value: Any, path: str, *, minimum: float | None = None, exclusive: bool
          maximum: float | None = None, integer: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise LevelError(path, f"must be a number, got {_tname(value)}")
-    if integer and not (isinstance(value, int) or float(value).is_integer()):
-        raise LevelError(path, f"must be a whole number, got {value!r}")
+    if isinstance(value, int) and _number_problem(str(value)):
+        raise LevelError(path, f"must be finite, got an integer of {len(str(value))} digits")
     if not math.isfinite(float(value)):
         raise LevelError(path, f"must be finite, got {value!r}")
+    if integer and not float(value).is_integer():
+        raise LevelError(path, f"must be a whole number, got {value!r}")
     if minimum is not None:
         if exclusive and not value > minimum:
             raise LevelError(path, f"must be > {minimum:g}, got {value!r}")
@@ -380,16 +524,24 @@ def _num(value: Any, path: str, *, minimum: float | None = None, exclusive: bool
     return int(value) if integer else float(value)
 
 
-def _str(value: Any, path: str, *, ident: bool = False) -> str:
+def _str(value: Any, path: str, *, ident: bool = False, multiline: bool = False) -> str:
     if not isinstance(value, str):
         raise LevelError(path, f"must be a string, got {_tname(value)}")
+    bad = _SURROGATE.search(value)
+    if bad:
+        raise LevelError(path, f"is not valid Unicode text (lone surrogate \\u{ord(bad.group()):04x} "
+                         f"at index {bad.start()})")
     if ident:
-        if not value or len(value) > 64:
-            raise LevelError(path, f"must be 1 to 64 characters, got {len(value)}")
+        if not 1 <= len(value) <= MAX_ID_CHARS:
+            raise LevelError(path, f"must be 1 to {MAX_ID_CHARS} characters, got {len(value)}")
         if any(c.isspace() or not c.isprintable() for c in value):
             raise LevelError(path, f"must not contain spaces or control characters, got {value!r}")
-    elif len(value) > 4096:
-        raise LevelError(path, "must be at most 4096 characters")
+        return value
+    if len(value) > MAX_TEXT_CHARS:
+        raise LevelError(path, f"must be at most {MAX_TEXT_CHARS} characters, got {len(value)}")
+    bad = (_CONTROL_TEXT if multiline else _CONTROL).search(value)
+    if bad:
+        raise LevelError(path, f"must not contain control characters, got {bad.group()!r} at index {bad.start()}")
     return value
 
 
@@ -416,40 +568,64 @@ def _parse_section(data: dict, section: str):
     return _SECTION_CLASSES[section](**values)
 
 
+TOP_REQUIRED = ("format", "version", "world", "robots", "homes", "goals")
+TOP_OPTIONAL = ("$schema", "name", "description", "obstacles", "chargers", "notes", *SECTIONS)
+LISTS = ("obstacles", "robots", "homes", "goals", "chargers")
+#: Fields of each entity kind: (required, optional).
+ENTITY_FIELDS = {
+    "obstacles": (("id", "x", "y", "radius"), ()),
+    "robots": (("id", "x", "y", "radius", "battery"), ("goal", "home")),
+    "homes": (("id", "x", "y"), ()),
+    "goals": (("id", "x", "y"), ()),
+    "chargers": (("id", "x", "y"), ()),
+}
+
+
 def parse_level(data: Any) -> Level:
-    """Validate a parsed JSON value and build a :class:`Level` (raises LevelError)."""
-    if isinstance(data, (str, bytes)):
+    """Validate a parsed JSON value (or JSON text) and build a :class:`Level` (raises LevelError).
+
+    Order of checks: nesting and sizes first, then structure and types, then ranges, references,
+    bounds, and last the geometric overlaps (a grid, O(n) for sensible levels)."""
+    if isinstance(data, (str, bytes, bytearray)):
         data = parse_json_text(data)
     if _depth(data, MAX_NESTING) > MAX_NESTING:
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels")
-    lists = ("obstacles", "robots", "homes", "goals", "chargers")
-    _obj(data, "", ("format", "version", "world", "robots", "homes", "goals"),
-         ("name", "description", "obstacles", "chargers", "notes", *SECTIONS))
-    if data["format"] != FORMAT:
-        raise LevelError("format", f"must be {FORMAT!r}, got {data['format']!r}")
+    _obj(data, "", TOP_REQUIRED, TOP_OPTIONAL)
+    if "$schema" in data:
+        _str(data["$schema"], "$schema")
+    fmt = data["format"]
+    if fmt != FORMAT:
+        raise LevelError("format", f"must be {FORMAT!r}, got {_clip(repr(fmt), 40)}")
     version = data["version"]
-    if isinstance(version, bool) or version != VERSION:
-        raise LevelError("version", f"unsupported version {version!r}; this pfarena reads version {VERSION}")
+    if isinstance(version, bool) or not isinstance(version, (int, float)) or version != VERSION:
+        raise LevelError("version", f"unsupported version {_clip(repr(version), 40)}; "
+                         f"this pfarena reads version {VERSION}")
     name = _str(data.get("name", "untitled"), "name")
-    description = _str(data.get("description", ""), "description")
+    description = _str(data.get("description", ""), "description", multiline=True)
     notes = data.get("notes", {})
     if not isinstance(notes, dict):
         raise LevelError("notes", f"must be an object of strings, got {_tname(notes)}")
+    if len(notes) > MAX_NOTES:
+        raise LevelError("notes", f"{len(notes)} notes, over the limit of {MAX_NOTES}")
     for k, v in notes.items():
-        _str(v, f"notes.{k}")
+        _str(k, join_path("notes", k))
+        _str(v, join_path("notes", k), multiline=True)
 
     world = _obj(data["world"], "world", ("width", "height"))
-    width = _num(world["width"], "world.width", minimum=0, exclusive=True, maximum=MAX_WORLD)
-    height = _num(world["height"], "world.height", minimum=0, exclusive=True, maximum=MAX_WORLD)
+    width = _num(world["width"], "world.width", minimum=MIN_WORLD, maximum=MAX_WORLD)
+    height = _num(world["height"], "world.height", minimum=MIN_WORLD, maximum=MAX_WORLD)
 
+    # Sizes before any per-entity work.
     total = 0
-    for key in lists:
+    for key in LISTS:
         v = data.get(key, [])
         if not isinstance(v, list):
             raise LevelError(key, f"must be an array, got {_tname(v)}")
+        if len(v) > MAX_ENTITIES:
+            raise LevelError(key, f"{len(v)} entries, over the limit of {MAX_ENTITIES} entities")
         total += len(v)
     if total > MAX_ENTITIES:
-        raise LevelError("", f"{total} entities, over the limit of {MAX_ENTITIES}")
+        raise LevelError("", f"{total} entities in all, over the limit of {MAX_ENTITIES}")
 
     seen: dict[str, str] = {}
 
@@ -460,19 +636,21 @@ def parse_level(data: Any) -> Level:
         seen[s] = path
         return s
 
+    def coord(item: dict, p: str, axis: str) -> float:
+        return _num(item[axis], f"{p}.{axis}", minimum=0, maximum=MAX_WORLD)
+
     def inside(path: str, x: float, y: float, r: float = 0.0) -> None:
         if not (r <= x <= width - r and r <= y <= height - r):
-            what = "circle" if r else "point"
+            what = f"circle of radius {r:g}" if r else "point"
             raise LevelError(path, f"{what} at ({x:g}, {y:g}) lies outside the {width:g} x {height:g} world")
 
     def places(key: str) -> tuple[Place, ...]:
         out = []
         for i, item in enumerate(data.get(key, [])):
             p = f"{key}[{i}]"
-            _obj(item, p, ("id", "x", "y"))
+            _obj(item, p, *ENTITY_FIELDS[key])
             pid = ident(item["id"], f"{p}.id")
-            x = _num(item["x"], f"{p}.x")
-            y = _num(item["y"], f"{p}.y")
+            x, y = coord(item, p, "x"), coord(item, p, "y")
             inside(p, x, y)
             out.append(Place(pid, x, y))
         return tuple(out)
@@ -480,10 +658,10 @@ def parse_level(data: Any) -> Level:
     obstacles = []
     for i, item in enumerate(data.get("obstacles", [])):
         p = f"obstacles[{i}]"
-        _obj(item, p, ("id", "x", "y", "radius"))
+        _obj(item, p, *ENTITY_FIELDS["obstacles"])
         oid = ident(item["id"], f"{p}.id")
-        r = _num(item["radius"], f"{p}.radius", minimum=0, exclusive=True, maximum=MAX_WORLD)
-        x, y = _num(item["x"], f"{p}.x"), _num(item["y"], f"{p}.y")
+        x, y = coord(item, p, "x"), coord(item, p, "y")
+        r = _num(item["radius"], f"{p}.radius", minimum=MIN_RADIUS, maximum=MAX_WORLD)
         inside(p, x, y)
         obstacles.append(Obstacle(oid, x, y, r))
     homes, goals, chargers = places("homes"), places("goals"), places("chargers")
@@ -500,17 +678,19 @@ def parse_level(data: Any) -> Level:
     robots = []
     for i, item in enumerate(robots_raw):
         p = f"robots[{i}]"
-        _obj(item, p, ("id", "x", "y", "radius", "battery"), ("goal", "home"))
+        _obj(item, p, *ENTITY_FIELDS["robots"])
         rid = ident(item["id"], f"{p}.id")
-        r = _num(item["radius"], f"{p}.radius", minimum=0, exclusive=True, maximum=MAX_WORLD)
-        x, y = _num(item["x"], f"{p}.x"), _num(item["y"], f"{p}.y")
+        x, y = coord(item, p, "x"), coord(item, p, "y")
+        r = _num(item["radius"], f"{p}.radius", minimum=MIN_RADIUS, maximum=MAX_WORLD)
         b = _num(item["battery"], f"{p}.battery", minimum=0, exclusive=True, maximum=100)
         goal = _str(item.get("goal", goals[0].id), f"{p}.goal")
         home = _str(item.get("home", homes[0].id), f"{p}.home")
         if goal not in goal_ids:
-            raise LevelError(f"{p}.goal", f"no goal has id {goal!r}")
+            hint = _did_you_mean(goal, goal_ids)
+            raise LevelError(f"{p}.goal", f"no goal has id {_clip(repr(goal), 70)}{hint}")
         if home not in home_ids:
-            raise LevelError(f"{p}.home", f"no home has id {home!r}")
+            hint = _did_you_mean(home, home_ids)
+            raise LevelError(f"{p}.home", f"no home has id {_clip(repr(home), 70)}{hint}")
         inside(p, x, y, r)
         robots.append(Robot(rid, x, y, r, b, goal, home))
 
@@ -518,47 +698,101 @@ def parse_level(data: Any) -> Level:
     level = Level(name=name, width=width, height=height, obstacles=tuple(obstacles), robots=tuple(robots),
                   homes=homes, goals=goals, chargers=chargers, description=description, notes=dict(notes),
                   **sections)
+    _check_costs(level)
     _check_geometry(level)
     return level
 
 
+def _did_you_mean(word: str, options: Iterable[str]) -> str:
+    close = difflib.get_close_matches(word, sorted(options), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _check_costs(level: Level) -> None:
+    """Combinations of in-range values that would make a run impractically slow or large.
+
+    * Physics substeps per control step: ``pfarena.physics.safe_substeps`` needs
+      ``ceil(max_step / (SUBSTEP_TRAVEL * r_min))`` of them (r_min over robots and obstacles,
+      the walls' radius 1 included) so that nothing tunnels; more than MAX_SUBSTEPS is refused.
+    * The stall detector keeps ``stall_window`` positions per robot.
+    """
+    radii = [(r.radius, f"robots[{i}].radius") for i, r in enumerate(level.robots)]
+    radii += [(o.radius, f"obstacles[{i}].radius") for i, o in enumerate(level.obstacles)]
+    r_min, where = min(radii)
+    r_min = min(r_min, 1.0)
+    need = math.ceil(level.controller.max_step / (SUBSTEP_TRAVEL * r_min) - 1e-12)
+    if need > MAX_SUBSTEPS:
+        raise LevelError("controller.max_step", f"{level.controller.max_step:g} with the smallest radius {r_min:g} "
+                         f"({where}) needs {need} physics substeps per control step, over the limit of "
+                         f"{MAX_SUBSTEPS}; lower max_step or enlarge the radius")
+    history = level.controller.stall_window * len(level.robots)
+    if history > MAX_STALL_HISTORY:
+        raise LevelError("controller.stall_window", f"{level.controller.stall_window} steps x {len(level.robots)} "
+                         f"robots of position history is over the limit of {MAX_STALL_HISTORY}")
+
+
 def _check_geometry(level: Level) -> None:
-    """Overlaps: robots vs obstacles and robots, places vs obstacles. Uses a uniform grid so that
-    a large level is checked in O(n), not O(n^2)."""
-    circles: list[tuple[str, str, float, float, float]] = []  # (path, id, x, y, r)
-    for i, o in enumerate(level.obstacles):
-        circles.append((f"obstacles[{i}]", o.id, o.x, o.y, o.radius))
-    n_obs = len(circles)
-    for i, r in enumerate(level.robots):
-        circles.append((f"robots[{i}]", r.id, r.x, r.y, r.radius))
-    rmax = max((c[4] for c in circles), default=1.0)
-    cell = max(2 * rmax, 1e-9)
-    grid: dict[tuple[int, int], list[int]] = {}
-    for k, (_, _, x, y, _) in enumerate(circles):
-        grid.setdefault((int(x // cell), int(y // cell)), []).append(k)
-    for k in range(n_obs, len(circles)):
-        path, rid, x, y, r = circles[k]
-        cx, cy = int(x // cell), int(y // cell)
+    """Start-state overlaps: robot-obstacle, robot-robot, and places inside obstacles.
+
+    Robots and places are binned in a uniform grid whose cell is the largest robot diameter; a
+    robot is compared with the robots in its 3 x 3 block, an obstacle with the grid cells its
+    bounding box touches (or, for an obstacle wider than the whole grid, with every robot), so a
+    level is checked in O(n) unless its obstacles are huge and overlap many robots' cells.
+    Touching is allowed; overlapping (distance < sum of radii) is not."""
+    robots = level.robots
+    rmax = max(r.radius for r in robots)
+    cell = 2.0 * rmax
+    rgrid: dict[tuple[int, int], list[int]] = {}
+    pgrid: dict[tuple[int, int], list[tuple[str, int]]] = {}
+    for i, r in enumerate(robots):
+        rgrid.setdefault((int(r.x // cell), int(r.y // cell)), []).append(i)
+    kinds = ("homes", "goals", "chargers")
+    for kind in kinds:
+        for i, p in enumerate(getattr(level, kind)):
+            pgrid.setdefault((int(p.x // cell), int(p.y // cell)), []).append((kind, i))
+    n_points = len(robots) + sum(len(getattr(level, k)) for k in kinds)
+
+    hit_robot: tuple[int, int] | None = None  # (robot index, obstacle index), smallest first
+    hit_place: tuple[int, int, int, int] | None = None  # (kind order, place index, obstacle index)
+    for j, o in enumerate(level.obstacles):
+        reach = o.radius + rmax
+        x0, x1 = int((o.x - reach) // cell), int((o.x + reach) // cell)
+        y0, y1 = int((o.y - reach) // cell), int((o.y + reach) // cell)
+        if (x1 - x0 + 1) * (y1 - y0 + 1) <= n_points:
+            cand_r = [i for gx in range(x0, x1 + 1) for gy in range(y0, y1 + 1) for i in rgrid.get((gx, gy), ())]
+            cand_p = [kp for gx in range(x0, x1 + 1) for gy in range(y0, y1 + 1) for kp in pgrid.get((gx, gy), ())]
+        else:
+            cand_r = range(len(robots))
+            cand_p = [(k, i) for k in kinds for i in range(len(getattr(level, k)))]
+        for i in cand_r:
+            r = robots[i]
+            if math.hypot(r.x - o.x, r.y - o.y) < r.radius + o.radius and (hit_robot is None or (i, j) < hit_robot):
+                hit_robot = (i, j)
+        for kind, i in cand_p:
+            p = getattr(level, kind)[i]
+            key = (kinds.index(kind), i, j)
+            if math.hypot(p.x - o.x, p.y - o.y) < o.radius and (hit_place is None or key < hit_place):
+                hit_place = key
+    if hit_robot is not None:
+        i, j = hit_robot
+        raise LevelError(f"robots[{i}]", f"robot {robots[i].id!r} overlaps obstacle {level.obstacles[j].id!r} "
+                         f"(obstacles[{j}]) at its start")
+    for i, r in enumerate(robots):
+        cx, cy = int(r.x // cell), int(r.y // cell)
         for gx in (cx - 1, cx, cx + 1):
             for gy in (cy - 1, cy, cy + 1):
-                for j in grid.get((gx, gy), ()):
-                    if j == k or (j >= n_obs and j > k):
-                        continue
-                    _, oid, ox, oy, orad = circles[j]
-                    if math.hypot(x - ox, y - oy) < r + orad:
-                        what = "obstacle" if j < n_obs else "robot"
-                        raise LevelError(path, f"robot {rid!r} overlaps {what} {oid!r} at its start")
-    for kind in ("homes", "goals", "chargers"):
-        for i, p in enumerate(getattr(level, kind)):
-            cx, cy = int(p.x // cell), int(p.y // cell)
-            for gx in (cx - 1, cx, cx + 1):
-                for gy in (cy - 1, cy, cy + 1):
-                    for j in grid.get((gx, gy), ()):
-                        if j >= n_obs:
-                            continue
-                        _, oid, ox, oy, orad = circles[j]
-                        if math.hypot(p.x - ox, p.y - oy) < orad:
-                            raise LevelError(f"{kind}[{i}]", f"{kind[:-1]} {p.id!r} lies inside obstacle {oid!r}")
+                for j in rgrid.get((gx, gy), ()):
+                    if j < i:
+                        o = robots[j]
+                        if math.hypot(r.x - o.x, r.y - o.y) < r.radius + o.radius:
+                            raise LevelError(f"robots[{i}]", f"robot {r.id!r} overlaps robot {o.id!r} "
+                                             f"(robots[{j}]) at its start")
+    if hit_place is not None:
+        k, i, j = hit_place
+        kind = kinds[k]
+        p = getattr(level, kind)[i]
+        raise LevelError(f"{kind}[{i}]", f"{kind[:-1]} {p.id!r} lies inside obstacle {level.obstacles[j].id!r} "
+                         f"(obstacles[{j}])")
 
 
 # --------------------------------------------------------------------------------------------
@@ -614,3 +848,95 @@ def params_table() -> str:
         default = f"`{p.default!r}`" if p.kind == "choice" else f"`{p.default:g}`"
         rows.append(f"| `{p.section}.{p.key}` | {default} | {p.unit} | {allowed} | {p.paper} | {p.doc} |")
     return "\n".join(rows)
+
+
+# --------------------------------------------------------------------------------------------
+# JSON Schema
+# --------------------------------------------------------------------------------------------
+
+SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+#: Where the generated schema is shipped (package data) and committed.
+SCHEMA_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "level.schema.json")
+
+
+def _param_schema(p: Param) -> dict:
+    doc = f"{p.doc} Unit: {p.unit}." if p.unit else p.doc
+    if p.paper:
+        doc += f" Paper: {p.paper}."
+    if p.kind == "choice":
+        return {"description": doc, "enum": list(p.choices), "default": p.default}
+    out: dict[str, Any] = {"description": doc, "type": "integer" if p.kind == "int" else "number"}
+    if p.minimum is not None:
+        out["exclusiveMinimum" if p.exclusive_min else "minimum"] = p.minimum
+    if p.maximum is not None:
+        out["maximum"] = p.maximum
+    out["default"] = p.default
+    return out
+
+
+def json_schema() -> dict:
+    """The level format v1 as a JSON Schema (draft 2020-12), generated from :data:`PARAMS` and the
+    entity definitions. ``pfarena/data/level.schema.json`` is this, written by :func:`schema_text`.
+
+    The schema checks structure, types, required and unknown keys, and per-value ranges. It cannot
+    check what needs the whole level: unique ids, goal/home references, bounds relative to the
+    world size, overlaps, the total entity count, duplicate keys or NaN literals -- the loader does."""
+    coord = {"type": "number", "minimum": 0, "maximum": MAX_WORLD,
+             "description": "Position in world units; must also lie inside the world (checked by the loader)."}
+    radius = {"type": "number", "minimum": MIN_RADIUS, "maximum": MAX_WORLD, "description": "Radius in world units."}
+    ident = {"type": "string", "minLength": 1, "maxLength": MAX_ID_CHARS, "pattern": r"^[^\s\x00-\x1f\x7f-\x9f]*$",
+             "description": "Unique id across all entities (no spaces or control characters)."}
+    fields = {
+        "id": ident, "x": coord, "y": coord, "radius": radius,
+        "battery": {"type": "number", "exclusiveMinimum": 0, "maximum": 100, "description": "Start battery, percent."},
+        "goal": {"type": "string", "description": "Id of this robot's goal (default: the first goal)."},
+        "home": {"type": "string", "description": "Id of this robot's home (default: the first home)."},
+    }
+    what = {"obstacles": "A static circular obstacle.", "robots": "A robot's start state.",
+            "homes": "A home: the robot's depot.", "goals": "A goal: where a robot delivers.",
+            "chargers": "A charger: where a robot recharges."}
+    defs: dict[str, Any] = {}
+    for kind, (req, opt) in ENTITY_FIELDS.items():
+        defs[kind[:-1]] = {"type": "object", "description": what[kind], "additionalProperties": False,
+                           "required": list(req), "properties": {k: fields[k] for k in (*req, *opt)}}
+    for sec in SECTIONS:
+        defs[sec] = {"type": "object", "description": f"The {sec} parameters (all optional, defaults below).",
+                     "additionalProperties": False,
+                     "properties": {p.key: _param_schema(p) for p in PARAMS if p.section == sec}}
+    text = {"type": "string", "maxLength": MAX_TEXT_CHARS}
+    props: dict[str, Any] = {
+        "$schema": {"type": "string", "description": "Optional: where editors find this schema."},
+        "format": {"const": FORMAT},
+        "version": {"const": VERSION, "description": "Level format version."},
+        "name": {**text, "description": "Shown in frames and reports (default: untitled)."},
+        "description": {**text, "description": "Free text."},
+        "world": {"type": "object", "description": "The world rectangle [0, width] x [0, height], world units.",
+                  "additionalProperties": False, "required": ["width", "height"],
+                  "properties": {k: {"type": "number", "minimum": MIN_WORLD, "maximum": MAX_WORLD}
+                                 for k in ("width", "height")}},
+    }
+    for kind in LISTS:
+        arr: dict[str, Any] = {"type": "array", "items": {"$ref": f"#/$defs/{kind[:-1]}"}, "maxItems": MAX_ENTITIES}
+        if kind in TOP_REQUIRED:
+            arr["minItems"] = 1
+        props[kind] = arr
+    props["notes"] = {"type": "object", "maxProperties": MAX_NOTES, "additionalProperties": text,
+                      "description": "Free-form string notes."}
+    for sec in SECTIONS:
+        props[sec] = {"$ref": f"#/$defs/{sec}"}
+    return {
+        "$schema": SCHEMA_DIALECT,
+        "title": "pfarena level, format v1",
+        "description": "A pfarena level. Generated from pfarena.level (PARAMS and the entity definitions); "
+                       "the loader checks more (ids, references, bounds, overlaps).",
+        "type": "object",
+        "required": list(TOP_REQUIRED),
+        "additionalProperties": False,
+        "properties": {k: props[k] for k in (*TOP_REQUIRED, *TOP_OPTIONAL)},
+        "$defs": defs,
+    }
+
+
+def schema_text() -> str:
+    """:func:`json_schema` as the exact text of ``pfarena/data/level.schema.json``."""
+    return json.dumps(json_schema(), indent=2, ensure_ascii=True) + "\n"

@@ -17,10 +17,10 @@ import sys
 
 from ..level import LevelError
 from ..output import OutputError
-from . import check, play
+from . import check, play, validate
 from .common import UsageError
 
-COMMANDS = (play, check)
+COMMANDS = (play, check, validate)
 
 
 class _Parser(argparse.ArgumentParser):
