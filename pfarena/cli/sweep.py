@@ -1,0 +1,164 @@
+"""``pfarena sweep LEVEL --set field.beta=10:60:6 --seeds 0:8 --out results/``: parameter studies.
+
+Runs the cartesian product of the ``--set`` values, the seeds and the levels headless, one row per
+run in ``OUT/runs.csv`` (and ``OUT/runs.parquet`` with pyarrow), with summary plots. Resumable:
+the same command again skips the runs already in ``OUT/journal.jsonl``. See docs/sweep.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from .common import UsageError, load, nonneg_int, positive_int
+
+
+def register(sub) -> None:
+    from ..sweep import METRICS
+
+    p = sub.add_parser(
+        "sweep", help="run a parameter study: values x seeds x levels, to a CSV table and plots",
+        description="Run every combination of the --set values, for every seed and level, headless. "
+                    "Values: START:STOP:COUNT (COUNT evenly spaced, both ends included) or a,b,c. "
+                    "Seeds: START:STOP (STOP excluded) or a,b,c. Re-running the same command resumes.")
+    p.add_argument("level", nargs="?", help="level JSON file (optional with --levels/--random)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUES",
+                   help="a swept parameter, e.g. field.beta=10:60:6 or field.obstacle_amplitude=5,10,20 "
+                        "(repeatable; keys as in docs/level-format.md)")
+    p.add_argument("--seeds", metavar="SPEC", help="seeds, e.g. 0:8 (0..7) or 1,5,9 (default: each level's run.seed)")
+    p.add_argument("--steps", metavar="N", type=positive_int, help="control steps per run (default: the level's run.steps)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory (created; reused to resume)")
+    p.add_argument("--levels", metavar="GLOB", action="append", default=[],
+                   help="also sweep every level file matching GLOB, e.g. 'levels/random/*.json' (repeatable)")
+    p.add_argument("--random", metavar="N", type=positive_int,
+                   help="also sweep N random layouts (with LEVEL's parameters when LEVEL is given)")
+    p.add_argument("--random-robots", metavar="R", type=positive_int, default=5, help="robots per random layout (5)")
+    p.add_argument("--random-obstacles", metavar="K", type=nonneg_int, default=6,
+                   help="obstacles per random layout (6)")
+    p.add_argument("--random-seed", metavar="S", type=nonneg_int, default=0,
+                   help="layout k is generated with seed S+k (default 0)")
+    p.add_argument("--workers", metavar="N", type=positive_int,
+                   help=f"local worker processes (default: the CPU count, {os.cpu_count()}); 1 runs in this process")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run on Dask instead: 'local' starts a LocalCluster on 127.0.0.1, or a scheduler "
+                        "address like tcp://host:8786 (needs pip install 'pfarena[dask]')")
+    p.add_argument("--metric", default="trips", choices=METRICS, metavar="NAME",
+                   help=f"metric of the plots and the summary line (default trips; one of {', '.join(METRICS)})")
+    p.add_argument("--heatmap", metavar="X,Y", help="the two parameters of the heatmap (default: the first two swept)")
+    p.add_argument("--minimize", action="store_true", help="the best combination is the lowest mean (default: highest)")
+    p.add_argument("--retry-errors", action="store_true", help="run again the runs recorded with status error")
+    p.add_argument("--no-plots", dest="plots", action="store_false", help="write the tables only")
+    p.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: on when stderr is a terminal)")
+    p.set_defaults(func=run)
+
+
+def _spec_error(fn, *a):
+    from ..sweep import SweepSpecError
+
+    try:
+        return fn(*a)
+    except SweepSpecError as e:
+        raise UsageError(str(e)) from None
+
+
+def _bar(total: int, initial: int, enabled: bool | None):
+    from tqdm import tqdm
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, initial=initial, desc="sweep", unit="run", disable=not enabled, file=sys.stderr,
+                dynamic_ncols=True, leave=False, smoothing=0.1)
+
+
+def run(args) -> int:
+    from .. import sweep as sw
+
+    grid = [_spec_error(sw.parse_set, s) for s in args.sets]
+    seeds = _spec_error(sw.parse_seeds, args.seeds) if args.seeds is not None else None
+    heat = None
+    keys = [k for k, _ in grid]
+    if args.heatmap:
+        heat = tuple(x.strip() for x in args.heatmap.split(","))
+        if len(heat) != 2 or heat[0] == heat[1] or any(h not in keys for h in heat):
+            raise UsageError(f"--heatmap {args.heatmap}: name two different swept parameters "
+                             f"({', '.join(keys) or 'none are swept'})")
+    if args.dask and not args.dry_run and not sw.dask_available():
+        raise UsageError("--dask needs dask.distributed: pip install 'pfarena[dask]'")
+
+    base = load(args.level) if args.level else None
+    sources = []
+    if base is not None:
+        sources.append(sw.LevelSource(base, args.level))
+    sources += _spec_error(sw.load_sources, None, args.levels)
+    if args.random:
+        sources += sw.random_sources(args.random, n_robots=args.random_robots, n_obstacles=args.random_obstacles,
+                                     seed=args.random_seed, base=base)
+    tasks = _spec_error(sw.plan, sources, grid, seeds, args.steps)  # LevelError -> exit 2, before any run
+    n_levels = len(sources)
+    desc = (f"{len(tasks)} runs = {n_levels} level{'s' if n_levels != 1 else ''} x "
+            f"{sw.grid_size(grid)} combination{'s' if sw.grid_size(grid) != 1 else ''} x "
+            f"{len(seeds) if seeds is not None else 1} seed{'s' if seeds is None or len(seeds) != 1 else ''}")
+    if args.dry_run:
+        print(f"sweep: {desc} (dry run, nothing ran)")
+        return 0
+
+    out = sw.prepare_out(args.out)
+    if args.random:  # keep the generated layouts, so a run can be replayed with `pfarena play`
+        from ..level import save_level
+        from ..output import AtomicDir
+
+        with AtomicDir(out / "levels", overwrite=True) as tmp:
+            for k, src in enumerate(s for s in sources if not s.file):
+                save_level(src.level, tmp / f"random_{args.random_seed + k:04d}.json")
+    sw.write_spec(out, {
+        "argv": sys.argv[1:], "levels": [s.file or s.level.name for s in sources],
+        "grid": {k: v for k, v in grid}, "seeds": seeds, "steps": args.steps, "runs": len(tasks),
+        "executor": f"dask {args.dask}" if args.dask else f"process pool x{args.workers or os.cpu_count()}",
+    })
+
+    state = {"bar": None}
+
+    def on_start(total: int, todo: int) -> None:
+        state["bar"] = _bar(total, total - todo, args.progress)
+
+    def on_row(task, row) -> None:
+        b = state["bar"]
+        if b is not None:
+            b.update(1)
+            if row["status"] != "ok":
+                b.set_postfix_str("errors logged", refresh=False)
+
+    try:
+        res = sw.run_sweep(tasks, out, workers=args.workers, dask=args.dask, retry_errors=args.retry_errors,
+                           on_start=on_start, on_row=on_row)
+    except sw.DaskMissing as e:
+        raise UsageError(str(e)) from None
+    finally:
+        if state["bar"] is not None:
+            state["bar"].close()
+    done = len(res.rows)
+    if res.interrupted:
+        print(f"pfarena: error: interrupted; {done} of {res.total} runs are kept in {out / sw.RUNS_CSV} "
+              "(run the same command again to resume)", file=sys.stderr)
+        return 130
+
+    print(f"sweep: {desc}: {res.skipped} already done, {res.ran} ran in {res.wall_s:.1f} s, "
+          f"{res.errors} error{'s' if res.errors != 1 else ''}")
+    for t in res.tables:
+        print(f"  table: {t}")
+    if res.errors:
+        first = next(r for r in res.rows if r["status"] != "ok")
+        print(f"  first error (seed {first['seed']}): {first['error']}")
+    if args.plots:
+        title = sources[0].level.name if n_levels == 1 else f"{n_levels} levels"
+        for path in sw.plot_summary(res.rows, keys, args.metric, out, heatmap=heat, title=title):
+            print(f"  plot: {path}")
+    best = sw.best_combination(res.rows, keys, args.metric, maximize=not args.minimize) if keys else None
+    if best:
+        params, mean, n = best
+        where = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
+        print(f"  best mean {args.metric}: {mean:.4g} at {where} (over {n} replicate{'s' if n != 1 else ''})")
+    return 1 if res.errors == res.total and res.total else 0

@@ -1,0 +1,969 @@
+"""Parameter studies: the cartesian product of parameter values x seeds x levels, run headless.
+
+The pieces, in the order the ``pfarena sweep`` command uses them:
+
+* :func:`parse_set` / :func:`parse_seeds` read the value syntax (``field.beta=10:60:6``,
+  ``field.obstacle_amplitude=5,10,20``, seeds ``0:8``), see docs/sweep.md;
+* :func:`plan` builds one :class:`Task` per (level, combination, seed) and validates every
+  combination through :meth:`pfarena.level.Level.with_overrides` before anything runs;
+* :func:`run_sweep` runs the tasks on an executor (in process, a local process pool, or a Dask
+  cluster), appends each finished row to an fsynced JSONL journal, skips tasks whose key the
+  journal already holds, and rebuilds ``runs.csv`` (and ``runs.parquet``) atomically at the end,
+  also when interrupted;
+* :func:`plot_summary` draws a heatmap over two parameters and metric-vs-parameter lines.
+
+A task's key is the SHA-256 of the canonical JSON of the level *after* the overrides (so it
+contains them), the seed and the step count: the same run is never computed twice in one
+output directory, whichever command asked for it.
+
+This module never prints; the CLI (:mod:`pfarena.cli.sweep`) reports.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob as _glob
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+
+from .level import PARAM_INDEX, SECTIONS, Level, LevelError, load_level, parse_level
+
+JOURNAL = "journal.jsonl"
+RUNS_CSV = "runs.csv"
+RUNS_PARQUET = "runs.parquet"
+SPEC_JSON = "sweep.json"
+LOCK = ".sweep.lock"
+
+#: Metric columns of a row, in table order. Counts are totals over the level's robots.
+METRICS: tuple[str, ...] = (
+    "trips",  # goal -> home round trips completed, all robots
+    "goal_arrivals",
+    "home_arrivals",
+    "charges",  # charging sessions begun
+    "depleted",  # robots whose battery ran flat
+    "min_battery",  # lowest battery of any robot at any step, percent
+    "contacts",  # physical contacts of all kinds (a robot-robot pair counts once)
+    "contacts_robot_robot",
+    "contacts_robot_obstacle",
+    "contacts_robot_wall",
+    "stalled_steps",  # robot-steps spent stalled
+    "time_stalled",  # stalled_steps * dt, robot-seconds
+    "path_length",  # distance travelled, summed over robots, world units
+    "sim_time",  # simulated seconds
+)
+#: Columns before the parameter columns.
+ID_COLUMNS = ("key", "level", "level_file", "level_hash", "n_robots", "seed", "steps")
+STATUS_COLUMNS = ("status", "error")
+
+_MAX_VALUES = 100_000
+
+
+class SweepSpecError(ValueError):
+    """A sweep specification that cannot be read (bad --set/--seeds syntax, no levels...)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Value syntax
+# --------------------------------------------------------------------------------------------
+
+
+def _number(text: str) -> Any:
+    """``"3"`` -> 3, ``"2.5"``/``"1e-3"`` -> float; anything else stays a string (the loader judges it)."""
+    t = text.strip()
+    try:
+        return int(t)
+    except ValueError:
+        pass
+    try:
+        return float(t)
+    except ValueError:
+        return t
+
+
+def _tidy(v: float) -> Any:
+    """Round away linspace noise (0.30000000000000004 -> 0.3); whole floats become ints."""
+    v = float(f"{v:.12g}")
+    return int(v) if v.is_integer() and abs(v) < 2**53 else v
+
+
+def parse_values(key: str, text: str) -> list:
+    """The values of one ``--set KEY=TEXT``.
+
+    * ``a:b:n`` -- ``n`` evenly spaced values from ``a`` to ``b`` inclusive (numeric parameters);
+    * ``a,b,c`` -- exactly these values;
+    * ``a`` -- one value.
+
+    Whole numbers come out as ``int`` (so ``physics.substeps=0:8:5`` gives 0, 2, 4, 6, 8). Values
+    are not range-checked here: :func:`plan` hands them to the level loader, whose message is the
+    one a user sees. Duplicates are dropped, order is kept.
+    """
+    p = PARAM_INDEX.get(key)
+    text = text.strip()
+    if not text:
+        raise SweepSpecError(f"--set {key}=: no value given")
+    if p is not None and p.kind == "choice":
+        vals: list = [t.strip() for t in text.split(",")]
+    elif ":" in text:
+        parts = text.split(":")
+        if len(parts) != 3:
+            raise SweepSpecError(f"--set {key}={text}: a range is START:STOP:COUNT (COUNT values, both ends "
+                                 f"included), got {len(parts)} part(s)")
+        a, b, n = (_number(x) for x in parts)
+        if isinstance(a, str) or isinstance(b, str):
+            raise SweepSpecError(f"--set {key}={text}: START and STOP must be numbers")
+        if not isinstance(n, int) or n < 1 or n > _MAX_VALUES:
+            raise SweepSpecError(f"--set {key}={text}: COUNT must be a whole number from 1 to {_MAX_VALUES}, "
+                                 f"got {parts[2]!r}")
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise SweepSpecError(f"--set {key}={text}: START and STOP must be finite")
+        vals = [_tidy(a)] if n == 1 else [_tidy(a + (b - a) * i / (n - 1)) for i in range(n)]
+    else:
+        vals = [_number(t) for t in text.split(",")]
+    if any(v == "" for v in vals):
+        raise SweepSpecError(f"--set {key}={text}: empty value in the list")
+    out: list = []
+    for v in vals:
+        if not any(type(v) is type(o) and v == o for o in out):
+            out.append(v)
+    return out
+
+
+def parse_set(text: str) -> tuple[str, list]:
+    """``"field.beta=10:60:6"`` -> ``("field.beta", [10, 20, 30, 40, 50, 60])``."""
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise SweepSpecError(f"--set {text!r}: expected SECTION.KEY=VALUES, e.g. field.beta=10:60:6")
+    if key == "run.seed":
+        raise SweepSpecError("--set run.seed: use --seeds to choose the seeds")
+    return key, parse_values(key, value)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0:8"`` -> 0..7 (stop excluded, like ``range``); ``"1,5,9"`` -> those; ``"3"`` -> [3]."""
+    t = text.strip()
+    try:
+        if ":" in t:
+            a, b = t.split(":")
+            seeds = list(range(int(a), int(b)))
+            if not seeds:
+                raise SweepSpecError(f"--seeds {text}: START:STOP gives no seed (STOP is excluded)")
+        else:
+            seeds = [int(x) for x in t.split(",")]
+    except ValueError:
+        raise SweepSpecError(f"--seeds {text!r}: expected START:STOP (STOP excluded) or a,b,c of whole "
+                             "numbers") from None
+    p = PARAM_INDEX["run.seed"]
+    for s in seeds:
+        if not p.minimum <= s <= p.maximum:
+            raise SweepSpecError(f"--seeds {text}: seed {s} is outside {p.minimum:g}..{p.maximum:g}")
+    if len(seeds) > _MAX_VALUES:
+        raise SweepSpecError(f"--seeds {text}: more than {_MAX_VALUES} seeds")
+    return list(dict.fromkeys(seeds))
+
+
+# --------------------------------------------------------------------------------------------
+# Levels
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LevelSource:
+    """One level of a sweep: ``file`` is where it came from ("" for generated ones)."""
+
+    level: Level
+    file: str = ""
+
+
+def load_sources(path: str | None = None, patterns: Sequence[str] = ()) -> list[LevelSource]:
+    """LEVEL plus the files matched by each ``--levels`` glob (sorted, deduplicated).
+
+    A bad file raises LevelError with ``.file`` set; a pattern matching nothing raises SweepSpecError.
+    """
+    files: list[str] = [path] if path else []
+    for pat in patterns:
+        hits = sorted(_glob.glob(pat))
+        if not hits:
+            raise SweepSpecError(f"--levels {pat!r}: matches no file")
+        files.extend(h for h in hits if os.path.isfile(h))
+    out = []
+    for f in dict.fromkeys(files):
+        try:
+            out.append(LevelSource(load_level(f), f))
+        except LevelError as e:
+            e.file = f
+            raise
+    return out
+
+
+def random_sources(n: int, *, n_robots: int = 5, n_obstacles: int = 6, seed: int = 0,
+                   size: float | None = None, base: Level | None = None) -> list[LevelSource]:
+    """``n`` random layouts, made with seeds ``seed .. seed+n-1``.
+
+    Uses :func:`pfarena.generate.random_level` when that module exists, otherwise
+    :func:`_random_level` below. With ``base``, every layout takes base's parameter sections
+    (field, controller, battery, physics, run), so a sweep judges base's parameters on many layouts.
+    """
+    try:
+        from .generate import random_level as gen  # type: ignore[attr-defined]
+    except ImportError:
+        gen = _random_level
+    out = []
+    for k in range(n):
+        lv = gen(n_robots, n_obstacles, seed + k, size=size)
+        if base is not None:
+            d = lv.to_dict()
+            bd = base.to_dict()
+            for sec in SECTIONS:
+                d[sec] = bd[sec]
+            lv = parse_level(d)
+        out.append(LevelSource(lv, ""))
+    return out
+
+
+def _random_level(n_robots: int, n_obstacles: int, seed: int, size: float | None = None) -> Level:
+    """A small stand-in generator: a ``size`` x ``size`` world (default 20) with a home, a goal
+    and a charger far apart, ``n_obstacles`` circles (radius 0.6..1.4 units) kept clear of the
+    places, and ``n_robots`` robots (radius 0.2, battery 50..100 %) near the home. Deterministic
+    in ``seed``; used only when :mod:`pfarena.generate` does not provide ``random_level``."""
+    import random
+
+    rng = random.Random(seed)
+    s = float(size or 20.0)
+    m = 1.5  # margin from the walls
+
+    def pt():
+        return (round(rng.uniform(m, s - m), 3), round(rng.uniform(m, s - m), 3))
+
+    def far(p, pts, d):
+        return all(math.hypot(p[0] - q[0], p[1] - q[1]) >= d for q in pts)
+
+    for _ in range(1000):
+        home, goal, charger = pt(), pt(), pt()
+        if far(home, [goal], 0.6 * s) and far(charger, [home, goal], 0.3 * s):
+            break
+    places = [home, goal, charger]
+    obstacles: list[tuple[float, float, float]] = []
+    tries = 0
+    while len(obstacles) < n_obstacles and tries < 20_000:
+        tries += 1
+        c, r = pt(), round(rng.uniform(0.6, 1.4), 3)
+        if far(c, places, r + 1.5) and all(math.hypot(c[0] - o[0], c[1] - o[1]) >= r + o[2] + 1.0
+                                           for o in obstacles):
+            obstacles.append((c[0], c[1], r))
+    robots: list[tuple[float, float]] = []
+    tries = 0
+    spread = 2.0
+    while len(robots) < n_robots and tries < 20_000:
+        tries += 1
+        spread = min(s / 2, 2.0 + tries / 200)
+        p = (round(min(max(home[0] + rng.uniform(-spread, spread), m), s - m), 3),
+             round(min(max(home[1] + rng.uniform(-spread, spread), m), s - m), 3))
+        if far(p, robots, 0.9) and far(p, [home], 0.8) and all(
+                math.hypot(p[0] - o[0], p[1] - o[1]) >= o[2] + 0.6 for o in obstacles):
+            robots.append(p)
+    data = {
+        "format": "pfarena-level", "version": 1, "name": f"random-{seed}",
+        "description": f"Random layout (seed {seed}): {len(robots)} robots, {len(obstacles)} obstacles.",
+        "world": {"width": s, "height": s},
+        "obstacles": [{"id": f"o{i + 1}", "x": x, "y": y, "radius": r} for i, (x, y, r) in enumerate(obstacles)],
+        "robots": [{"id": f"r{i + 1}", "x": x, "y": y, "radius": 0.2, "battery": round(rng.uniform(50, 100), 1)}
+                   for i, (x, y) in enumerate(robots)],
+        "homes": [{"id": "home", "x": home[0], "y": home[1]}],
+        "goals": [{"id": "goal", "x": goal[0], "y": goal[1]}],
+        "chargers": [{"id": "charger", "x": charger[0], "y": charger[1]}],
+    }
+    return parse_level(data)
+
+
+# --------------------------------------------------------------------------------------------
+# Planning
+# --------------------------------------------------------------------------------------------
+
+
+def canonical_json(level: Level) -> str:
+    """The level as compact JSON with sorted keys: equal levels give equal text."""
+    return json.dumps(level.to_dict(), sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _sha(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run: a level (after overrides) and a seed, for ``steps`` control steps.
+
+    ``level_json`` is the canonical JSON of the level with the overrides applied; ``params`` the
+    swept ``(section.key, value)`` pairs as validated by the loader (``10`` for a float parameter
+    becomes ``10.0``); ``key`` the SHA-256 hex digest that identifies the run in the journal.
+    """
+
+    key: str
+    level_json: str
+    level_name: str
+    level_file: str
+    level_hash: str
+    n_robots: int
+    params: tuple[tuple[str, Any], ...]
+    seed: int
+    steps: int
+
+    def ident(self) -> dict:
+        """The row's identifying columns (everything but the metrics and status)."""
+        d = {"key": self.key, "level": self.level_name, "level_file": self.level_file,
+             "level_hash": self.level_hash, "n_robots": self.n_robots, "seed": self.seed, "steps": self.steps}
+        d.update(self.params)
+        return d
+
+
+def task_key(level_json: str, seed: int, steps: int) -> str:
+    """SHA-256 of (level JSON after overrides, seed, steps)."""
+    return _sha(json.dumps({"level": level_json, "seed": int(seed), "steps": int(steps)}, sort_keys=True))
+
+
+def grid_size(grid: Sequence[tuple[str, Sequence]]) -> int:
+    return math.prod(len(v) for _, v in grid)
+
+
+def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], seeds: Sequence[int] | None = None,
+         steps: int | None = None) -> list[Task]:
+    """Every (level, combination, seed) as a Task, in a fixed order (levels, then combinations
+    with the last ``--set`` varying fastest, then seeds).
+
+    Every combination is applied to every level with ``Level.with_overrides`` first, so an unknown
+    key ("did you mean ...?") or a value out of range raises :class:`LevelError` (with ``.file``
+    naming the offending ``--set``) before any run starts. ``seeds=None`` uses each level's
+    ``run.seed``; ``steps=None`` each (overridden) level's ``run.steps``.
+    """
+    keys = [k for k, _ in grid]
+    dup = {k for k in keys if keys.count(k) > 1}
+    if dup:
+        raise SweepSpecError(f"--set {sorted(dup)[0]}: given more than once (list all values in one --set)")
+    if not sources:
+        raise SweepSpecError("no level to sweep: give LEVEL, --levels or --random")
+    tasks: list[Task] = []
+    seen: set[str] = set()
+    combos = list(itertools.product(*(v for _, v in grid)))
+    for src in sources:
+        base = src.level
+        base_hash = _sha(canonical_json(base))[:12]
+        for combo in combos:
+            ov = dict(zip(keys, combo))
+            try:
+                lv = base.with_overrides(ov) if ov else base
+            except LevelError as e:
+                e.file = "--set" if e.path in ov else (src.file or base.name)
+                raise
+            params = tuple((k, getattr(getattr(lv, k.split(".")[0]), k.split(".")[1])) for k in keys)
+            text = canonical_json(lv)
+            n = lv.run.steps if steps is None else int(steps)
+            for seed in (seeds if seeds is not None else [base.run.seed]):
+                key = task_key(text, seed, n)
+                if key in seen:  # e.g. --set 1,1.0 or a level listed twice
+                    continue
+                seen.add(key)
+                tasks.append(Task(key, text, base.name, src.file, base_hash, len(base.robots), params,
+                                  int(seed), n))
+    return tasks
+
+
+# --------------------------------------------------------------------------------------------
+# Running one task (in a worker)
+# --------------------------------------------------------------------------------------------
+
+
+def _one_line(e: BaseException) -> str:
+    msg = " ".join(str(e).split()) or "(no message)"
+    return f"{type(e).__name__}: {msg}"[:500]
+
+
+def run_task(task: Task) -> dict:
+    """Run one task headless and return ``{"key", "status", "error", <METRICS>, "wall_s"}``.
+
+    Never raises for a failing run: the exception becomes ``status="error"`` and a one-line
+    ``error`` (the metrics are then None). KeyboardInterrupt is not caught.
+    """
+    t0 = time.perf_counter()
+    try:
+        from .sim import Simulation
+
+        level = parse_level(json.loads(task.level_json))
+        sim = Simulation(level, seed=task.seed)
+        step = sim.step
+        for _ in range(task.steps):
+            step()
+        m = sim.metrics()
+        tot, con = m["totals"], m["contacts"]
+        row = {"key": task.key, "status": "ok", "error": "",
+               "trips": tot["trips"], "goal_arrivals": tot["goal_arrivals"], "home_arrivals": tot["home_arrivals"],
+               "charges": tot["charges"], "depleted": tot["depleted"], "min_battery": tot["min_battery"],
+               "contacts": tot["contacts"], "contacts_robot_robot": con["robot_robot"],
+               "contacts_robot_obstacle": con["robot_obstacle"], "contacts_robot_wall": con["robot_wall"],
+               "stalled_steps": tot["stalled_steps"],
+               "time_stalled": round(tot["stalled_steps"] * level.run.dt, 9),
+               "path_length": tot["distance"], "sim_time": m["time"]}
+    except Exception as e:  # a failed run is recorded, the sweep goes on
+        row = {"key": task.key, "status": "error", "error": _one_line(e), **{k: None for k in METRICS}}
+    row["wall_s"] = round(time.perf_counter() - t0, 4)
+    return row
+
+
+def _error_row(task: Task, e: BaseException) -> dict:
+    return {"key": task.key, "status": "error", "error": _one_line(e), **{k: None for k in METRICS}, "wall_s": None}
+
+
+def _ignore_sigint() -> None:  # pool worker initializer: Ctrl-C is the parent's business
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+# --------------------------------------------------------------------------------------------
+# Executors: each yields (task, row) as runs finish
+# --------------------------------------------------------------------------------------------
+
+Runner = Callable[[Task], dict]
+
+
+def run_inline(tasks: Sequence[Task], runner: Runner = run_task) -> Iterator[tuple[Task, dict]]:
+    """In this process, one after another (``--workers 1``)."""
+    for t in tasks:
+        yield t, runner(t)
+
+
+def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_task) -> Iterator[tuple[Task, dict]]:
+    """On a local :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes
+    (forkserver start method where available). Workers ignore SIGINT; when the consumer stops
+    (Ctrl-C, an error) pending runs are cancelled and the workers terminated."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    methods = mp.get_all_start_methods()
+    ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+    clean = False
+    try:
+        futs = {ex.submit(runner, t): t for t in tasks}
+        for f in as_completed(futs):
+            t = futs[f]
+            try:
+                row = f.result()
+            except Exception as e:  # the worker died (BrokenProcessPool) or the result did not pickle
+                row = _error_row(t, e)
+            yield t, row
+        clean = True
+    finally:
+        if clean:
+            ex.shutdown(wait=True)
+        else:
+            ex.shutdown(wait=False, cancel_futures=True)
+            procs = getattr(ex, "_processes", None) or {}
+            for p in list(procs.values()):
+                try:
+                    p.terminate()
+                except Exception:  # already gone
+                    pass
+            for p in list(procs.values()):
+                p.join(timeout=5)
+
+
+def dask_available() -> bool:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class DaskMissing(RuntimeError):
+    """dask.distributed is not installed."""
+
+
+def run_dask(tasks: Sequence[Task], address: str, workers: int | None = None,
+             runner: Runner = run_task) -> Iterator[tuple[Task, dict]]:
+    """On a Dask cluster: ``address="local"`` starts a LocalCluster on 127.0.0.1 (``workers``
+    processes, default the CPU count, one thread each, no dashboard) for the sweep; any other
+    address (``tcp://host:8786``) connects to a running scheduler whose workers can import pfarena."""
+    try:
+        import logging
+
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise DaskMissing("--dask needs dask.distributed: pip install 'pfarena[dask]'") from None
+    cluster = None
+    client = None
+    futs: list = []
+    try:
+        if address == "local":
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                   processes=True, host="127.0.0.1", dashboard_address=None,
+                                   silence_logs=logging.ERROR)
+            client = Client(cluster)
+        else:
+            try:
+                client = Client(address, timeout="10s")
+            except (OSError, TimeoutError) as e:
+                raise RuntimeError(f"--dask {address}: cannot reach the scheduler ({_one_line(e)})") from None
+        by_key = {t.key: t for t in tasks}
+        futs = client.map(runner, list(tasks), key=[f"pfarena-run-{t.key}" for t in tasks], pure=False)
+        for f in as_completed(futs):
+            t = by_key[f.key[len("pfarena-run-"):]]
+            try:
+                row = f.result()
+            except Exception as e:  # a worker died, or the task could not be deserialised
+                row = _error_row(t, e)
+            yield t, row
+    finally:
+        if client is not None:
+            try:
+                if futs:
+                    client.cancel(futs)
+                client.close()
+            except Exception:
+                pass
+        if cluster is not None:
+            try:
+                cluster.close()
+            except Exception:
+                pass
+
+
+# --------------------------------------------------------------------------------------------
+# The journal and the tables
+# --------------------------------------------------------------------------------------------
+
+
+class Journal:
+    """Append-only JSONL of finished rows in ``DIR/journal.jsonl``; each line fsynced.
+
+    A line cut short by a crash is ignored on reading; for a key written twice the last line wins.
+    """
+
+    def __init__(self, out_dir: str | os.PathLike):
+        self.path = Path(out_dir) / JOURNAL
+        self.rows: dict[str, dict] = {}
+        self.bad_lines = 0
+        if self.path.exists():
+            with open(self.path, "rb") as fh:
+                for raw in fh:
+                    try:
+                        row = json.loads(raw)
+                        self.rows[row["key"]] = row
+                    except (ValueError, KeyError, TypeError):
+                        self.bad_lines += 1
+        self._fh = None
+
+    def append(self, row: dict) -> None:
+        if self._fh is None:
+            self._fh = open(self.path, "ab")
+            # a torn last line from a crash must not swallow the next row
+            if self._fh.tell() > 0:
+                with open(self.path, "rb") as r:
+                    r.seek(-1, os.SEEK_END)
+                    if r.read(1) != b"\n":
+                        self._fh.write(b"\n")
+        self._fh.write(json.dumps(row, sort_keys=True, allow_nan=False).encode("utf-8") + b"\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.rows[row["key"]] = row
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+def table_rows(tasks: Sequence[Task], done: Mapping[str, dict]) -> list[dict]:
+    """The finished rows of ``tasks``, in plan order: ident columns, parameters, status, metrics."""
+    out = []
+    for t in tasks:
+        r = done.get(t.key)
+        if r is None:
+            continue
+        row = t.ident()
+        row["status"] = r.get("status", "error")
+        row["error"] = r.get("error", "")
+        for k in METRICS:
+            row[k] = r.get(k)
+        out.append(row)
+    return out
+
+
+def columns(param_keys: Sequence[str]) -> list[str]:
+    return [*ID_COLUMNS, *param_keys, *STATUS_COLUMNS, *METRICS]
+
+
+def _csv_cell(v: Any) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def write_tables(rows: Sequence[dict], param_keys: Sequence[str], out_dir: str | os.PathLike) -> list[Path]:
+    """Write ``runs.csv`` (and ``runs.parquet`` when pyarrow imports) atomically; returns the paths."""
+    from .output import AtomicFile
+
+    out = Path(out_dir)
+    cols = columns(param_keys)
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        w.writerow([_csv_cell(r.get(c)) for c in cols])
+    with AtomicFile(out / RUNS_CSV, "w", newline="") as fh:
+        fh.write(buf.getvalue())
+    paths = [out / RUNS_CSV]
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return paths
+    data = {c: [r.get(c) for r in rows] for c in cols}
+    for c in (*param_keys, *METRICS):  # a column of mixed ints and floats is a float column
+        if any(isinstance(v, float) for v in data[c]) and all(isinstance(v, (int, float)) or v is None
+                                                                for v in data[c]):
+            data[c] = [None if v is None else float(v) for v in data[c]]
+    table = pa.table(data)
+    with AtomicFile(out / RUNS_PARQUET, "wb") as fh:
+        pq.write_table(table, fh)
+    paths.append(out / RUNS_PARQUET)
+    return paths
+
+
+def read_csv_rows(path: str | os.PathLike) -> list[dict]:
+    """runs.csv back as dicts of strings (empty string for missing values)."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+# --------------------------------------------------------------------------------------------
+# The sweep
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class SweepResult:
+    """What a sweep did: ``total`` runs planned, ``skipped`` already in the journal, ``ran`` now,
+    ``errors`` rows with status error among the plan, ``interrupted`` if Ctrl-C stopped it."""
+
+    total: int
+    skipped: int
+    ran: int
+    errors: int
+    rows: list[dict]
+    tables: list[Path]
+    interrupted: bool = False
+    wall_s: float = 0.0
+
+
+class _DirLock:
+    """An exclusive advisory lock on ``DIR/.sweep.lock`` (POSIX), so two sweeps never share a journal."""
+
+    def __init__(self, out_dir: Path):
+        self.path = out_dir / LOCK
+        self.fh = None
+
+    def __enter__(self):
+        try:
+            import fcntl
+        except ImportError:  # not POSIX: no lock
+            return self
+        self.fh = open(self.path, "a")
+        try:
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.fh.close()
+            self.fh = None
+            raise RuntimeError(f"{self.path.parent}: another sweep is writing there now") from None
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        if self.fh is not None:
+            self.fh.close()
+        return False
+
+
+def prepare_out(out_dir: str | os.PathLike) -> Path:
+    """Create the output directory (refusing a path that is a file)."""
+    from .output import OutputError
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: exists and is not a directory")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputError(f"{out}: cannot create it: {parent} is a file, not a directory")
+            break
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def pending_tasks(tasks: Sequence[Task], journal: Journal, retry_errors: bool = False) -> list[Task]:
+    """The tasks whose key the journal lacks (or holds as an error, with ``retry_errors``)."""
+    out = []
+    for t in tasks:
+        r = journal.rows.get(t.key)
+        if r is None or (retry_errors and r.get("status") != "ok"):
+            out.append(t)
+    return out
+
+
+def run_sweep(tasks: Sequence[Task], out_dir: str | os.PathLike, *, workers: int | None = None,
+              dask: str | None = None, retry_errors: bool = False, runner: Runner = run_task,
+              on_start: Callable[[int, int], None] | None = None,
+              on_row: Callable[[Task, dict], None] | None = None) -> SweepResult:
+    """Run the tasks not yet in ``out_dir``'s journal and write the tables.
+
+    ``workers``: 1 runs in this process, N > 1 on a local process pool (default ``os.cpu_count()``);
+    ``dask``: ``"local"`` or a scheduler address (then ``workers`` sizes a LocalCluster).
+    ``on_start(total, to_run)`` is called once before the first run, ``on_row(task, row)`` after
+    each. On KeyboardInterrupt the finished rows are kept, the tables rebuilt, and the result
+    returned with ``interrupted=True``.
+    """
+    out = prepare_out(out_dir)
+    param_keys = [k for k, _ in tasks[0].params] if tasks else []
+    t0 = time.perf_counter()
+    with _DirLock(out):
+        journal = Journal(out)
+        todo = pending_tasks(tasks, journal, retry_errors)
+        skipped = len(tasks) - len(todo)
+        if on_start:
+            on_start(len(tasks), len(todo))
+        workers = workers or os.cpu_count() or 1
+        if not todo:
+            stream: Iterable = ()
+        elif dask:
+            stream = run_dask(todo, dask, workers if dask == "local" else None, runner)
+        elif workers == 1 or len(todo) == 1:
+            stream = run_inline(todo, runner)
+        else:
+            stream = run_process_pool(todo, min(workers, len(todo)), runner)
+        ran = 0
+        interrupted = False
+        try:
+            for t, row in stream:
+                journal.append(row)
+                ran += 1
+                if on_row:
+                    on_row(t, row)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            close = getattr(stream, "close", None)
+            if close:
+                close()  # cancel and stop workers now, not at garbage collection
+            journal.close()
+            rows = table_rows(tasks, journal.rows)
+            tables = write_tables(rows, param_keys, out)
+    errors = sum(1 for r in rows if r["status"] != "ok")
+    return SweepResult(len(tasks), skipped, ran, errors, rows, tables, interrupted, time.perf_counter() - t0)
+
+
+def write_spec(out_dir: str | os.PathLike, spec: dict) -> Path:
+    """``DIR/sweep.json``: what was asked for (levels, grid, seeds, steps, the command line)."""
+    from .output import AtomicFile
+
+    path = Path(out_dir) / SPEC_JSON
+    with AtomicFile(path, "w") as fh:
+        json.dump(spec, fh, indent=2, allow_nan=False, default=str)
+        fh.write("\n")
+    return path
+
+
+# --------------------------------------------------------------------------------------------
+# Summaries and plots
+# --------------------------------------------------------------------------------------------
+
+
+def _fnum(v: Any) -> float | None:
+    if v is None or v == "":
+        return None
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def replicate_table(rows: Sequence[dict], by: Sequence[str], metric: str) -> dict[tuple, dict[tuple, float]]:
+    """``{values of by: {replicate: mean metric}}`` over the ok rows.
+
+    A replicate is one (level_hash, seed) pair: the spread across replicates is the spread across
+    seeds (and layouts, for multi-level sweeps). Parameters not in ``by`` are averaged within a
+    replicate.
+    """
+    acc: dict[tuple, dict[tuple, list[float]]] = {}
+    for r in rows:
+        if r.get("status") != "ok":
+            continue
+        v = _fnum(r.get(metric))
+        if v is None:
+            continue
+        g = tuple(r.get(k) for k in by)
+        rep = (r.get("level_hash"), r.get("seed"))
+        acc.setdefault(g, {}).setdefault(rep, []).append(v)
+    return {g: {rep: sum(vs) / len(vs) for rep, vs in reps.items()} for g, reps in acc.items()}
+
+
+def _stats(values: Iterable[float]) -> tuple[float, float, float, float, int]:
+    v = list(values)
+    n = len(v)
+    mean = sum(v) / n
+    std = math.sqrt(sum((x - mean) ** 2 for x in v) / n) if n > 1 else 0.0
+    return mean, std, min(v), max(v), n
+
+
+def param_values(tasks_or_rows: Sequence, key: str) -> list:
+    """The distinct values of a parameter, in plan order."""
+    out: list = []
+    for t in tasks_or_rows:
+        v = dict(t.params)[key] if isinstance(t, Task) else t.get(key)
+        if v not in out:
+            out.append(v)
+    return out
+
+
+def best_combination(rows: Sequence[dict], param_keys: Sequence[str], metric: str,
+                     maximize: bool = True) -> tuple[dict, float, int] | None:
+    """The combination with the best mean metric over its replicates: (params, mean, n)."""
+    table = replicate_table(rows, param_keys, metric)
+    if not table:
+        return None
+    pick = max if maximize else min
+    g = pick(table, key=lambda g: _stats(table[g].values())[0])
+    mean, _, _, _, n = _stats(table[g].values())
+    return dict(zip(param_keys, g)), mean, n
+
+
+def _label(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, out_dir: str | os.PathLike,
+                 heatmap: tuple[str, str] | None = None, title: str = "") -> list[Path]:
+    """Draw ``heatmap_<metric>.png`` (mean over replicates, two swept parameters) and, for every
+    swept parameter with two or more values, ``lines_<metric>_<param>.png``: the mean metric
+    against the parameter, one line per value of another swept parameter (when there is one with
+    at most 8 values), a band for mean +- std and a lighter one for min..max across replicates.
+
+    Rows must carry Python values (as :func:`run_sweep` returns them). Returns the written paths.
+    matplotlib is imported here, with the Agg canvas (no display needed).
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .output import AtomicFile
+
+    out = Path(out_dir)
+    ok = [r for r in rows if r.get("status") == "ok"]
+    if not ok:
+        return []
+    swept = [k for k in param_keys if len(param_values(ok, k)) > 1]
+    n_reps = len({(r.get("level_hash"), r.get("seed")) for r in ok})
+    n_levels = len({r.get("level_hash") for r in ok})
+    rep_word = f"{n_reps} seed{'s' if n_reps != 1 else ''}" if n_levels == 1 else f"{n_reps} level x seed replicates"
+    written: list[Path] = []
+
+    def save(fig, name: str) -> None:
+        FigureCanvasAgg(fig)
+        path = out / name
+        with AtomicFile(path, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=110)
+        written.append(path)
+
+    # heatmap ---------------------------------------------------------------------------------
+    pair = tuple(heatmap) if heatmap else (tuple(swept[:2]) if len(swept) >= 2 else None)
+    if pair:
+        kx, ky = pair
+        xs, ys = param_values(ok, kx), param_values(ok, ky)
+        try:
+            xs, ys = sorted(xs), sorted(ys)
+        except TypeError:
+            pass
+        table = replicate_table(ok, (kx, ky), metric)
+        grid = [[math.nan] * len(xs) for _ in ys]
+        for (x, y), reps in table.items():
+            grid[ys.index(y)][xs.index(x)] = _stats(reps.values())[0]
+        fig = Figure(figsize=(max(5.0, 0.7 * len(xs) + 3), max(4.0, 0.5 * len(ys) + 2.5)))
+        ax = fig.add_subplot()
+        import numpy as np
+
+        arr = np.ma.masked_invalid(np.array(grid, dtype=float))
+        cmap = __import__("matplotlib").colormaps["viridis"].copy()
+        cmap.set_bad("#bbbbbb")
+        im = ax.imshow(arr, origin="lower", aspect="auto", cmap=cmap, interpolation="nearest")
+        ax.set_xticks(range(len(xs)), [_label(x) for x in xs], rotation=45 if len(xs) > 8 else 0)
+        ax.set_yticks(range(len(ys)), [_label(y) for y in ys])
+        ax.set_xlabel(kx)
+        ax.set_ylabel(ky)
+        if len(xs) * len(ys) <= 144:
+            finite = arr.compressed()
+            mid = (finite.min() + finite.max()) / 2 if finite.size else 0.0
+            for j, row in enumerate(grid):
+                for i, v in enumerate(row):
+                    if math.isfinite(v):
+                        ax.text(i, j, f"{v:.3g}", ha="center", va="center", fontsize=8,
+                                color="black" if v > mid else "white")
+        fig.colorbar(im, ax=ax, label=f"{metric} (mean)")
+        ax.set_title(f"{title + ': ' if title else ''}{metric}, mean over {rep_word}", fontsize=10)
+        fig.tight_layout()
+        save(fig, f"heatmap_{metric}.png")
+
+    # lines -----------------------------------------------------------------------------------
+    for kx in swept:
+        xs = param_values(ok, kx)
+        try:
+            xs = sorted(xs)
+        except TypeError:
+            pass
+        numeric = all(isinstance(x, (int, float)) for x in xs)
+        pos = {x: (float(x) if numeric else i) for i, x in enumerate(xs)}
+        others = [k for k in swept if k != kx and len(param_values(ok, k)) <= 8]
+        kl = others[0] if others else None
+        groups = param_values(ok, kl) if kl else [None]
+        try:
+            groups = sorted(groups)
+        except TypeError:
+            pass
+        fig = Figure(figsize=(6.4, 4.2))
+        ax = fig.add_subplot()
+        colors = __import__("matplotlib").colormaps["tab10"]
+        by = (kx, kl) if kl else (kx,)
+        table = replicate_table(ok, by, metric)
+        for gi, gv in enumerate(groups):
+            pts = []
+            for x in xs:
+                reps = table.get((x, gv) if kl else (x,))
+                if reps:
+                    pts.append((pos[x], *_stats(reps.values())))
+            if not pts:
+                continue
+            px = [p[0] for p in pts]
+            mean = [p[1] for p in pts]
+            c = colors(gi % 10)
+            ax.fill_between(px, [p[3] for p in pts], [p[4] for p in pts], color=c, alpha=0.12, linewidth=0)
+            ax.fill_between(px, [p[1] - p[2] for p in pts], [p[1] + p[2] for p in pts], color=c, alpha=0.28,
+                            linewidth=0)
+            ax.plot(px, mean, "o-", color=c, ms=4, lw=1.6, label=f"{kl} = {_label(gv)}" if kl else "mean")
+        if not numeric:
+            ax.set_xticks(range(len(xs)), [_label(x) for x in xs])
+        ax.set_xlabel(kx)
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, title=None if kl else None, loc="best")
+        ax.set_title(f"{title + ': ' if title else ''}{metric} vs {kx}\nline: mean, bands: ±std and min–max "
+                     f"over {rep_word}", fontsize=9)
+        fig.tight_layout()
+        save(fig, f"lines_{metric}_{kx}.png")
+    return written
