@@ -17,10 +17,10 @@ import sys
 
 from ..level import LevelError
 from ..output import OutputError
-from . import check, play, validate
+from . import check, play, sweep, validate
 from .common import UsageError
 
-COMMANDS = (play, check, validate)
+COMMANDS = (play, check, sweep, validate)
 
 
 class _Parser(argparse.ArgumentParser):
