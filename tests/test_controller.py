@@ -137,3 +137,38 @@ def test_team_gradient_excludes_self_and_includes_other_robots(make_level):
     push = pair[0] - alone[0]
     expect = -(2 * 2.0 / 1.0) * np.array([-0.5, 0.0]) * np.exp(-0.25 / 1.0)  # grad of (A/5) e^{-d^2/sigma^2}
     np.testing.assert_allclose(push, expect, rtol=1e-9)
+
+
+def test_team_gradient_dense_and_sparse_paths_agree(make_level):
+    """Small teams take one dense pass, large ones KD-trees: the same field either way."""
+    rng = np.random.default_rng(11)
+    pts = rng.uniform(1, 19, size=(300, 2))
+    keep = [pts[0]]
+    for p in pts[1:]:  # robots of radius 0.05 must not overlap at the start
+        if np.min(np.linalg.norm(np.array(keep) - p, axis=1)) > 0.11:
+            keep.append(p)
+    pos = np.array(keep)
+    # Crowd them so that many robot pairs are within the robot cutoff.
+    pos = 6.0 + (pos - 1.0) * (8.0 / 18.0)
+    robots = [{"id": f"r{i}", "x": float(x), "y": float(y), "radius": 0.01, "battery": 100}
+              for i, (x, y) in enumerate(pos)]
+    obstacles = [{"id": f"o{j}", "x": float(x), "y": float(y), "radius": 0.005}
+                 for j, (x, y) in enumerate(rng.uniform(6, 14, size=(6, 2)))]
+    lv = make_level({"field.robot_sigma_factor": 1.0}, robots=robots, obstacles=obstacles)
+    c = Controller(lv)
+    n = len(pos)
+    assert not c.dense  # this team is large enough for the KD-tree path
+    task = np.tile([17.0, 10.0], (n, 1))
+    a_pos, k, w = c.attractors(task, None, np.full(n, 100.0), np.zeros(n, bool))
+    sparse = c.team_gradient(pos, a_pos, k, w)
+    c.dense = True
+    dense = c.team_gradient(pos, a_pos, k, w)
+    np.testing.assert_allclose(sparse, dense, rtol=1e-10, atol=1e-12)
+    # ... and both are each robot's own field (others' Gaussians, obstacles, attractor).
+    from pfarena import field as F
+    for i in (0, n // 2, n - 1):
+        others = np.delete(pos, i, axis=0)
+        g = (F.gaussian_gradient(pos[i:i + 1], c.obstacles, c.obs_amp, c.obs_denom)
+             + F.gaussian_gradient(pos[i:i + 1], others, c.rob_amp, c.rob_denom)
+             + F.attractor_gradient(pos[i:i + 1], task[i], c.alpha, c.well, c.eps))
+        np.testing.assert_allclose(sparse[i], g[0], rtol=1e-6, atol=1e-4)

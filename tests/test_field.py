@@ -152,6 +152,39 @@ def test_kdtree_gradient_matches_finite_differences_and_dense(rng, monkeypatch, 
     assert np.abs(ana_tree - full).max() <= bound
 
 
+def test_gaussian_mix_gradient_matches_separate_terms_and_fd(rng):
+    """Per-centre parameters in one dense pass = obstacle Gaussians + robot Gaussians."""
+    obs = rng.uniform(0, 20, size=(5, 2))
+    rob = rng.uniform(0, 20, size=(6, 2))
+    A, den_o, den_r = 10.0, 2.0, 1.0 / 16.0
+    tol = 1e-6
+    cut_o, cut_r = F.gaussian_cutoff(den_o, tol), F.gaussian_cutoff(den_r, tol)
+    centres = np.vstack([obs, rob])
+    coef = np.r_[np.full(5, -2 * A / den_o), np.full(6, -2 * (A / 5) / den_r)]
+    inv = np.r_[np.full(5, 1 / den_o), np.full(6, 1 / den_r)]
+    cut2 = np.r_[np.full(5, cut_o**2), np.full(6, cut_r**2)]
+    pts = sample_points(rng, centres, k_far=200, k_near=200, near=0.3)
+    mix = F.gaussian_mix_gradient(pts, centres, coef, inv, cut2)
+    sep = F.gaussian_gradient(pts, obs, A, den_o, tol) + F.gaussian_gradient(pts, rob, A / 5, den_r, tol)
+    np.testing.assert_allclose(mix, sep, rtol=1e-12, atol=1e-14)
+    d = np.linalg.norm(pts[:, None] - centres[None], axis=2)
+    far = np.all(np.abs(d - np.sqrt(cut2)) > 1e-3, axis=1)
+    num = fd_grad(lambda p: F.gaussian_potential(p, obs, A, den_o, tol) + F.gaussian_potential(p, rob, A / 5, den_r, tol),
+                  pts[far])
+    assert_grad_close(mix[far], num)
+
+
+def test_neighbour_pairs_matches_brute_force(rng):
+    pts = rng.uniform(0, 20, size=(400, 2))
+    i, j = F.neighbour_pairs(pts, 0.8)
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    bi, bj = np.nonzero((d <= 0.8) & ~np.eye(len(pts), dtype=bool))
+    got = sorted(zip(i.tolist(), j.tolist()))
+    assert len(got) > 50 and got == sorted(zip(bi.tolist(), bj.tolist()))
+    i2, j2 = F.neighbour_pairs(pts, 0.8)
+    assert i.tolist() == i2.tolist() and j.tolist() == j2.tolist()  # deterministic order
+
+
 def test_gaussian_cutoff():
     denom, tol = 2.0, 1e-6
     r = F.gaussian_cutoff(denom, tol)
