@@ -114,13 +114,14 @@ class Controller:
 
         n = len(positions)
         g = np.zeros((n, 2))
+        tree = cKDTree(positions)
         if len(self.obstacles):
             if self._obs_tree is None:
                 self._obs_tree = cKDTree(self.obstacles)
-            sdm = cKDTree(positions).sparse_distance_matrix(self._obs_tree, self.obs_cut, output_type="ndarray")
+            sdm = tree.sparse_distance_matrix(self._obs_tree, self.obs_cut, output_type="ndarray")
             self._accumulate(g, positions, self.obstacles, sdm["i"], sdm["j"], self.obs_amp, self.obs_denom)
         if n > 1:
-            i, j = F.neighbour_pairs(positions, self.rob_cut)
+            i, j = F.neighbour_pairs(positions, self.rob_cut, tree)
             self._accumulate(g, positions, positions, i, j, self.rob_amp, self.rob_denom)
         return g
 

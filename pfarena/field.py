@@ -123,13 +123,14 @@ def gaussian_mix_gradient(points: np.ndarray, centres: np.ndarray, coef: np.ndar
     return np.einsum("km,kmj->kj", w, diff)
 
 
-def neighbour_pairs(points: np.ndarray, cutoff: float):
+def neighbour_pairs(points: np.ndarray, cutoff: float, tree=None):
     """Pairs ``(i, j)``, both orders, ``i != j``, of points within ``cutoff`` (KD-tree).
 
     The order is deterministic for the same input (the tree is), which keeps sums bit-identical."""
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(points).query_pairs(cutoff, output_type="ndarray")
+    tree = cKDTree(points) if tree is None else tree
+    pairs = tree.query_pairs(cutoff, output_type="ndarray")
     i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.intp)
     j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.intp)
     return i, j

@@ -159,18 +159,22 @@ class World:
         ints = np.frombuffer(self._arb_buf.int_buf(), dtype=np.uintp).reshape(-1, si)
         sf, fimp = self._arb_float
         floats = np.frombuffer(self._arb_buf.float_buf(), dtype=np.float64).reshape(-1, sf)
+        first = np.flatnonzero(ints[:, ifirst])
+        if not len(first):
+            return
+        imp = np.hypot(floats[first, fimp], floats[first, fimp + 1]).tolist()
         who = self._who
-        for k in np.flatnonzero(ints[:, ifirst]):
-            ka, xa = who[int(ints[k, ia])]
-            kb, xb = who[int(ints[k, ib])]
+        sub = self._substep
+        for ida, idb, j in zip(ints[first, ia].tolist(), ints[first, ib].tolist(), imp):
+            ka, xa = who[ida]
+            kb, xb = who[idb]
             if ka != ROBOT:
                 ka, xa, kb, xb = kb, xb, ka, xa
             if ka != ROBOT:
                 continue
             if kb == ROBOT and xb < xa:
                 xa, xb = xb, xa
-            imp = float(np.hypot(floats[k, fimp], floats[k, fimp + 1]))
-            self._pending.append(Contact(CONTACT_KINDS[(ka, kb)], xa, xb, imp, self._substep))
+            self._pending.append(Contact(CONTACT_KINDS[(ka, kb)], xa, xb, j, sub))
 
     def _read(self) -> None:
         self._buf.clear()

@@ -206,23 +206,28 @@ class Simulation:
 
     # -- the loop ----------------------------------------------------------------------------
 
-    def _update_chargers(self) -> None:
-        """Nearest charger per robot; a latched (switch-mode) robot keeps the one it chose."""
+    def _update_chargers(self, rows: np.ndarray | None = None) -> None:
+        """Point robots at their nearest charger. ``rows`` (bool (N,)) limits it to some robots: in
+        switch mode only a robot that latches needs one, and it keeps that charger until charged.
+        With ``rows=None`` every robot not latched or charging is updated (sum mode, every step)."""
         if len(self.charger_idx) < 2:
             return  # zero or one charger: nothing to choose
+        if rows is None:
+            rows = ~(self.to_charger | self.charging)
+        if not np.count_nonzero(rows):
+            return
+        pts = self._pos[rows]
         cp = self.place_pos[self.charger_idx]
-        if len(cp) * self.n <= 4096:
-            diff = self._pos[:, None, :] - cp[None, :, :]
+        if len(cp) * len(pts) <= 4096:
+            diff = pts[:, None, :] - cp[None, :, :]
             nearest = np.argmin(np.einsum("ncj,ncj->nc", diff, diff), axis=1)
         else:  # many robots and chargers: a KD-tree over the (static) chargers
             if self._charger_tree is None:
                 from scipy.spatial import cKDTree
 
                 self._charger_tree = cKDTree(cp)
-            nearest = self._charger_tree.query(self._pos)[1]
-        near = self.charger_idx[nearest]
-        keep = self.to_charger | self.charging
-        self.charger_of = np.where(keep, self.charger_of, near)
+            nearest = self._charger_tree.query(pts)[1]
+        self.charger_of[rows] = self.charger_idx[nearest]
         self._charger_pos = self.place_pos[self.charger_of]
 
     def step(self) -> Snapshot:
@@ -230,9 +235,13 @@ class Simulation:
         step_no = self.step_count + 1
         busy = self.depleted | self.charging  # robots that do not move this step
 
-        self._update_chargers()
         if self.switch:
-            self.to_charger |= ~busy & (self.battery < self.threshold)
+            latch = ~busy & ~self.to_charger & (self.battery < self.threshold)
+            if np.count_nonzero(latch):
+                self._update_chargers(latch)
+                self.to_charger |= latch
+        else:
+            self._update_chargers()
 
         pos, k, w = self._terms()
         grad = self.ctrl.team_gradient(self._pos, pos, k, w)
