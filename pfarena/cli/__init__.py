@@ -17,10 +17,10 @@ import sys
 
 from ..level import LevelError
 from ..output import OutputError
-from . import check, play, sweep, validate
+from . import check, figures, play, report, sweep, validate
 from .common import UsageError
 
-COMMANDS = (play, check, sweep, validate)
+COMMANDS = (play, check, sweep, validate, figures, report)
 
 
 class _Parser(argparse.ArgumentParser):

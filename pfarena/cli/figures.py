@@ -1,0 +1,74 @@
+"""``pfarena figures LEVEL --out DIR``: the paper's figures (and fig. 8/9 comparisons) from a real run.
+
+Writes ``fig1_goal_potential.png`` ... ``fig9_stall_band.png`` and ``figures.json`` (the chosen
+steps of figs. 3-6 with the events that justify them) into DIR, atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import UsageError, load, nonneg_int, positive_int, progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser("figures", help="regenerate the paper's figures (PNG) from a run of LEVEL",
+                       description="Run LEVEL (and the same scene in the other controller mode) and draw "
+                                   "figs. 1-9 into DIR with a figures.json manifest.")
+    add_run_args(p)
+    p.set_defaults(func=run)
+
+
+def add_run_args(p) -> None:
+    """Arguments shared by ``figures`` and ``report``."""
+    p.add_argument("level", help="level JSON file, e.g. levels/paper.json")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory (created; must be empty)")
+    p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
+    p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
+    p.add_argument("--dpi", type=float, default=100.0, help="figure resolution (default 100)")
+    p.add_argument("--no-compare", dest="compare", action="store_false",
+                   help="skip the second run in the other controller mode (and fig. 8)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: on when stderr is a terminal)")
+
+
+def check_run_args(args, level) -> int:
+    if not (20 <= args.dpi <= 600):
+        raise UsageError(f"--dpi: must be in [20, 600], got {args.dpi:g}")
+    if not level.goals:
+        raise UsageError(f"{args.level}: goals: the figures need at least one goal")
+    return args.steps or level.run.steps
+
+
+def command_line(args, name: str) -> str:
+    """The command, rebuilt from the parsed arguments (for the report's header)."""
+    import shlex
+
+    parts = ["pfarena", name, args.level, "--out", args.out]
+    if args.steps:
+        parts += ["--steps", str(args.steps)]
+    if args.seed is not None:
+        parts += ["--seed", str(args.seed)]
+    if args.dpi != 100.0:
+        parts += ["--dpi", f"{args.dpi:g}"]
+    if not args.compare:
+        parts.append("--no-compare")
+    return " ".join(shlex.quote(p) for p in parts)
+
+
+def run(args) -> int:
+    from ..output import AtomicDir
+    from ..report import make_figures
+
+    level = load(args.level)
+    steps = check_run_args(args, level)
+    runs = 2 if args.compare else 1
+    with AtomicDir(args.out, overwrite=args.overwrite) as tmp, progress(steps * runs, "figures", args.progress) as bar:
+        manifest, rec = make_figures(level, tmp, steps, args.seed, args.dpi, on_step=bar.update,
+                                     compare=args.compare)
+    figs = manifest["figures"]
+    m = {k: v for k, v in figs.items() if "step" in v}
+    chosen = ", ".join(f"{k.split('_')[0]}@{v['step']}" for k, v in m.items())
+    print(f"{level.name}: {len(figs)} figures to {args.out} ({chosen}); see figures.json")
+    return 0

@@ -1,0 +1,35 @@
+"""``pfarena report LEVEL --out DIR``: run a level and write a Markdown and a self-contained HTML report.
+
+DIR gets ``report.md`` (figures linked from ``figures/``), ``report.html`` (figures embedded as
+base64 data URIs: one file to mail or upload), ``metrics.json`` and ``figures/``; all or nothing.
+"""
+
+from __future__ import annotations
+
+from .common import load, progress
+from .figures import add_run_args, check_run_args, command_line
+
+
+def register(sub) -> None:
+    p = sub.add_parser("report", help="run LEVEL and write report.md + a self-contained report.html",
+                       description="Run LEVEL and write a report: metrics, figures, event timeline and every "
+                                   "parameter, as Markdown and as one self-contained HTML page.")
+    add_run_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..output import AtomicDir
+    from ..report import write_report
+
+    level = load(args.level)
+    steps = check_run_args(args, level)
+    cmd = command_line(args, "report")
+    runs = 2 if args.compare else 1
+    with AtomicDir(args.out, overwrite=args.overwrite) as tmp, progress(steps * runs, "report", args.progress) as bar:
+        manifest = write_report(level, tmp, steps, args.seed, args.dpi, cmd=cmd, on_step=bar.update,
+                                compare=args.compare)
+    t = manifest["metrics"]["totals"]
+    print(f"{level.name}: report to {args.out}/report.html and report.md ({len(manifest['figures'])} figures; "
+          f"trips {t['trips']}, charges {t['charges']}, depleted {t['depleted']}, contacts {t['contacts']})")
+    return 0

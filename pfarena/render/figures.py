@@ -1,0 +1,652 @@
+"""The paper's figures (and the comparisons it lacks), drawn with matplotlib from a recorded run.
+
+Everything here is a pure function of a :class:`~pfarena.level.Level` and a :class:`Recording`
+(plain arrays copied out of a run's snapshots); this module never runs a simulation. matplotlib
+is imported lazily, and figures are built on ``matplotlib.figure.Figure`` objects (no pyplot, no
+global state), so drawing works with any backend.
+
+Figures (``FIGURES`` lists the file stems):
+
+* fig. 1 / fig. 2: the goal and obstacle potentials as a 3D surface and a top-down heatmap;
+* figs. 3-6: snapshots at moments chosen from the run's events (:func:`choose_moments`);
+* fig. 7: each robot's battery over time with the beta/alpha threshold and charge events;
+* fig. 8: ``sum`` versus ``switch`` trajectories on the same scene, with the stalls marked;
+* fig. 9: the stall band of the literal sum (pure field, no physics; analysis section 3).
+
+Every figure has a fixed size in pixels (``figsize * dpi``; no tight bounding box), so a caller
+can check the files it gets.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from .. import field as F
+from ..level import Level
+from . import style
+
+#: File stems of every figure, in order.
+FIGURES = (
+    "fig1_goal_potential",
+    "fig2_obstacle_potential",
+    "fig3_initial",
+    "fig4_at_goal",
+    "fig5_back_home",
+    "fig6_charging",
+    "fig7_battery",
+    "fig8_sum_vs_switch",
+    "fig9_stall_band",
+)
+
+#: Figure sizes in inches; pixels are these times ``dpi``.
+SIZE_WIDE = (10.0, 4.4)
+SIZE_SCENE = (5.6, 5.6)
+SIZE_PLOT = (8.0, 4.4)
+SIZE = {
+    "fig1_goal_potential": SIZE_WIDE,
+    "fig2_obstacle_potential": SIZE_WIDE,
+    "fig3_initial": SIZE_SCENE,
+    "fig4_at_goal": SIZE_SCENE,
+    "fig5_back_home": SIZE_SCENE,
+    "fig6_charging": SIZE_SCENE,
+    "fig7_battery": SIZE_PLOT,
+    "fig8_sum_vs_switch": SIZE_WIDE,
+    "fig9_stall_band": SIZE_WIDE,
+}
+
+#: Robot modes, as in ``pfarena.sim.MODES`` (index = code); repeated so render needs no sim import.
+MODE_NAMES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled")
+
+#: The scene of analysis section 3 (pure field, no physics).
+BAND_GOAL = (15.0, 15.0)
+BAND_CHARGER = (3.0, 17.0)
+BAND_START = (5.0, 3.0)
+BAND_TABLE_RATIOS = (0.3, 0.5, 0.9, 1.1, 2.0, 4.0)
+
+
+def pixel_size(stem: str, dpi: float) -> tuple[int, int]:
+    """(width, height) in pixels of figure ``stem`` saved at ``dpi``."""
+    w, h = SIZE[stem]
+    return int(round(w * dpi)), int(round(h * dpi))
+
+
+# --------------------------------------------------------------------------------------------
+# Data
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Recording:
+    """A run, as arrays over steps ``0..S`` (row k = the state after k control steps).
+
+    ``positions`` (S+1, N, 2) world units; ``batteries`` (S+1, N) percent; ``modes`` (S+1, N) int8
+    index into :data:`MODE_NAMES`; ``targets`` (S+1, N) index into ``place_ids``; ``events`` a list of
+    objects with ``step, kind, robot, other, detail, value`` (``pfarena.sim.Event``); ``metrics`` the
+    run's metrics dict.
+    """
+
+    level: Level
+    mode: str
+    seed: int
+    dt: float
+    robot_ids: tuple[str, ...]
+    place_ids: tuple[str, ...]
+    place_pos: np.ndarray
+    positions: np.ndarray
+    batteries: np.ndarray
+    modes: np.ndarray
+    targets: np.ndarray
+    events: list = field(default_factory=list)
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        return len(self.positions) - 1
+
+    @property
+    def threshold(self) -> float:
+        return self.level.switch_threshold
+
+    def events_at(self, step: int) -> list:
+        return [e for e in self.events if e.step == step]
+
+
+def event_dict(ev) -> dict:
+    """A JSON-ready dict of one event."""
+    return {"step": int(ev.step), "kind": ev.kind, "robot": ev.robot, "other": ev.other,
+            "detail": ev.detail, "value": round(float(ev.value), 6)}
+
+
+# --------------------------------------------------------------------------------------------
+# Choosing the moments of figs. 3-6 from events
+# --------------------------------------------------------------------------------------------
+
+
+def _first_per_robot(events, kind: str, after: dict[str, int] | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for e in events:
+        if e.kind == kind and e.robot not in out and (after is None or (e.robot in after and e.step > after[e.robot])):
+            out[e.robot] = e
+    return out
+
+
+def choose_moments(rec: Recording) -> dict[str, dict]:
+    """The steps of figs. 3-6 and the event that justifies each.
+
+    * fig3: step 0, the initial setup (no event);
+    * fig4: the goal arrival that completes the team's first visits to the goal (the latest of
+      each robot's first ``goal`` event);
+    * fig5: the home arrival that completes the team's return (the latest of each robot's first
+      ``home`` event after its first goal arrival);
+    * fig6: the first ``charge`` event (a robot at the charger while the others carry on).
+
+    Returns ``{stem: {"step", "event" (dict or None), "reason", "trail_from"}}``; when the run has
+    no such event the figure shows the final step and ``event`` is None, with the reason saying so.
+    """
+    ev = rec.events
+    n = len(rec.robot_ids)
+    last = rec.steps
+    out: dict[str, dict] = {"fig3_initial": {"step": 0, "event": None, "trail_from": 0,
+                                             "reason": "initial setup: the state before the first control step"}}
+    goals = _first_per_robot(ev, "goal")
+    if goals:
+        e = max(goals.values(), key=lambda e: e.step)
+        k = len(goals)
+        who = "every robot" if k == n else f"{k} of {n} robots"
+        out["fig4_at_goal"] = {"step": e.step, "event": event_dict(e), "trail_from": 0,
+                               "reason": f"{e.robot} reaches {e.other}: {who} has now been to the goal"}
+    else:
+        out["fig4_at_goal"] = {"step": last, "event": None, "trail_from": 0,
+                               "reason": f"no robot reached a goal in {last} steps; final state shown"}
+    homes = _first_per_robot(ev, "home", {r: e.step for r, e in goals.items()})
+    if homes:
+        e = max(homes.values(), key=lambda e: e.step)
+        k = len(homes)
+        who = "every robot" if k == n else f"{k} of {n} robots"
+        out["fig5_back_home"] = {"step": e.step, "event": event_dict(e), "trail_from": out["fig4_at_goal"]["step"],
+                                 "reason": f"{e.robot} reaches {e.other}: {who} is back home after the goal"}
+    else:
+        out["fig5_back_home"] = {"step": last, "event": None, "trail_from": 0,
+                                 "reason": f"no robot came home after the goal in {last} steps; final state shown"}
+    charges = [e for e in ev if e.kind == "charge"]
+    if charges:
+        e = charges[0]
+        out["fig6_charging"] = {"step": e.step, "event": event_dict(e), "trail_from": max(0, e.step - 80),
+                                "reason": f"{e.robot} reaches {e.other}: the run's first charge "
+                                          f"(battery {e.value:.0f}% after)"}
+    else:
+        out["fig6_charging"] = {"step": last, "event": None, "trail_from": max(0, last - 80),
+                                "reason": f"no robot charged in {last} steps; final state shown"}
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Style
+# --------------------------------------------------------------------------------------------
+
+
+def _rgb(c) -> tuple[float, float, float]:
+    return tuple(v / 255.0 for v in c)
+
+
+_RC = {
+    "font.size": 9,
+    "axes.titlesize": 10,
+    "axes.labelsize": 9,
+    "legend.fontsize": 8,
+    "axes.grid": False,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "figure.facecolor": "white",
+    "savefig.facecolor": "white",
+}
+
+
+def _figure(stem: str, dpi: float):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=SIZE[stem], dpi=dpi)
+    return fig
+
+
+def _grid(level: Level, res: int = 160):
+    """World grid: xs (W,), ys (H,), points (H*W, 2)."""
+    aspect = level.height / level.width
+    nx = res
+    ny = max(2, int(round(res * aspect)))
+    xs = np.linspace(0.0, level.width, nx)
+    ys = np.linspace(0.0, level.height, ny)
+    gx, gy = np.meshgrid(xs, ys)
+    return xs, ys, np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def obstacle_potential(level: Level, points) -> np.ndarray:
+    """Eq. 1 at ``points`` (K, 2) -> (K,)."""
+    fp = level.field
+    obs = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
+    return F.gaussian_potential(points, obs, fp.obstacle_amplitude, 2.0 * fp.obstacle_sigma**2, fp.cutoff_tolerance)
+
+
+def goal_potential(level: Level, points) -> np.ndarray:
+    """Eq. 2 (softened) for the level's first goal, at ``points`` (K, 2) -> (K,)."""
+    fp = level.field
+    g = level.goals[0]
+    return F.attractor_potential(points, [g.x, g.y], fp.alpha, fp.well_strength, fp.epsilon)
+
+
+def _norm(vmin: float, vmax: float, power: float):
+    from matplotlib.colors import Normalize, PowerNorm
+
+    if power == 1.0 or vmin < 0:
+        return Normalize(vmin=vmin, vmax=vmax)
+    return PowerNorm(power, vmin=vmin, vmax=vmax)
+
+
+def _heat(ax, level: Level, values_hw: np.ndarray, vmin: float, vmax: float, power: float = 0.5):
+    return ax.imshow(values_hw, origin="lower", extent=(0, level.width, 0, level.height), cmap=style.HEATMAP_CMAP,
+                     norm=_norm(vmin, vmax, power), interpolation="bilinear", aspect="equal")
+
+
+def _scene_background(ax, level: Level, cache: dict | None = None):
+    """Obstacle heatmap (cached in ``cache``), obstacles and place markers, axes in world units."""
+    from matplotlib.patches import Circle
+
+    key = "obstacle_hw"
+    if cache is not None and key in cache:
+        vals = cache[key]
+    else:
+        xs, ys, pts = _grid(level, 200)
+        vals = obstacle_potential(level, pts).reshape(len(ys), len(xs))
+        if cache is not None:
+            cache[key] = vals
+    fp = level.field
+    # Scale the obstacle heat to a pale range (cmap up to 70 %, as the frames do).
+    _heat(ax, level, vals * 0.7, 0.0, max(fp.obstacle_amplitude, 1e-12))
+    for o in level.obstacles:
+        ax.add_patch(Circle((o.x, o.y), o.radius, facecolor=_rgb(style.OBSTACLE), edgecolor=_rgb(style.OBSTACLE_EDGE),
+                            lw=0.8, zorder=3))
+    _places(ax, level)
+    ax.set_xlim(0, level.width)
+    ax.set_ylim(0, level.height)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (world units)")
+    ax.set_ylabel("y (world units)")
+
+
+def _places(ax, level: Level, size: float = 11.0):
+    kw = {"zorder": 5, "linestyle": "none"}
+    if level.homes:
+        ax.plot([p.x for p in level.homes], [p.y for p in level.homes], marker="s", ms=size, mfc="none",
+                mec=_rgb(style.HOME), mew=2.2, label="home", **kw)
+    if level.goals:
+        ax.plot([p.x for p in level.goals], [p.y for p in level.goals], marker="*", ms=size * 1.5,
+                mfc=_rgb(style.GOAL), mec=_rgb(style.INK), mew=0.6, label="goal", **kw)
+    if level.chargers:
+        ax.plot([p.x for p in level.chargers], [p.y for p in level.chargers], marker="P", ms=size * 1.1,
+                mfc=_rgb(style.CHARGER), mec=_rgb(style.INK), mew=0.6, label="charger", **kw)
+
+
+def _robots(ax, level: Level, pos: np.ndarray, modes: np.ndarray | None = None, labels: bool = True):
+    from matplotlib.patches import Circle
+
+    n = len(pos)
+    for i in range(n):
+        r = level.robots[i].radius
+        mode = int(modes[i]) if modes is not None else 0
+        face = _rgb(style.DEPLETED) if mode == 4 else _rgb(style.robot_color(i))
+        edge = {3: _rgb(style.CHARGING_RING), 5: _rgb(style.STALLED_RING)}.get(mode, _rgb(style.INK))
+        ax.add_patch(Circle(pos[i], max(r, 0.004 * level.width), facecolor=face, edgecolor=edge,
+                            lw=2.0 if mode in (3, 5) else 0.8, zorder=7))
+        if labels and n <= 12:
+            ax.annotate(level.robots[i].id, pos[i], xytext=(4, 4), textcoords="offset points", fontsize=7,
+                        color=_rgb(style.INK), zorder=8)
+
+
+def _trails(ax, rec: Recording, a: int, b: int, alpha: float = 0.9, lw: float = 1.3):
+    seg = rec.positions[a:b + 1]
+    if len(seg) < 2:
+        return
+    for i in range(seg.shape[1]):
+        ax.plot(seg[:, i, 0], seg[:, i, 1], color=_rgb(style.robot_color(i)), lw=lw, alpha=alpha, zorder=4,
+                solid_capstyle="round")
+
+
+def _save(fig, path: str | os.PathLike, small: bool = True) -> None:
+    """PNG at the figure's own size; ``small`` re-encodes it as a 256-colour palette PNG (about 3x
+    smaller; the figures use few colours, and the gradients survive the quantisation)."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=fig.dpi)
+    if not small:
+        with open(path, "wb") as fh:
+            fh.write(buf.getvalue())
+        return
+    buf.seek(0)
+    with Image.open(buf) as im:
+        rgb = im.convert("RGB")
+    rgb.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+        path, format="PNG", optimize=True)
+
+
+# --------------------------------------------------------------------------------------------
+# The figures
+# --------------------------------------------------------------------------------------------
+
+
+def _surface_and_heat(fig, level: Level, vals_hw: np.ndarray, xs, ys, title: str, zlabel: str, norm_power: float,
+                      vmin: float, vmax: float, overlay=None, azim: float = -60):
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    gx, gy = np.meshgrid(xs, ys)
+    step = max(1, len(xs) // 80)
+    ax3.plot_surface(gx[::step, ::step], gy[::step, ::step], vals_hw[::step, ::step], cmap=style.HEATMAP_CMAP,
+                     norm=_norm(vmin, vmax, norm_power), linewidth=0, antialiased=False,
+                     rstride=1, cstride=1)
+    ax3.set_xlabel("x")
+    ax3.set_ylabel("y")
+    ax3.set_zlabel(zlabel)
+    ax3.set_title(title + ": surface")
+    ax3.view_init(elev=32, azim=azim)
+    ax = fig.add_subplot(1, 2, 2)
+    im = _heat(ax, level, vals_hw, vmin, vmax, norm_power)
+    ax.contour(xs, ys, vals_hw, levels=12, colors=[_rgb(style.INK)], linewidths=0.4, alpha=0.5)
+    if overlay:
+        overlay(ax)
+    ax.set_xlim(0, level.width)
+    ax.set_ylim(0, level.height)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (world units)")
+    ax.set_ylabel("y (world units)")
+    ax.set_title(title + ": top view")
+    fig.colorbar(im, ax=ax, shrink=0.85, label=zlabel)
+
+
+def fig_goal_potential(level: Level, dpi: float = 100):
+    """Fig. 1: ``alpha d^2 - w/(d^2 + eps^2)`` around the level's first goal."""
+    fig = _figure("fig1_goal_potential", dpi)
+    xs, ys, pts = _grid(level, 160)
+    vals = goal_potential(level, pts).reshape(len(ys), len(xs))
+    fp = level.field
+    g = level.goals[0]
+
+    def overlay(ax):
+        ax.plot([g.x], [g.y], marker="*", ms=14, mfc=_rgb(style.GOAL), mec=_rgb(style.INK), mew=0.6, ls="none")
+
+    _surface_and_heat(fig, level, vals, xs, ys, "goal potential", "U_goal", 1.0, float(vals.min()),
+                      float(vals.max()), overlay, azim=-60)
+    fig.suptitle(f"Fig. 1  goal potential  alpha={fp.alpha:g}, well {fp.well_strength:g}, "
+                 f"eps={fp.epsilon:g} (softened -1/d^2)", fontsize=10)
+    fig.subplots_adjust(left=0.02, right=0.95, bottom=0.11, top=0.86, wspace=0.15)
+    return fig
+
+
+def fig_obstacle_potential(level: Level, dpi: float = 100):
+    """Fig. 2: the sum of the obstacle Gaussians ``A exp(-d^2/(2 sigma^2))`` (eq. 1)."""
+    from matplotlib.patches import Circle
+
+    fig = _figure("fig2_obstacle_potential", dpi)
+    xs, ys, pts = _grid(level, 160)
+    vals = obstacle_potential(level, pts).reshape(len(ys), len(xs))
+    fp = level.field
+
+    def overlay(ax):
+        for o in level.obstacles:
+            ax.add_patch(Circle((o.x, o.y), o.radius, facecolor="none", edgecolor=_rgb(style.INK), lw=0.8, ls="--"))
+
+    vmax = max(float(vals.max()), 1e-12)
+    _surface_and_heat(fig, level, vals, xs, ys, "obstacle potential", "U_obs", 0.6, 0.0, vmax, overlay)
+    fig.suptitle(f"Fig. 2  obstacle potential  A={fp.obstacle_amplitude:g}, sigma={fp.obstacle_sigma:g}, "
+                 f"{len(level.obstacles)} obstacles (dashed: bodies)", fontsize=10)
+    fig.subplots_adjust(left=0.02, right=0.95, bottom=0.11, top=0.86, wspace=0.15)
+    return fig
+
+
+def fig_snapshot(rec: Recording, stem: str, moment: dict, title: str, dpi: float = 100, cache: dict | None = None):
+    """Figs. 3-6: the scene at ``moment["step"]`` with trails since ``moment["trail_from"]``."""
+    fig = _figure(stem, dpi)
+    ax = fig.add_subplot(1, 1, 1)
+    level = rec.level
+    _scene_background(ax, level, cache)
+    step = int(moment["step"])
+    _trails(ax, rec, int(moment.get("trail_from", 0)), step)
+    _robots(ax, level, rec.positions[step], rec.modes[step])
+    ev = moment.get("event")
+    if ev:
+        i = rec.robot_ids.index(ev["robot"])
+        p = rec.positions[step, i]
+        from matplotlib.patches import Circle
+
+        ax.add_patch(Circle(
+            p, max(3 * level.robots[i].radius, 0.03 * level.width), fill=False, ec=_rgb(style.INK), lw=1.2, ls=":",
+            zorder=9))
+    import textwrap
+
+    sub = textwrap.fill(f"step {step} (t = {step * rec.dt:.1f} s): {moment['reason']}", 78)
+    ax.set_title(f"{title}\n{sub}", fontsize=8.5)
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        ax.legend(handles, labels, loc="upper left", framealpha=0.85, markerscale=0.6)
+    fig.subplots_adjust(left=0.11, right=0.97, bottom=0.09, top=0.86)
+    return fig
+
+
+def fig_battery(rec: Recording, dpi: float = 100):
+    """Fig. 7: battery (percent) over time per robot, the beta/alpha line, charge events marked."""
+    fig = _figure("fig7_battery", dpi)
+    ax = fig.add_subplot(1, 1, 1)
+    t = np.arange(rec.steps + 1) * rec.dt
+    n = len(rec.robot_ids)
+    for i in range(n):
+        ax.plot(t, rec.batteries[:, i], color=_rgb(style.robot_color(i)), lw=1.2,
+                label=rec.robot_ids[i] if n <= 10 else None)
+    thr = rec.threshold
+    ax.axhline(thr, color=_rgb(style.INK), ls="--", lw=1.0)
+    ax.annotate(f"beta/alpha = {thr:g} %: switch threshold", (0, thr), xytext=(4, -12),
+                textcoords="offset points", ha="left", fontsize=8,
+                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85})
+    charges = [e for e in rec.events if e.kind == "charge"]
+    if charges:
+        idx = {r: i for i, r in enumerate(rec.robot_ids)}
+        cs = np.array([e.step for e in charges])
+        ci = np.array([idx[e.robot] for e in charges])
+        before = rec.batteries[np.maximum(cs - 1, 0), ci]
+        ax.scatter(cs * rec.dt, before, marker="v", s=36, c=[_rgb(style.robot_color(i)) for i in ci],
+                   edgecolors=_rgb(style.INK), linewidths=0.6, zorder=5, label=f"charge ({len(charges)})")
+    dep = [e for e in rec.events if e.kind == "depleted"]
+    if dep:
+        ax.scatter([e.step * rec.dt for e in dep], [0.0] * len(dep), marker="x", s=40, c=[_rgb(style.BATTERY_BAD)],
+                   zorder=5, label=f"depleted ({len(dep)})")
+    ax.set_xlim(0, t[-1] if t[-1] > 0 else 1)
+    ax.set_ylim(0, 105)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("battery (%)")
+    ax.set_title(f"Fig. 7  battery per robot ({rec.mode} mode, {rec.steps} steps)")
+    ax.legend(loc="lower left", ncol=min(6, n + 2), framealpha=0.85)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12, top=0.91)
+    return fig
+
+
+def _stall_points(rec: Recording):
+    idx = {r: i for i, r in enumerate(rec.robot_ids)}
+    pts = [rec.positions[e.step, idx[e.robot]] for e in rec.events if e.kind == "stall"]
+    return np.array(pts).reshape(-1, 2)
+
+
+def fig_sum_vs_switch(switch: Recording, summ: Recording, dpi: float = 100, cache: dict | None = None):
+    """Fig. 8: the same scene run in ``switch`` and ``sum`` mode; trajectories and stall points."""
+    fig = _figure("fig8_sum_vs_switch", dpi)
+    for k, rec in enumerate((switch, summ)):
+        ax = fig.add_subplot(1, 2, k + 1)
+        _scene_background(ax, rec.level, cache)
+        _trails(ax, rec, 0, rec.steps, alpha=0.55, lw=0.9)
+        _robots(ax, rec.level, rec.positions[-1], rec.modes[-1], labels=False)
+        sp = _stall_points(rec)
+        if len(sp):
+            ax.plot(sp[:, 0], sp[:, 1], "x", color=_rgb(style.STALLED_RING), ms=6, mew=1.6, zorder=8,
+                    label=f"stall began ({len(sp)})")
+        tot = rec.metrics.get("totals", {})
+        label = {"sum": "sum (eq. 9, literal)", "switch": "switch (eqs. 15/16)"}.get(rec.mode, rec.mode)
+        ax.set_title(f"{label}\n{tot.get('trips', 0)} trips, {tot.get('charges', 0)} charges, "
+                     f"{tot.get('stalled_steps', 0)} stalled robot-steps", fontsize=9)
+        ax.legend(loc="upper left", framealpha=0.85, markerscale=0.6, fontsize=7)
+        if k:
+            ax.set_ylabel("")
+    fig.suptitle(f"Fig. 8  the same scene, {switch.steps} steps: the literal sum traps robots between goal and charger",
+                 fontsize=10)
+    fig.subplots_adjust(left=0.06, right=0.98, bottom=0.1, top=0.84, wspace=0.15)
+    return fig
+
+
+def stall_band(ratios: Sequence[float], alpha: float = 0.05, eps: float = 0.0, well: float = 1.0,
+               max_step: float = 0.5, steps: int = 2000, goal=BAND_GOAL, charger=BAND_CHARGER, start=BAND_START,
+               keep_paths: bool = False):
+    """Gradient descent on ``alpha|p-g|^2 - w/(|p-g|^2+eps^2) + gamma|p-c|^2 - w/(|p-c|^2+eps^2)`` with
+    ``gamma = ratio * alpha``, steps clipped to ``max_step``; no physics, no obstacles.
+
+    ``ratios`` (R,) gamma/alpha values, all descended at once. Returns ``(d_goal (R,), d_charger (R,))``
+    final distances in world units, plus the paths ``(steps+1, R, 2)`` when ``keep_paths``.
+    """
+    r = np.asarray(ratios, dtype=np.float64)
+    g = np.asarray(goal, dtype=np.float64)
+    c = np.asarray(charger, dtype=np.float64)
+    p = np.repeat(np.asarray(start, dtype=np.float64)[None], len(r), axis=0)
+    paths = [p.copy()] if keep_paths else None
+    for _ in range(steps):
+        grad = F.attractor_gradient(p, g, alpha, well, eps) + F.attractor_gradient(p, c, r * alpha, well, eps)
+        norm = np.sqrt(np.einsum("ij,ij->i", grad, grad))
+        p = p - grad * np.minimum(1.0, max_step / np.maximum(norm, 1e-300))[:, None]
+        if keep_paths:
+            paths.append(p.copy())
+    dg = np.linalg.norm(p - g, axis=1)
+    dc = np.linalg.norm(p - c, axis=1)
+    if keep_paths:
+        return dg, dc, np.stack(paths)
+    return dg, dc
+
+
+def fig_stall_band(level: Level | None = None, dpi: float = 100, steps: int = 2000, reach: float = 0.6):
+    """Fig. 9: where the literal sum stalls, as a function of gamma/alpha (analysis section 3).
+
+    Left: paths from the start for the table's ratios. Right: final distances to goal and charger
+    over gamma/alpha in [0.1, 10] for the paper's unsoftened well (eps = 0, solid) and for the
+    level's eps (dashed). A robot farther than ``reach`` from both has stalled.
+    """
+    from matplotlib.patches import Patch
+
+    eps_level = level.field.epsilon if level is not None else 0.5
+    alpha = 0.05
+    fig = _figure("fig9_stall_band", dpi)
+    ax0 = fig.add_subplot(1, 2, 1)
+    dg_t, dc_t, paths = stall_band(BAND_TABLE_RATIOS, alpha, 0.0, steps=steps, keep_paths=True)
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    for k, ratio in enumerate(BAND_TABLE_RATIOS):
+        col = cmap(k / (len(BAND_TABLE_RATIOS) - 1))
+        stalled = dg_t[k] > reach and dc_t[k] > reach
+        ax0.plot(paths[:, k, 0], paths[:, k, 1], color=col, lw=1.4,
+                 label=f"gamma/alpha={ratio:g}: {'stalls' if stalled else 'arrives'}")
+        ax0.plot(paths[-1, k, 0], paths[-1, k, 1], marker="X" if stalled else "o", color=col, mec=_rgb(style.INK),
+                 ms=8, ls="none")
+    ax0.plot(*BAND_GOAL, marker="*", ms=16, mfc=_rgb(style.GOAL), mec=_rgb(style.INK), ls="none")
+    ax0.plot(*BAND_CHARGER, marker="P", ms=12, mfc=_rgb(style.CHARGER), mec=_rgb(style.INK), ls="none")
+    ax0.plot(*BAND_START, marker="o", ms=7, mfc="white", mec=_rgb(style.INK), ls="none")
+    ax0.annotate("start", BAND_START, xytext=(6, -4), textcoords="offset points", fontsize=8)
+    ax0.set_xlim(0, 20)
+    ax0.set_ylim(0, 20)
+    ax0.set_aspect("equal")
+    ax0.set_xlabel("x")
+    ax0.set_ylabel("y")
+    ax0.set_title(f"paths, alpha={alpha:g}, eps=0, {steps} steps of <= 0.5")
+    ax0.legend(loc="lower right", fontsize=6.5, framealpha=0.85)
+
+    ax = fig.add_subplot(1, 2, 2)
+    ratios = np.geomspace(0.1, 10.0, 121)
+    dg0, dc0 = stall_band(ratios, alpha, 0.0, steps=steps)
+    dge, dce = stall_band(ratios, alpha, eps_level, steps=steps)
+    stalled = (dg0 > reach) & (dc0 > reach)
+    lo_hi = ratios[stalled]
+    if len(lo_hi):
+        ax.axvspan(lo_hi.min(), lo_hi.max(), color=_rgb(style.STALLED_RING), alpha=0.12, lw=0)
+    ax.plot(ratios, dg0, color=_rgb(style.GOAL), lw=1.6, label="to goal, eps=0")
+    ax.plot(ratios, dc0, color=_rgb(style.CHARGER), lw=1.6, label="to charger, eps=0")
+    ax.plot(ratios, dge, color=_rgb(style.GOAL), lw=1.0, ls="--", label=f"to goal, eps={eps_level:g}")
+    ax.plot(ratios, dce, color=_rgb(style.CHARGER), lw=1.0, ls="--", label=f"to charger, eps={eps_level:g}")
+    ax.plot(BAND_TABLE_RATIOS, dg_t, "o", color=_rgb(style.GOAL), mec=_rgb(style.INK), ms=5)
+    ax.plot(BAND_TABLE_RATIOS, dc_t, "o", color=_rgb(style.CHARGER), mec=_rgb(style.INK), ms=5)
+    ax.set_xscale("log")
+    ax.set_xlabel("gamma / alpha  (gamma = beta / B rises as the battery B drains)")
+    ax.set_ylabel("final distance (world units)")
+    handles, labels = ax.get_legend_handles_labels()
+    handles.append(Patch(color=_rgb(style.STALLED_RING), alpha=0.12))
+    labels.append("stalled (eps=0): far from both")
+    ax.set_ylim(-0.5, max(float(dg0.max()), float(dc0.max())) * 1.45)
+    ax.legend(handles, labels, fontsize=7, loc="upper center", ncol=2, framealpha=0.9)
+    ax.set_title("final distances; dots: the analysis table")
+    fig.suptitle("Fig. 9  the literal sum's dead band: goal (15,15), charger (3,17), start (5,3), no physics",
+                 fontsize=10)
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.12, top=0.86, wspace=0.2)
+    return fig
+
+
+SNAPSHOT_TITLES = {
+    "fig3_initial": "Fig. 3  initial setup",
+    "fig4_at_goal": "Fig. 4  robots at the goal",
+    "fig5_back_home": "Fig. 5  robots back home",
+    "fig6_charging": "Fig. 6  a robot at the charger while the others carry on",
+}
+
+
+def write_all(rec: Recording, other: Recording | None, out_dir: str | os.PathLike, dpi: float = 100,
+              small: bool = True, on_figure=None) -> dict:
+    """Draw every figure into ``out_dir`` as ``<stem>.png``; returns the manifest dict
+    (``figures.json`` content): per figure its file, pixel size, and for figs. 3-6 the chosen step
+    and the event that justified it. ``on_figure(stem)`` is called after each file is written.
+
+    ``rec`` is the run figs. 3-7 show; ``other`` the same scene in the other controller mode
+    (fig. 8 puts ``switch`` left and ``sum`` right); without it fig. 8 is skipped."""
+    import matplotlib
+
+    out = os.fspath(out_dir)
+    moments = choose_moments(rec)
+    cache: dict = {}
+    level = rec.level
+    manifest: dict[str, Any] = {"level": level.name, "mode": rec.mode, "seed": rec.seed, "steps": rec.steps,
+                                "dpi": dpi, "figures": {}}
+
+    def emit(stem: str, fig, extra: dict | None = None):
+        path = os.path.join(out, stem + ".png")
+        _save(fig, path, small)
+        w, h = pixel_size(stem, dpi)
+        entry = {"file": stem + ".png", "width": w, "height": h}
+        if extra:
+            entry.update(extra)
+        manifest["figures"][stem] = entry
+        if on_figure:
+            on_figure(stem)
+
+    with matplotlib.rc_context(_RC):
+        emit("fig1_goal_potential", fig_goal_potential(level, dpi))
+        emit("fig2_obstacle_potential", fig_obstacle_potential(level, dpi))
+        for stem, title in SNAPSHOT_TITLES.items():
+            m = moments[stem]
+            emit(stem, fig_snapshot(rec, stem, m, title, dpi, cache), {
+                "step": m["step"], "event": m["event"], "reason": m["reason"], "trail_from": m["trail_from"]})
+        emit("fig7_battery", fig_battery(rec, dpi), {"charge_events": sum(e.kind == "charge" for e in rec.events)})
+        if other is not None:
+            sw, sm = (other, rec) if rec.mode == "sum" else (rec, other)
+            emit("fig8_sum_vs_switch", fig_sum_vs_switch(sw, sm, dpi, cache),
+                 {"switch_totals": sw.metrics.get("totals", {}), "sum_totals": sm.metrics.get("totals", {})})
+        dg, dc = stall_band(BAND_TABLE_RATIOS, 0.05, 0.0)
+        emit("fig9_stall_band", fig_stall_band(level, dpi), {"table": [
+            {"gamma_over_alpha": r, "d_goal": round(float(a), 2), "d_charger": round(float(b), 2)}
+            for r, a, b in zip(BAND_TABLE_RATIOS, dg, dc)]})
+    return manifest
+
+
+__all__ = ["FIGURES", "Recording", "choose_moments", "write_all", "stall_band", "pixel_size"]

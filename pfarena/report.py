@@ -1,0 +1,329 @@
+"""Recording runs for figures, and the run report (Markdown + self-contained HTML).
+
+:func:`record_run` runs a level and copies its snapshots into a
+:class:`~pfarena.render.figures.Recording`; :func:`make_figures` draws the figure set of
+:mod:`pfarena.render.figures` (the run, plus the same scene in ``sum`` mode for fig. 8);
+:func:`write_report` writes ``report.md``, ``report.html`` and the figure files into a directory.
+
+Nothing here prints: progress goes through a caller-supplied callback.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import os
+from typing import Any, Callable
+
+import numpy as np
+
+from .level import PARAMS, SECTIONS, Level
+
+#: A timeline longer than this is cut (the report says how many events were left out).
+MAX_TIMELINE = 2000
+
+
+def record_run(level: Level, steps: int | None = None, seed: int | None = None,
+               on_step: Callable[[int], None] | None = None):
+    """Run ``level`` for ``steps`` control steps and return a Recording of every snapshot.
+
+    Memory: ``(steps + 1) * N * 40`` bytes. ``on_step(1)`` is called after each step (progress).
+    """
+    from .render.figures import Recording
+    from .sim import Simulation
+
+    sim = Simulation(level, seed=seed)
+    steps = level.run.steps if steps is None else int(steps)
+    n = sim.n
+    pos = np.empty((steps + 1, n, 2))
+    bat = np.empty((steps + 1, n))
+    modes = np.empty((steps + 1, n), dtype=np.int8)
+    targets = np.empty((steps + 1, n), dtype=np.int64)
+    events: list = []
+    snap = sim.snapshot()
+    pos[0], bat[0], modes[0], targets[0] = snap.positions, snap.batteries, snap.modes, snap.targets
+    for k in range(1, steps + 1):
+        snap = sim.step()
+        pos[k], bat[k], modes[k], targets[k] = snap.positions, snap.batteries, snap.modes, snap.targets
+        events.extend(snap.events)
+        if on_step:
+            on_step(1)
+    return Recording(level=level, mode=level.controller.mode, seed=sim.seed, dt=sim.dt, robot_ids=sim.robot_ids,
+                     place_ids=sim.place_ids, place_pos=sim.place_pos.copy(), positions=pos, batteries=bat,
+                     modes=modes, targets=targets, events=events, metrics=sim.metrics())
+
+
+def sum_variant(level: Level) -> Level:
+    """The same scene with the literal eq. 9 controller (``controller.mode = "sum"``)."""
+    return level.with_overrides({"controller.mode": "sum"})
+
+
+def switch_variant(level: Level) -> Level:
+    return level.with_overrides({"controller.mode": "switch"})
+
+
+def make_figures(level: Level, out_dir: str | os.PathLike, steps: int | None = None, seed: int | None = None,
+                 dpi: float = 100, on_step=None, on_figure=None, compare: bool = True):
+    """Run ``level`` (and, with ``compare``, the other controller mode on the same scene), draw every
+    figure into ``out_dir`` and write ``figures.json``. Returns ``(manifest, recording)``.
+
+    Fig. 8 always puts the ``switch`` run left and the ``sum`` run right; the level's own mode is
+    the run that figs. 3-7 show.
+    """
+    from .render import figures as FG
+
+    rec = record_run(level, steps, seed, on_step)
+    other = None
+    if compare:
+        if level.controller.mode == "sum":
+            other = record_run(switch_variant(level), steps, seed, on_step)
+        else:
+            other = record_run(sum_variant(level), steps, seed, on_step)
+    manifest = FG.write_all(rec, other, out_dir, dpi, on_figure=on_figure)
+    manifest["figures"] = {k: manifest["figures"][k] for k in FG.FIGURES if k in manifest["figures"]}
+    manifest["metrics"] = rec.metrics
+    with open(os.path.join(os.fspath(out_dir), "figures.json"), "w", encoding="utf-8") as fh:
+        json.dump(manifest, fh, indent=2, allow_nan=False)
+        fh.write("\n")
+    return manifest, rec
+
+
+# --------------------------------------------------------------------------------------------
+# The report
+# --------------------------------------------------------------------------------------------
+
+
+def flatten_metrics(metrics: dict, prefix: str = "") -> list[tuple[str, Any]]:
+    """``[("totals.trips", 121), ("robots.r1.contacts.wall", 0), ...]`` in dict order."""
+    out: list[tuple[str, Any]] = []
+    for k, v in metrics.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.extend(flatten_metrics(v, key + "."))
+        else:
+            out.append((key, v))
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+ROBOT_COLUMNS = ("goal_arrivals", "home_arrivals", "trips", "charges", "min_battery", "final_battery", "depleted",
+                 "depleted_at_step", "distance", "stalled_steps", "contacts.robot", "contacts.obstacle",
+                 "contacts.wall")
+
+EVENT_TEXT = {
+    "goal": "reached goal {other}",
+    "home": "reached home {other}",
+    "charge": "started charging at {other} (battery {value:.1f}% after)",
+    "charged": "fully charged at {other} ({value:.1f}%)",
+    "depleted": "battery ran flat",
+    "stall": "stalled (heading for {other})",
+    "unstall": "moving again",
+    "contact": "contact with {other} ({detail}, impulse {value:.3g})",
+}
+
+
+def _event_text(e) -> str:
+    return EVENT_TEXT.get(e.kind, e.kind).format(other=e.other, detail=e.detail, value=e.value)
+
+
+def _sections(level: Level, rec, manifest: dict, cmd: str):
+    """The report's content as plain data, rendered by both writers."""
+    m = rec.metrics
+    flat = flatten_metrics({k: v for k, v in m.items() if k != "robots"})
+    robots = []
+    for rid, rm in m["robots"].items():
+        fr = dict(flatten_metrics(rm))
+        robots.append([rid] + [_fmt(fr.get(c)) for c in ROBOT_COLUMNS])
+    params = []
+    for p in PARAMS:
+        val = getattr(getattr(level, p.section), p.key)
+        params.append((f"{p.section}.{p.key}", _fmt(val), p.unit, p.paper, p.doc))
+    scene = [("name", level.name), ("world", f"{level.width:g} x {level.height:g}"),
+             ("obstacles", str(len(level.obstacles))), ("robots", str(len(level.robots))),
+             ("homes", str(len(level.homes))), ("goals", str(len(level.goals))),
+             ("chargers", str(len(level.chargers))),
+             ("switch threshold beta/alpha", f"{level.switch_threshold:g} %"),
+             ("seed used", str(rec.seed)), ("steps run", str(rec.steps)), ("dt", f"{rec.dt:g} s")]
+    events = rec.events
+    shown = events[:MAX_TIMELINE]
+    timeline = [(str(e.step), f"{e.step * rec.dt:.1f}", e.robot, e.kind, _event_text(e)) for e in shown]
+    counts: dict[str, int] = {}
+    for e in events:
+        counts[e.kind] = counts.get(e.kind, 0) + 1
+    return {"flat": flat, "robots": robots, "params": params, "scene": scene, "timeline": timeline,
+            "omitted": len(events) - len(shown), "counts": counts, "entities": _entities(level)}
+
+
+def _entities(level: Level) -> list[tuple[str, str, str]]:
+    rows = []
+    for r in level.robots:
+        rows.append((r.id, "robot", f"start ({r.x:g}, {r.y:g}), radius {r.radius:g}, battery {r.battery:g} %, "
+                                    f"goal {r.goal}, home {r.home}"))
+    for kind, items in (("home", level.homes), ("goal", level.goals), ("charger", level.chargers)):
+        for p in items:
+            rows.append((p.id, kind, f"({p.x:g}, {p.y:g})"))
+    for o in level.obstacles:
+        rows.append((o.id, "obstacle", f"centre ({o.x:g}, {o.y:g}), radius {o.radius:g}"))
+    return rows
+
+
+def _md_table(header, rows) -> str:
+    def cell(s):
+        return str(s).replace("|", "\\|").replace("\n", " ")
+
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(cell(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _figure_list(manifest: dict):
+    from .render.figures import SNAPSHOT_TITLES
+
+    captions = {
+        "fig1_goal_potential": "Fig. 1: goal potential (surface and top view)",
+        "fig2_obstacle_potential": "Fig. 2: obstacle potential (surface and top view)",
+        **{k: v.replace("  ", ": ", 1) for k, v in SNAPSHOT_TITLES.items()},
+        "fig7_battery": "Fig. 7: battery per robot, with the beta/alpha threshold and charge events",
+        "fig8_sum_vs_switch": "Fig. 8: sum (eq. 9) versus switch (eqs. 15/16) on the same scene",
+        "fig9_stall_band": "Fig. 9: the stall band of the literal sum (pure field)",
+    }
+    out = []
+    for stem, entry in manifest["figures"].items():
+        cap = captions.get(stem, stem)
+        if entry.get("reason"):
+            cap += f" (step {entry['step']}: {entry['reason']})"
+        out.append((stem, entry["file"], cap))
+    return out
+
+
+def render_markdown(level: Level, rec, manifest: dict, cmd: str, fig_prefix: str = "figures/") -> str:
+    s = _sections(level, rec, manifest, cmd)
+    m = rec.metrics
+    t = m["totals"]
+    lines = [f"# pfarena run report: {level.name}", ""]
+    if level.description:
+        lines += [level.description, ""]
+    lines += [f"Command: `{cmd}`", "",
+              f"{rec.steps} steps ({m['time']:g} s simulated), {level.controller.mode} mode, seed {rec.seed}: "
+              f"{t['trips']} trips, {t['charges']} charges, {t['depleted']} depleted, {t['contacts']} contacts, "
+              f"minimum battery {t['min_battery']:.1f} %.", "",
+              "## Metrics", "", _md_table(("metric", "value"), [(k, _fmt(v)) for k, v in s["flat"]]), "",
+              "### Per robot (`robots.<id>.<metric>`)", "",
+              _md_table(("robot",) + ROBOT_COLUMNS, s["robots"]), "",
+              "## Figures", ""]
+    for stem, file, cap in _figure_list(manifest):
+        lines += [f"![{cap}]({fig_prefix}{file})", "", f"*{cap}*", ""]
+    lines += ["## Timeline of events", ""]
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(s["counts"].items())) or "none"
+    lines += [f"Event counts: {counts}.", ""]
+    if s["timeline"]:
+        lines += [_md_table(("step", "time (s)", "robot", "event", "what happened"), s["timeline"]), ""]
+    if s["omitted"]:
+        lines += [f"({s['omitted']} later events not listed; the table stops at {MAX_TIMELINE}.)", ""]
+    lines += ["## Scene", "", _md_table(("", "value"), s["scene"]), "",
+              _md_table(("id", "kind", "where"), s["entities"]), "",
+              "## Parameters", "", _md_table(("parameter", "value", "unit", "paper", "meaning"), s["params"]), ""]
+    if level.notes:
+        lines += ["### Notes from the level", "", _md_table(("key", "note"), sorted(level.notes.items())), ""]
+    return "\n".join(lines)
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;
+padding:0 1em;color:#222;line-height:1.45}
+table{border-collapse:collapse;margin:.6em 0 1.4em;font-size:.9em}
+th,td{border:1px solid #ccc;padding:.25em .55em;text-align:left;vertical-align:top}
+th{background:#f3f3f3}
+tr:nth-child(even) td{background:#fafafa}
+figure{margin:1.2em 0}
+figure img{max-width:100%;height:auto;border:1px solid #ddd}
+figcaption{font-style:italic;font-size:.9em;color:#444}
+code{background:#f3f3f3;padding:0 .25em}
+.tl{max-height:32em;overflow-y:auto;display:inline-block}
+.kind-contact,.kind-depleted{color:#b00}
+.kind-stall{color:#a60}
+.kind-charge,.kind-charged{color:#775a00}
+"""
+
+
+def _html_table(header, rows, row_class=None) -> str:
+    esc = html.escape
+    out = ["<table><thead><tr>" + "".join(f"<th>{esc(str(h))}</th>" for h in header) + "</tr></thead><tbody>"]
+    for r in rows:
+        cls = f' class="{row_class(r)}"' if row_class else ""
+        out.append(f"<tr{cls}>" + "".join(f"<td>{esc(str(c))}</td>" for c in r) + "</tr>")
+    out.append("</tbody></table>")
+    return "\n".join(out)
+
+
+def render_html(level: Level, rec, manifest: dict, cmd: str, fig_dir: str | os.PathLike) -> str:
+    """One self-contained page: images inlined as ``data:image/png;base64`` URIs, CSS inline."""
+    esc = html.escape
+    s = _sections(level, rec, manifest, cmd)
+    m = rec.metrics
+    t = m["totals"]
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             f"<title>pfarena run report: {esc(level.name)}</title>", f"<style>{_CSS}</style></head><body>",
+             f"<h1>pfarena run report: {esc(level.name)}</h1>"]
+    if level.description:
+        parts.append(f"<p>{esc(level.description)}</p>")
+    parts.append(f"<p>Command: <code>{esc(cmd)}</code></p>")
+    parts.append(f"<p>{rec.steps} steps ({m['time']:g} s simulated), {esc(level.controller.mode)} mode, seed "
+                 f"{rec.seed}: <b>{t['trips']} trips</b>, {t['charges']} charges, {t['depleted']} depleted, "
+                 f"{t['contacts']} contacts, minimum battery {t['min_battery']:.1f} %.</p>")
+    parts += ["<h2>Metrics</h2>", _html_table(("metric", "value"), [(k, _fmt(v)) for k, v in s["flat"]]),
+              "<h3>Per robot (<code>robots.&lt;id&gt;.&lt;metric&gt;</code>)</h3>",
+              _html_table(("robot",) + ROBOT_COLUMNS, s["robots"]), "<h2>Figures</h2>"]
+    for stem, file, cap in _figure_list(manifest):
+        with open(os.path.join(os.fspath(fig_dir), file), "rb") as fh:
+            data = base64.b64encode(fh.read()).decode("ascii")
+        parts.append(f'<figure id="{esc(stem)}"><img alt="{esc(cap)}" src="data:image/png;base64,{data}">'
+                     f"<figcaption>{esc(cap)}</figcaption></figure>")
+    parts.append("<h2>Timeline of events</h2>")
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(s["counts"].items())) or "none"
+    parts.append(f"<p>Event counts: {esc(counts)}.</p>")
+    if s["timeline"]:
+        parts.append('<div class="tl">' + _html_table(("step", "time (s)", "robot", "event", "what happened"),
+                                                       s["timeline"], lambda r: f"kind-{r[3]}") + "</div>")
+    if s["omitted"]:
+        parts.append(f"<p>({s['omitted']} later events not listed; the table stops at {MAX_TIMELINE}.)</p>")
+    parts += ["<h2>Scene</h2>", _html_table(("", "value"), s["scene"]),
+              _html_table(("id", "kind", "where"), s["entities"]),
+              "<h2>Parameters</h2>", _html_table(("parameter", "value", "unit", "paper", "meaning"), s["params"])]
+    if level.notes:
+        parts += ["<h3>Notes from the level</h3>", _html_table(("key", "note"), sorted(level.notes.items()))]
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def write_report(level: Level, out_dir: str | os.PathLike, steps: int | None = None, seed: int | None = None,
+                 dpi: float = 100, cmd: str = "", on_step=None, on_figure=None, compare: bool = True) -> dict:
+    """Run ``level``, write ``figures/*.png`` + ``figures/figures.json`` + ``report.md`` + ``report.html``
+    into ``out_dir`` (an existing, empty directory: the caller makes it atomic). Returns the manifest."""
+    out = os.fspath(out_dir)
+    fig_dir = os.path.join(out, "figures")
+    os.makedirs(fig_dir, exist_ok=True)
+    manifest, rec = make_figures(level, fig_dir, steps, seed, dpi, on_step=on_step, on_figure=on_figure,
+                                 compare=compare)
+    with open(os.path.join(out, "report.md"), "w", encoding="utf-8") as fh:
+        fh.write(render_markdown(level, rec, manifest, cmd))
+    with open(os.path.join(out, "report.html"), "w", encoding="utf-8") as fh:
+        fh.write(render_html(level, rec, manifest, cmd, fig_dir))
+    with open(os.path.join(out, "metrics.json"), "w", encoding="utf-8") as fh:
+        json.dump(rec.metrics, fh, indent=2, allow_nan=False)
+        fh.write("\n")
+    return manifest
+
+
+__all__ = ["record_run", "make_figures", "write_report", "flatten_metrics", "render_markdown", "render_html",
+           "SECTIONS"]
