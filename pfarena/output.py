@@ -61,6 +61,19 @@ def _check_parent(path: Path, given: str) -> None:
             raise OutputError(f"{given}: cannot create it: {parent} is a broken symbolic link")
 
 
+def _check_names(path: Path, given: str) -> None:
+    """Refuse now a name the file system would refuse later (after the whole run). Lexical: no
+    ``stat`` call, which would itself fail on such a name."""
+    try:
+        limit = int(os.pathconf(os.getcwd(), "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        limit = 255
+    for part in path.parts:
+        if len(os.fsencode(part)) > limit:
+            short = given if len(given) <= 60 else given[:60] + "..."
+            raise OutputError(f"{short}: cannot create it: the name {part[:24]}... is longer than {limit} bytes")
+
+
 def _missing_parents(path: Path) -> list[Path]:
     """The ancestors of ``path`` that do not exist yet, outermost first."""
     missing = []
@@ -136,6 +149,7 @@ class _Staged:
     def __init__(self, target: str | os.PathLike):
         self.given = os.fspath(target)
         self.target = _abspath(target)
+        _check_names(self.target, self.given)
         _check_parent(self.target, self.given)
         self.tmp = _hidden_sibling(self.target, "tmp")
         self._created: list[Path] = []  # parent directories we made
@@ -290,6 +304,7 @@ class AtomicDir(_Staged):
     def __init__(self, target: str | os.PathLike, overwrite: bool = False, *, _deferred: bool = False):
         given = os.fspath(target)
         t = _abspath(target)
+        _check_names(t, given)
         cwd = _abspath(os.getcwd())
         if t == cwd or t in cwd.parents:
             raise OutputError(f"{given}: refusing to replace the current directory or one of its parents")

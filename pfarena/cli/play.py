@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
+import os
 from pathlib import Path
 
 from .common import UsageError, load, nonneg_int, positive_int, progress
@@ -40,7 +41,7 @@ TRACE_COLUMNS = ("step", "time", "robot", "x", "y", "vx", "vy", "battery", "targ
 
 
 def _check_file_target(path: str | None, overwrite: bool) -> None:
-    if path and Path(path).exists() and not overwrite:
+    if path and os.path.lexists(path) and not overwrite:  # lexists: never raises, sees dangling links
         raise UsageError(f"{path}: exists (pass --overwrite to replace it)")
 
 
