@@ -134,7 +134,7 @@ PARAMS: tuple[Param, ...] = (
     Param("physics", "elasticity", "float", 0.0, "Restitution of every contact (0: no bounce).", "", 0.0, False, 1.0),
     Param("physics", "friction", "float", 0.0, "Coulomb friction of every contact.", "", 0.0, False, 10.0),
     Param("physics", "substeps", "int", 0, "Physics substeps per control step; 0 picks the smallest safe count (no tunnelling).",
-          "", 0, False, 10_000),
+          "", 0, False, MAX_SUBSTEPS),
     Param("physics", "solver_iterations", "int", 10, "pymunk solver iterations per substep (pinned for determinism).",
           "", 1, False, 1000),
     # --- run ----------------------------------------------------------------------------------
@@ -516,11 +516,11 @@ def _num(value: Any, path: str, *, minimum: float | None = None, exclusive: bool
         raise LevelError(path, f"must be a whole number, got {value!r}")
     if minimum is not None:
         if exclusive and not value > minimum:
-            raise LevelError(path, f"must be > {minimum:g}, got {value!r}")
+            raise LevelError(path, f"must be > {_fmt_num(minimum)}, got {value!r}")
         if not exclusive and not value >= minimum:
-            raise LevelError(path, f"must be >= {minimum:g}, got {value!r}")
+            raise LevelError(path, f"must be >= {_fmt_num(minimum)}, got {value!r}")
     if maximum is not None and value > maximum:
-        raise LevelError(path, f"must be <= {maximum:g}, got {value!r}")
+        raise LevelError(path, f"must be <= {_fmt_num(maximum)}, got {value!r}")
     return int(value) if integer else float(value)
 
 
@@ -598,7 +598,7 @@ def parse_level(data: Any) -> Level:
         raise LevelError("format", f"must be {FORMAT!r}, got {_clip(repr(fmt), 40)}")
     version = data["version"]
     if isinstance(version, bool) or not isinstance(version, (int, float)) or version != VERSION:
-        raise LevelError("version", f"unsupported version {_clip(repr(version), 40)}; "
+        raise LevelError("version", f"unsupported version {_clip(json.dumps(version, default=repr), 40)}; "
                          f"this pfarena reads version {VERSION}")
     name = _str(data.get("name", "untitled"), "name")
     description = _str(data.get("description", ""), "description", multiline=True)
@@ -639,9 +639,9 @@ def parse_level(data: Any) -> Level:
     def coord(item: dict, p: str, axis: str) -> float:
         return _num(item[axis], f"{p}.{axis}", minimum=0, maximum=MAX_WORLD)
 
-    def inside(path: str, x: float, y: float, r: float = 0.0) -> None:
+    def inside(path: str, x: float, y: float, r: float = 0.0, what: str = "point") -> None:
         if not (r <= x <= width - r and r <= y <= height - r):
-            what = f"circle of radius {r:g}" if r else "point"
+            what = f"circle of radius {r:g}" if r else what
             raise LevelError(path, f"{what} at ({x:g}, {y:g}) lies outside the {width:g} x {height:g} world")
 
     def places(key: str) -> tuple[Place, ...]:
@@ -655,6 +655,8 @@ def parse_level(data: Any) -> Level:
             out.append(Place(pid, x, y))
         return tuple(out)
 
+    # Entities in file order (obstacles, robots, homes, goals, chargers), so that a duplicate id
+    # is reported at its second occurrence; robots' references are resolved after the places.
     obstacles = []
     for i, item in enumerate(data.get("obstacles", [])):
         p = f"obstacles[{i}]"
@@ -662,20 +664,13 @@ def parse_level(data: Any) -> Level:
         oid = ident(item["id"], f"{p}.id")
         x, y = coord(item, p, "x"), coord(item, p, "y")
         r = _num(item["radius"], f"{p}.radius", minimum=MIN_RADIUS, maximum=MAX_WORLD)
-        inside(p, x, y)
+        inside(p, x, y, what="centre")
         obstacles.append(Obstacle(oid, x, y, r))
-    homes, goals, chargers = places("homes"), places("goals"), places("chargers")
-    if not homes:
-        raise LevelError("homes", "must list at least one home")
-    if not goals:
-        raise LevelError("goals", "must list at least one goal")
 
     robots_raw = data["robots"]
     if not robots_raw:
         raise LevelError("robots", "must list at least one robot")
-    goal_ids = {g.id for g in goals}
-    home_ids = {h.id for h in homes}
-    robots = []
+    robots_pre = []
     for i, item in enumerate(robots_raw):
         p = f"robots[{i}]"
         _obj(item, p, *ENTITY_FIELDS["robots"])
@@ -683,15 +678,26 @@ def parse_level(data: Any) -> Level:
         x, y = coord(item, p, "x"), coord(item, p, "y")
         r = _num(item["radius"], f"{p}.radius", minimum=MIN_RADIUS, maximum=MAX_WORLD)
         b = _num(item["battery"], f"{p}.battery", minimum=0, exclusive=True, maximum=100)
-        goal = _str(item.get("goal", goals[0].id), f"{p}.goal")
-        home = _str(item.get("home", homes[0].id), f"{p}.home")
-        if goal not in goal_ids:
-            hint = _did_you_mean(goal, goal_ids)
-            raise LevelError(f"{p}.goal", f"no goal has id {_clip(repr(goal), 70)}{hint}")
-        if home not in home_ids:
-            hint = _did_you_mean(home, home_ids)
-            raise LevelError(f"{p}.home", f"no home has id {_clip(repr(home), 70)}{hint}")
+        goal = _str(item["goal"], f"{p}.goal") if "goal" in item else None
+        home = _str(item["home"], f"{p}.home") if "home" in item else None
         inside(p, x, y, r)
+        robots_pre.append((rid, x, y, r, b, goal, home))
+
+    homes, goals, chargers = places("homes"), places("goals"), places("chargers")
+    if not homes:
+        raise LevelError("homes", "must list at least one home")
+    if not goals:
+        raise LevelError("goals", "must list at least one goal")
+    goal_ids = {g.id for g in goals}
+    home_ids = {h.id for h in homes}
+    robots = []
+    for i, (rid, x, y, r, b, goal, home) in enumerate(robots_pre):
+        goal = goals[0].id if goal is None else goal
+        home = homes[0].id if home is None else home
+        if goal not in goal_ids:
+            raise LevelError(f"robots[{i}].goal", f"no goal has id {_clip(repr(goal), 70)}{_suggest(goal, goals)}")
+        if home not in home_ids:
+            raise LevelError(f"robots[{i}].home", f"no home has id {_clip(repr(home), 70)}{_suggest(home, homes)}")
         robots.append(Robot(rid, x, y, r, b, goal, home))
 
     sections = {sec: _parse_section(data, sec) for sec in SECTIONS}
@@ -703,9 +709,13 @@ def parse_level(data: Any) -> Level:
     return level
 
 
-def _did_you_mean(word: str, options: Iterable[str]) -> str:
-    close = difflib.get_close_matches(word, sorted(options), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+def _suggest(word: str, places: Iterable[Place]) -> str:
+    ids = [p.id for p in places]
+    close = difflib.get_close_matches(word, ids, n=1)
+    if close:
+        return f" (did you mean {close[0]!r}?)"
+    shown = ", ".join(repr(i) for i in ids[:5]) + (", ..." if len(ids) > 5 else "")
+    return f" (known: {shown})"
 
 
 def _check_costs(level: Level) -> None:
@@ -835,18 +845,35 @@ def save_level(level: Level, path: str | os.PathLike) -> None:
             os.unlink(tmp)
 
 
-def params_table() -> str:
-    """Markdown table of every parameter (used to generate docs/level-format.md)."""
+def _fmt_num(v: float) -> str:
+    """``1e+06`` -> ``1e6``, ``2000.0`` -> ``2000``, ints exactly."""
+    if isinstance(v, int) and not isinstance(v, bool):
+        return str(v)
+    s = f"{v:g}"
+    if "e" in s:
+        mant, exp = s.split("e")
+        s = f"{mant}e{int(exp)}"
+    return s
+
+
+def param_range(p: Param) -> str:
+    """The allowed values of a parameter, e.g. ``[0, 1e6]``, ``(0, 100]``, ``sum / switch``."""
+    if p.kind == "choice":
+        return " / ".join(f"`{c}`" for c in p.choices)
+    lo = "-inf" if p.minimum is None else _fmt_num(p.minimum)
+    hi = "inf" if p.maximum is None else _fmt_num(p.maximum)
+    text = f"{'(' if p.exclusive_min or p.minimum is None else '['}{lo}, {hi}{']' if p.maximum is not None else ')'}"
+    return text + (" integer" if p.kind == "int" else "")
+
+
+def params_table(section: str | None = None) -> str:
+    """Markdown table of every parameter, or of one section's (docs/level-format.md embeds these)."""
     rows = ["| key | default | unit | allowed | paper | meaning |", "|---|---|---|---|---|---|"]
     for p in PARAMS:
-        if p.kind == "choice":
-            allowed = " / ".join(f"`{c}`" for c in p.choices)
-        else:
-            lo = "" if p.minimum is None else (f"> {p.minimum:g}" if p.exclusive_min else f">= {p.minimum:g}")
-            hi = "" if p.maximum is None else f"<= {p.maximum:g}"
-            allowed = ", ".join(x for x in (lo, hi) if x) + (" (integer)" if p.kind == "int" else "")
-        default = f"`{p.default!r}`" if p.kind == "choice" else f"`{p.default:g}`"
-        rows.append(f"| `{p.section}.{p.key}` | {default} | {p.unit} | {allowed} | {p.paper} | {p.doc} |")
+        if section is not None and p.section != section:
+            continue
+        default = f"`{p.default}`" if p.kind == "choice" else f"`{_fmt_num(p.default)}`"
+        rows.append(f"| `{p.section}.{p.key}` | {default} | {p.unit} | {param_range(p)} | {p.paper} | {p.doc} |")
     return "\n".join(rows)
 
 
@@ -940,3 +967,35 @@ def json_schema() -> dict:
 def schema_text() -> str:
     """:func:`json_schema` as the exact text of ``pfarena/data/level.schema.json``."""
     return json.dumps(json_schema(), indent=2, ensure_ascii=True) + "\n"
+
+
+#: Markers around each generated table in docs/level-format.md: ``<!-- params:SECTION -->``.
+DOC_MARK = "<!-- params:{} -->"
+DOC_END = "<!-- /params -->"
+
+
+def render_doc(doc: str) -> str:
+    """``doc`` with the text between each ``<!-- params:SECTION -->`` / ``<!-- /params -->`` pair
+    replaced by ``params_table(SECTION)`` (how docs/level-format.md is kept in sync)."""
+    for sec in SECTIONS:
+        start = DOC_MARK.format(sec)
+        a = doc.find(start)
+        if a < 0:
+            continue
+        b = doc.index(DOC_END, a)
+        doc = doc[:a] + f"{start}\n{params_table(sec)}\n" + doc[b:]
+    return doc
+
+
+if __name__ == "__main__":  # python -m pfarena.level: regenerate the schema file and the doc tables
+    import sys
+
+    with open(SCHEMA_PATH, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(schema_text())
+    docs = os.path.join(os.path.dirname(os.path.dirname(SCHEMA_PATH)), "..", "docs", "level-format.md")
+    if os.path.exists(docs):
+        with open(docs, encoding="utf-8") as fh:
+            text = fh.read()
+        with open(docs, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(render_doc(text))
+    print(f"wrote {SCHEMA_PATH}" + (f" and {os.path.normpath(docs)}" if os.path.exists(docs) else ""), file=sys.stderr)
