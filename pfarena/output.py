@@ -15,9 +15,11 @@ moved into place only when the whole run succeeded.
   temporary is removed, and so are the parent directories that were created for them.
 
 Targets are checked when they are declared, before any work is done: a path under a regular file,
-a directory given as a file (or the reverse), the current directory or one of its ancestors as a
-directory to replace, the same path given twice, an output inside another output directory, and an
-output that would overwrite an input (:meth:`Outputs.protect`) all raise :class:`OutputError`.
+a name too long for the file system, a directory given as a file (or the reverse), the current or
+home directory or one of their ancestors as a directory to replace, the same path given twice, an
+output inside another output directory, and an output that would overwrite an input
+(:meth:`Outputs.protect`) all raise :class:`OutputError`. A target given through a symbolic link
+is written at the link's destination; the link itself is kept.
 
 Nothing here uses any string from a level: output names are chosen by the caller (and by pfarena:
 ``frame_00000.png``, ...).
@@ -41,8 +43,19 @@ class OutputError(ValueError):
 
 
 def _abspath(path: str | os.PathLike) -> Path:
-    """Absolute and lexically normalised (``..`` and ``.`` removed), symlinks kept."""
-    return Path(os.path.abspath(os.fspath(path)))
+    """Absolute, with ``..``/``.`` removed and symbolic links resolved: an output given through a
+    link is built next to, and replaces, the real file or directory; the link stays as it is."""
+    return Path(os.path.realpath(os.path.abspath(os.fspath(path))))
+
+
+def _refused_dirs() -> list[Path]:
+    """Directories that are never swapped out: the current one, the home directory, and all of
+    their ancestors (which include the file-system root)."""
+    out = []
+    for d in (os.getcwd(), os.path.expanduser("~")):
+        p = _abspath(d)
+        out += [p, *p.parents]
+    return out
 
 
 def _hidden_sibling(target: Path, tag: str) -> Path:
@@ -295,8 +308,8 @@ class AtomicFile(_Staged):
 class AtomicDir(_Staged):
     """``with AtomicDir(target, overwrite) as tmp:`` write into ``tmp``; committed on clean exit.
 
-    A target that exists and is not empty is refused unless ``overwrite``; the current directory
-    and its ancestors are always refused (they cannot be swapped out safely).
+    A target that exists and is not empty is refused unless ``overwrite``; the current and home
+    directories and their ancestors are always refused.
     """
 
     kind = "directory"
@@ -305,9 +318,8 @@ class AtomicDir(_Staged):
         given = os.fspath(target)
         t = _abspath(target)
         _check_names(t, given)
-        cwd = _abspath(os.getcwd())
-        if t == cwd or t in cwd.parents:
-            raise OutputError(f"{given}: refusing to replace the current directory or one of its parents")
+        if t in _refused_dirs():
+            raise OutputError(f"{given}: refusing to replace the current or home directory or one of their parents")
         if t.exists() or t.is_symlink():
             if not t.is_dir():
                 raise OutputError(f"{given}: exists and is not a directory")

@@ -271,8 +271,19 @@ def test_current_directory_is_never_replaced(work, capsys):
     for target in (".", "..", str(work), "/"):
         rc, _, err = run_cli(capsys, "play", "level.json", "--frames", target, "--steps", "5", "--overwrite")
         assert rc == 2, target
-        assert "current directory" in one_line_error(err)
+        assert "refusing to replace the current" in one_line_error(err)
     assert_clean(work, before)
+
+
+def test_home_directory_is_never_replaced(work, capsys, monkeypatch):
+    home = work.parent / "home"
+    home.mkdir()
+    (home / "thesis.tex").write_text("years of work", encoding="utf-8")
+    monkeypatch.setenv("HOME", str(home))
+    rc, _, err = run_cli(capsys, "play", "level.json", "--frames", home, "--steps", "5", "--overwrite")
+    assert rc == 2
+    assert "home directory" in one_line_error(err)
+    assert (home / "thesis.tex").read_text(encoding="utf-8") == "years of work"
 
 
 def test_directory_holding_the_level_is_never_replaced(work, capsys):
@@ -301,6 +312,34 @@ def test_colliding_outputs_are_refused(work, capsys):
     rc, _, err = run_cli(capsys, "play", "level.json", "--metrics", "same", "--trace", "same", "--steps", "5")
     assert rc == 2 and "two outputs" in one_line_error(err)
     assert_clean(work, before)
+
+
+def test_outputs_through_symlinks_land_at_the_destination(work, capsys):
+    real = work.parent / "bigdisk"
+    real.mkdir()
+    (real / "old_frames").mkdir()
+    (real / "old_frames" / "frame_00000.png").write_bytes(b"old")
+    (work / "frames").symlink_to(real / "old_frames")
+    (real / "m.json").write_text("old metrics", encoding="utf-8")
+    (work / "m.json").symlink_to(real / "m.json")
+    rc, _, err = run_cli(capsys, "play", "level.json", "--frames", "frames", "--metrics", "m.json", "--steps", "10",
+                         "--every", "5", "--scale", "10", "--overwrite")
+    assert rc == 0, err
+    assert (work / "frames").is_symlink() and (work / "m.json").is_symlink()  # the links are kept
+    assert sorted(p.name for p in (real / "old_frames").iterdir()) == ["frame_00000.png", "frame_00001.png"]
+    with Image.open(real / "old_frames" / "frame_00000.png") as im:
+        im.verify()
+    assert json.loads((real / "m.json").read_text(encoding="utf-8"))["steps"] == 10
+    assert sorted(p.name for p in real.iterdir()) == ["m.json", "old_frames"]  # no temporaries
+
+
+def test_a_symlink_to_the_level_is_not_an_escape(work, capsys):
+    (work / "alias.json").symlink_to(work / "level.json")
+    before = tree(work)
+    rc, _, err = run_cli(capsys, "play", "level.json", "--metrics", "alias.json", "--steps", "5", "--overwrite")
+    assert rc == 2
+    assert "input" in one_line_error(err)
+    assert tree(work) == before
 
 
 def test_level_strings_never_become_path_components(work, capsys):
