@@ -482,3 +482,14 @@ def test_main_defaults_to_sys_argv(monkeypatch, capsys):
     rc = main()
     out = capsys.readouterr().out
     assert strict_json(out)["steps"] == 5 and rc == 1
+
+
+def test_check_prints_a_level_name_with_control_characters_escaped(tmp_path, capsys):
+    d = paper_data()
+    d["name"] = "evil\x1b[2J\nPASS: fake"
+    lvl = write_level(tmp_path / "evil.json", d)
+    rc, out, _ = run_cli(capsys, "check", lvl, "--steps", 5)
+    assert rc == 1
+    assert "\x1b" not in out
+    assert out.splitlines()[0].startswith("evil\\x1b[2J\\nPASS: fake: 5 steps")
+    assert not any(line.startswith("PASS") for line in out.splitlines())

@@ -24,13 +24,19 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def shown(text: str) -> str:
+    """A level string made safe to print on a terminal: control characters (ANSI escapes, newlines)
+    are written as escapes, so a level's name cannot rewrite the screen or fake output lines."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def format_table(metrics: dict) -> str:
     cols = ("robot", "trips", "goal", "home", "charges", "min_batt", "final_batt", "depleted", "contacts",
             "stalled", "distance")
     rows = [cols]
     for rid, m in metrics["robots"].items():
         c = m["contacts"]
-        rows.append((rid, m["trips"], m["goal_arrivals"], m["home_arrivals"], m["charges"],
+        rows.append((shown(rid), m["trips"], m["goal_arrivals"], m["home_arrivals"], m["charges"],
                      f"{m['min_battery']:.1f}", f"{m['final_battery']:.1f}", "yes" if m["depleted"] else "no",
                      c["robot"] + c["obstacle"] + c["wall"], m["stalled_steps"], f"{m['distance']:.1f}"))
     widths = [max(len(str(r[k])) for r in rows) for k in range(len(cols))]
@@ -57,7 +63,7 @@ def run(args) -> int:
         print(json.dumps({"ok": ok, "reasons": reasons, **metrics}, indent=2, allow_nan=False))
         return 0 if ok else 1
     c = metrics["contacts"]
-    print(f"{level.name}: {steps} steps ({metrics['time']:g} s), seed {sim.seed}, mode {level.controller.mode}")
+    print(f"{shown(level.name)}: {steps} steps ({metrics['time']:g} s), seed {sim.seed}, mode {level.controller.mode}")
     print(format_table(metrics))
     print(f"contacts: robot-robot {c['robot_robot']}, robot-obstacle {c['robot_obstacle']}, "
           f"robot-wall {c['robot_wall']}")
@@ -66,5 +72,5 @@ def run(args) -> int:
     else:
         print("FAIL:")
         for r in reasons:
-            print(f"  {r}")
+            print(f"  {shown(r)}")
     return 0 if ok else 1
