@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from pfarena import field as F
-from pfarena.controller import Controller
 from pfarena.sim import Simulation
 
 H = 1e-6  # finite-difference step (world units)
@@ -313,6 +312,13 @@ def test_simulation_gradient_matches_potential(paper_level, rng, mode):
     sim = Simulation(level)
     for _ in sim.run(150):
         pass
+    if mode == "switch":
+        # Run on until some robot has switched to its charger (gamma_i = beta/B_i attractor).
+        for _ in range(1500):
+            if "to_charger" in sim.mode_names():
+                break
+            sim.step()
+        assert "to_charger" in sim.mode_names()
     for i in range(sim.n):
         pts = _sim_points(sim, i, rng)
         ana = sim.gradient(i, pts)
