@@ -30,7 +30,13 @@ def register(sub) -> None:
     p.add_argument("--gif", metavar="FILE", help="write an animated GIF of the frames")
     p.add_argument("--scale", metavar="PX_PER_UNIT", type=float, default=40.0,
                    help="pixels per world unit (default 40: 800 px for a 20-unit world)")
-    p.add_argument("--fps", type=float, default=20.0, help="GIF frame rate (default 20)")
+    p.add_argument("--apng", metavar="FILE", help="write an animated PNG of the frames")
+    p.add_argument("--mp4", metavar="FILE", help="write an H.264 MP4 of the frames (needs pip install 'pfarena[video]')")
+    p.add_argument("--field-of", metavar="ROBOT", help="draw the full field robot ROBOT (an id) sees under the scene, "
+                   "updated every frame")
+    p.add_argument("--show", action="store_true", help="play the run live in a window (space pauses); "
+                   "not combined with file outputs")
+    p.add_argument("--fps", type=float, default=20.0, help="frame rate of GIF/APNG/MP4 and of --show (default 20)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR / existing files")
     p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None,
                    help="progress bar (default: on when stderr is a terminal)")
@@ -55,15 +61,35 @@ def run(args) -> int:
         raise UsageError(f"--scale: must be in (0, 200], got {args.scale:g}")
     if not (0 < args.fps <= 100):
         raise UsageError(f"--fps: must be in (0, 100], got {args.fps:g}")
-    for f in (args.metrics, args.trace, args.gif):
+    for f in (args.metrics, args.trace, args.gif, args.apng, args.mp4):
         _check_file_target(f, args.overwrite)
+    view_of = _robot_index(level, args.field_of) if args.field_of else None
+    if args.show:
+        given = [flag for flag, v in (("--frames", args.frames), ("--gif", args.gif), ("--apng", args.apng),
+                                      ("--mp4", args.mp4), ("--trace", args.trace), ("--metrics", args.metrics)) if v]
+        if given:
+            raise UsageError(f"--show plays the run live and writes nothing; drop {', '.join(given)} "
+                             "(or run once more without --show)")
+        return _run_show(args, level, steps, every, view_of)
+    if view_of is not None and not (args.frames or args.gif or args.apng or args.mp4):
+        raise UsageError("--field-of draws into frames: add --frames, --gif, --apng, --mp4 or --show")
+    if args.mp4:
+        from ..render.video import require_ffmpeg
+
+        require_ffmpeg()  # before the run: a missing extra fails fast with the install hint
 
     from ..render.frames import FrameRenderer, save_png
     from ..sim import MODES, Simulation
 
-    want_frames = bool(args.frames or args.gif)
+    animations = bool(args.gif or args.apng or args.mp4)
+    want_frames = bool(args.frames or animations)
     renderer = FrameRenderer(level, scale=args.scale) if want_frames else None
     sim = Simulation(level, seed=args.seed)
+    view = None
+    if renderer and view_of is not None:
+        from ..render.fieldview import FieldView
+
+        view = FieldView(renderer, view_of)
 
     with contextlib.ExitStack() as stack:
         # All outputs are declared (and their paths checked) here, before the run; they are moved
@@ -73,11 +99,13 @@ def run(args) -> int:
         frames_dir = None
         if args.frames:
             frames_dir = outs.dir(args.frames, overwrite=args.overwrite)
-        elif args.gif:
+        elif animations:
             import tempfile
 
             frames_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="pfarena-frames-")))
         gif_out = outs.file(args.gif, "wb") if args.gif else None
+        apng_out = outs.file(args.apng, "wb") if args.apng else None
+        mp4_out = outs.file(args.mp4, "wb") if args.mp4 else None
         trace = None
         if args.trace:
             fh = stack.enter_context(outs.file(args.trace, "w", newline=""))
@@ -91,7 +119,7 @@ def run(args) -> int:
 
         def frame(snap):
             nonlocal n_frames
-            img = renderer.render(snap)
+            img = view.frame(snap, *robot_terms(sim, view_of)) if view else renderer.render(snap)
             writer.submit(save_png, img, frames_dir / f"frame_{n_frames:05d}.png")
             n_frames += 1
 
@@ -117,6 +145,13 @@ def run(args) -> int:
         if args.gif:
             with gif_out as fh:
                 _write_gif(fh, frames_dir, n_frames, args.fps)
+        if args.apng:
+            from ..render.video import write_apng
+
+            with apng_out as fh:
+                write_apng(fh, _read_frames(frames_dir, n_frames), args.fps)
+        if args.mp4:
+            _write_mp4(mp4_out, frames_dir, n_frames, args.fps)
         if args.metrics:
             with metrics_out as fh:
                 json.dump(metrics, fh, indent=2, allow_nan=False)
@@ -126,6 +161,93 @@ def run(args) -> int:
     print(f"{level.name}: {steps} steps, {n_frames} frames{where}; trips {t['trips']}, charges {t['charges']}, "
           f"depleted {t['depleted']}, contacts {t['contacts']}, min battery {t['min_battery']:.1f}%")
     return 0
+
+
+def _robot_index(level, robot_id: str) -> int:
+    ids = [r.id for r in level.robots]
+    if robot_id in ids:
+        return ids.index(robot_id)
+    import difflib
+
+    close = difflib.get_close_matches(robot_id, ids, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else f" (robots: {', '.join(ids[:8])}{', ...' if len(ids) > 8 else ''})"
+    raise UsageError(f"--field-of: no robot {robot_id!r} in {level.name}{hint}")
+
+
+def robot_terms(sim, i: int):
+    """Robot i's attractor terms now: positions (T, 2), strengths (T,), well weights (T,)."""
+    pos, k, w = sim._terms()  # the simulator has no public accessor for one robot's terms
+    return pos[i], k[i], w[i]
+
+
+def _read_frames(frames_dir: Path, n: int):
+    from PIL import Image
+
+    for k in range(n):
+        with Image.open(frames_dir / f"frame_{k:05d}.png") as im:
+            im.load()
+            yield im
+
+
+def _write_mp4(out, frames_dir: Path, n: int, fps: float) -> None:
+    """Encode to a scratch file (ffmpeg needs a seekable path), then copy into the atomic output."""
+    import shutil
+    import tempfile
+
+    from ..render.video import write_mp4
+
+    with tempfile.TemporaryDirectory(prefix="pfarena-mp4-") as tmp:
+        scratch = Path(tmp) / "video.mp4"
+        write_mp4(scratch, _read_frames(frames_dir, n), fps)
+        with out as fh, open(scratch, "rb") as src:
+            shutil.copyfileobj(src, fh)
+
+
+def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
+    """``--show``: step the run on the window's timer, one frame per ``every`` steps."""
+    from ..render.frames import FrameRenderer
+    from ..render.live import LiveWindow, interactive_backend
+    from ..sim import Simulation
+
+    if interactive_backend() is None and SHOW is None:
+        import matplotlib
+
+        raise RuntimeError(f"--show needs a window, but matplotlib's backend is {matplotlib.get_backend()!r} "
+                           "(no display?); use --gif/--apng/--mp4 instead")
+    renderer = FrameRenderer(level, scale=args.scale)
+    sim = Simulation(level, seed=args.seed)
+    view = None
+    if view_of is not None:
+        from ..render.fieldview import FieldView
+
+        view = FieldView(renderer, view_of)
+
+    def draw(snap):
+        return view.frame(snap, *robot_terms(sim, view_of)) if view else renderer.render(snap)
+
+    snap = sim.snapshot()
+    renderer.observe(snap)
+
+    def advance():
+        nonlocal snap
+        if sim.step_count >= steps:
+            return None
+        for _ in range(min(every, steps - sim.step_count)):
+            snap = sim.step()
+            renderer.observe(snap)
+        return draw(snap)
+
+    win = LiveWindow(advance, draw(snap), title=f"pfarena: {level.name}", interval_ms=1000.0 / args.fps)
+    win.run(SHOW)
+    t = sim.metrics()["totals"]
+    print(f"{level.name}: {sim.step_count} of {steps} steps shown live; trips {t['trips']}, charges {t['charges']}, "
+          f"depleted {t['depleted']}, contacts {t['contacts']}, min battery {t['min_battery']:.1f}%")
+    return 0
+
+
+#: The blocking call that opens the --show window (None: ``plt.show``). Tests set it to drive the
+#: window headless.
+SHOW = None
 
 
 def _trace_rows(trace, snap, ids, pids, modes) -> None:
