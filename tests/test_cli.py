@@ -484,12 +484,20 @@ def test_main_defaults_to_sys_argv(monkeypatch, capsys):
     assert strict_json(out)["steps"] == 5 and rc == 1
 
 
-def test_check_prints_a_level_name_with_control_characters_escaped(tmp_path, capsys):
+def test_level_name_with_control_characters_never_reaches_the_terminal(tmp_path, capsys):
+    """The loader refuses it; the error line itself carries the character escaped."""
     d = paper_data()
     d["name"] = "evil\x1b[2J\nPASS: fake"
     lvl = write_level(tmp_path / "evil.json", d)
-    rc, out, _ = run_cli(capsys, "check", lvl, "--steps", 5)
-    assert rc == 1
-    assert "\x1b" not in out
-    assert out.splitlines()[0].startswith("evil\\x1b[2J\\nPASS: fake: 5 steps")
-    assert not any(line.startswith("PASS") for line in out.splitlines())
+    rc, out, err = run_cli(capsys, "check", lvl, "--steps", 5)
+    assert rc == 2 and out == ""
+    assert "\x1b" not in err
+    assert_one_line_error(err, "evil.json: name")
+
+
+def test_shown_escapes_control_characters():
+    from pfarena.cli.check import shown
+
+    assert shown("r1") == "r1"
+    assert shown("a\x1b[2J\nb\tc") == "a\\x1b[2J\\nb\\tc"
+    assert shown("ünïcode→") == "ünïcode→"
