@@ -155,13 +155,13 @@ def parse_seeds(text: str) -> list[int]:
         if ":" in t:
             a, b = t.split(":")
             seeds = list(range(int(a), int(b)))
-            if not seeds:
-                raise SweepSpecError(f"--seeds {text}: START:STOP gives no seed (STOP is excluded)")
         else:
             seeds = [int(x) for x in t.split(",")]
     except ValueError:
         raise SweepSpecError(f"--seeds {text!r}: expected START:STOP (STOP excluded) or a,b,c of whole "
                              "numbers") from None
+    if not seeds:
+        raise SweepSpecError(f"--seeds {text}: START:STOP gives no seed (STOP is excluded)")
     p = PARAM_INDEX["run.seed"]
     for s in seeds:
         if not p.minimum <= s <= p.maximum:
@@ -207,82 +207,25 @@ def load_sources(path: str | None = None, patterns: Sequence[str] = ()) -> list[
 
 def random_sources(n: int, *, n_robots: int = 5, n_obstacles: int = 6, seed: int = 0,
                    size: float | None = None, base: Level | None = None) -> list[LevelSource]:
-    """``n`` random layouts, made with seeds ``seed .. seed+n-1``.
+    """``n`` random layouts from :func:`pfarena.generate.random_level`, with seeds ``seed .. seed+n-1``.
 
-    Uses :func:`pfarena.generate.random_level` when that module exists, otherwise
-    :func:`_random_level` below. With ``base``, every layout takes base's parameter sections
-    (field, controller, battery, physics, run), so a sweep judges base's parameters on many layouts.
+    With ``base``, every layout takes base's parameter sections (field, controller, battery,
+    physics, run), so a sweep judges base's parameters on many layouts. Raises
+    :class:`pfarena.generate.GenerateError` when the layout does not fit.
     """
-    try:
-        from .generate import random_level as gen  # type: ignore[attr-defined]
-    except ImportError:
-        gen = _random_level
+    from .generate import random_level
+
+    bd = base.to_dict() if base is not None else None
     out = []
     for k in range(n):
-        lv = gen(n_robots, n_obstacles, seed + k, size=size)
-        if base is not None:
+        lv = random_level(n_robots, n_obstacles, seed + k, size=size)
+        if bd is not None:
             d = lv.to_dict()
-            bd = base.to_dict()
             for sec in SECTIONS:
                 d[sec] = bd[sec]
             lv = parse_level(d)
         out.append(LevelSource(lv, ""))
     return out
-
-
-def _random_level(n_robots: int, n_obstacles: int, seed: int, size: float | None = None) -> Level:
-    """A small stand-in generator: a ``size`` x ``size`` world (default 20) with a home, a goal
-    and a charger far apart, ``n_obstacles`` circles (radius 0.6..1.4 units) kept clear of the
-    places, and ``n_robots`` robots (radius 0.2, battery 50..100 %) near the home. Deterministic
-    in ``seed``; used only when :mod:`pfarena.generate` does not provide ``random_level``."""
-    import random
-
-    rng = random.Random(seed)
-    s = float(size or 20.0)
-    m = 1.5  # margin from the walls
-
-    def pt():
-        return (round(rng.uniform(m, s - m), 3), round(rng.uniform(m, s - m), 3))
-
-    def far(p, pts, d):
-        return all(math.hypot(p[0] - q[0], p[1] - q[1]) >= d for q in pts)
-
-    for _ in range(1000):
-        home, goal, charger = pt(), pt(), pt()
-        if far(home, [goal], 0.6 * s) and far(charger, [home, goal], 0.3 * s):
-            break
-    places = [home, goal, charger]
-    obstacles: list[tuple[float, float, float]] = []
-    tries = 0
-    while len(obstacles) < n_obstacles and tries < 20_000:
-        tries += 1
-        c, r = pt(), round(rng.uniform(0.6, 1.4), 3)
-        if far(c, places, r + 1.5) and all(math.hypot(c[0] - o[0], c[1] - o[1]) >= r + o[2] + 1.0
-                                           for o in obstacles):
-            obstacles.append((c[0], c[1], r))
-    robots: list[tuple[float, float]] = []
-    tries = 0
-    spread = 2.0
-    while len(robots) < n_robots and tries < 20_000:
-        tries += 1
-        spread = min(s / 2, 2.0 + tries / 200)
-        p = (round(min(max(home[0] + rng.uniform(-spread, spread), m), s - m), 3),
-             round(min(max(home[1] + rng.uniform(-spread, spread), m), s - m), 3))
-        if far(p, robots, 0.9) and far(p, [home], 0.8) and all(
-                math.hypot(p[0] - o[0], p[1] - o[1]) >= o[2] + 0.6 for o in obstacles):
-            robots.append(p)
-    data = {
-        "format": "pfarena-level", "version": 1, "name": f"random-{seed}",
-        "description": f"Random layout (seed {seed}): {len(robots)} robots, {len(obstacles)} obstacles.",
-        "world": {"width": s, "height": s},
-        "obstacles": [{"id": f"o{i + 1}", "x": x, "y": y, "radius": r} for i, (x, y, r) in enumerate(obstacles)],
-        "robots": [{"id": f"r{i + 1}", "x": x, "y": y, "radius": 0.2, "battery": round(rng.uniform(50, 100), 1)}
-                   for i, (x, y) in enumerate(robots)],
-        "homes": [{"id": "home", "x": home[0], "y": home[1]}],
-        "goals": [{"id": "goal", "x": goal[0], "y": goal[1]}],
-        "chargers": [{"id": "charger", "x": charger[0], "y": charger[1]}],
-    }
-    return parse_level(data)
 
 
 # --------------------------------------------------------------------------------------------
@@ -464,8 +407,8 @@ def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_t
         if clean:
             ex.shutdown(wait=True)
         else:
+            procs = dict(getattr(ex, "_processes", None) or {})  # shutdown() forgets them
             ex.shutdown(wait=False, cancel_futures=True)
-            procs = getattr(ex, "_processes", None) or {}
             for p in list(procs.values()):
                 try:
                     p.terminate()
@@ -473,6 +416,23 @@ def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_t
                     pass
             for p in list(procs.values()):
                 p.join(timeout=5)
+
+
+class _sigint_ignored:
+    """Ignore SIGINT inside the block (main thread only; elsewhere a no-op)."""
+
+    def __enter__(self):
+        import threading
+
+        self.old = None
+        if threading.current_thread() is threading.main_thread():
+            self.old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
 
 
 def dask_available() -> bool:
@@ -503,9 +463,12 @@ def run_dask(tasks: Sequence[Task], address: str, workers: int | None = None,
     futs: list = []
     try:
         if address == "local":
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                                   processes=True, host="127.0.0.1", dashboard_address=None,
-                                   silence_logs=logging.ERROR)
+            # The worker processes inherit an ignored SIGINT (it survives exec), so Ctrl-C reaches
+            # only this process, which then cancels the runs and closes the cluster.
+            with _sigint_ignored():
+                cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                                       processes=True, host="127.0.0.1", dashboard_address=None,
+                                       silence_logs=logging.CRITICAL)
             client = Client(cluster)
         else:
             try:
@@ -872,7 +835,8 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
     swept = [k for k in param_keys if len(param_values(ok, k)) > 1]
     n_reps = len({(r.get("level_hash"), r.get("seed")) for r in ok})
     n_levels = len({r.get("level_hash") for r in ok})
-    rep_word = f"{n_reps} seed{'s' if n_reps != 1 else ''}" if n_levels == 1 else f"{n_reps} level x seed replicates"
+    rep_word = (f"{n_reps} seed{'s' if n_reps != 1 else ''}" if n_levels == 1
+                else f"{n_reps} (level, seed) replicates")
     written: list[Path] = []
 
     def save(fig, name: str) -> None:
@@ -921,6 +885,7 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
         save(fig, f"heatmap_{metric}.png")
 
     # lines -----------------------------------------------------------------------------------
+    colors = __import__("matplotlib").colormaps["tab10"]
     for kx in swept:
         xs = param_values(ok, kx)
         try:
@@ -928,7 +893,6 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
         except TypeError:
             pass
         numeric = all(isinstance(x, (int, float)) for x in xs)
-        pos = {x: (float(x) if numeric else i) for i, x in enumerate(xs)}
         others = [k for k in swept if k != kx and len(param_values(ok, k)) <= 8]
         kl = others[0] if others else None
         groups = param_values(ok, kl) if kl else [None]
@@ -936,34 +900,49 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
             groups = sorted(groups)
         except TypeError:
             pass
+        one = len(groups) == 1
+        # a categorical axis gets points with whiskers, dodged per group; a numeric one lines and bands
+        dodge = 0.0 if numeric else min(0.6 / len(groups), 0.15)
+        pos = {x: (float(x) if numeric else float(i)) for i, x in enumerate(xs)}
         fig = Figure(figsize=(6.4, 4.2))
         ax = fig.add_subplot()
-        colors = __import__("matplotlib").colormaps["tab10"]
-        by = (kx, kl) if kl else (kx,)
-        table = replicate_table(ok, by, metric)
+        table = replicate_table(ok, (kx, kl) if kl else (kx,), metric)
         for gi, gv in enumerate(groups):
             pts = []
             for x in xs:
                 reps = table.get((x, gv) if kl else (x,))
                 if reps:
-                    pts.append((pos[x], *_stats(reps.values())))
+                    pts.append((pos[x] + dodge * (gi - (len(groups) - 1) / 2), *_stats(reps.values())))
             if not pts:
                 continue
-            px = [p[0] for p in pts]
-            mean = [p[1] for p in pts]
+            px, mean = [p[0] for p in pts], [p[1] for p in pts]
+            lo_sd, hi_sd = [p[1] - p[2] for p in pts], [p[1] + p[2] for p in pts]
+            lo, hi = [p[3] for p in pts], [p[4] for p in pts]
             c = colors(gi % 10)
-            ax.fill_between(px, [p[3] for p in pts], [p[4] for p in pts], color=c, alpha=0.12, linewidth=0)
-            ax.fill_between(px, [p[1] - p[2] for p in pts], [p[1] + p[2] for p in pts], color=c, alpha=0.28,
-                            linewidth=0)
-            ax.plot(px, mean, "o-", color=c, ms=4, lw=1.6, label=f"{kl} = {_label(gv)}" if kl else "mean")
+            label = f"{kl} = {_label(gv)}" if kl else "mean"
+            if numeric:
+                if one:
+                    ax.fill_between(px, lo, hi, color=c, alpha=0.13, linewidth=0, label="min–max")
+                ax.fill_between(px, lo_sd, hi_sd, color=c, alpha=0.3, linewidth=0,
+                                label="± std" if one else None)
+                ax.plot(px, mean, "o-", color=c, ms=4, lw=1.6, label=label)
+            else:
+                ax.vlines(px, lo, hi, color=c, lw=1, alpha=0.6)
+                ax.errorbar(px, mean, yerr=[[m - v for m, v in zip(mean, lo_sd)], [v - m for m, v in zip(mean, hi_sd)]],
+                            fmt="o", color=c, ms=5, lw=2.2, capsize=4, label=label)
         if not numeric:
             ax.set_xticks(range(len(xs)), [_label(x) for x in xs])
+            ax.set_xlim(-0.5, len(xs) - 0.5)
         ax.set_xlabel(kx)
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, title=None if kl else None, loc="best")
-        ax.set_title(f"{title + ': ' if title else ''}{metric} vs {kx}\nline: mean, bands: ±std and min–max "
-                     f"over {rep_word}", fontsize=9)
+        ax.legend(fontsize=8, loc="best")
+        if numeric:
+            spread = "bands: ± std and min–max" if one else "bands: ± std"
+        else:
+            spread = "thick bar: ± std, thin line: min–max"
+        ax.set_title(f"{title + ': ' if title else ''}{metric} vs {kx}\nmean, {spread} over {rep_word}",
+                     fontsize=9)
         fig.tight_layout()
         save(fig, f"lines_{metric}_{kx}.png")
     return written

@@ -36,6 +36,8 @@ def register(sub) -> None:
     p.add_argument("--random-robots", metavar="R", type=positive_int, default=5, help="robots per random layout (5)")
     p.add_argument("--random-obstacles", metavar="K", type=nonneg_int, default=6,
                    help="obstacles per random layout (6)")
+    p.add_argument("--random-size", metavar="SIDE", type=float,
+                   help="side of the square random worlds, world units (default: the generator's choice)")
     p.add_argument("--random-seed", metavar="S", type=nonneg_int, default=0,
                    help="layout k is generated with seed S+k (default 0)")
     p.add_argument("--workers", metavar="N", type=positive_int,
@@ -62,6 +64,10 @@ def _spec_error(fn, *a):
         return fn(*a)
     except SweepSpecError as e:
         raise UsageError(str(e)) from None
+
+
+def _n(k: int, word: str) -> str:
+    return f"{k} {word}{'' if k == 1 else 's'}"
 
 
 def _bar(total: int, initial: int, enabled: bool | None):
@@ -94,13 +100,18 @@ def run(args) -> int:
         sources.append(sw.LevelSource(base, args.level))
     sources += _spec_error(sw.load_sources, None, args.levels)
     if args.random:
-        sources += sw.random_sources(args.random, n_robots=args.random_robots, n_obstacles=args.random_obstacles,
-                                     seed=args.random_seed, base=base)
+        from ..generate import GenerateError
+
+        try:
+            sources += sw.random_sources(args.random, n_robots=args.random_robots,
+                                         n_obstacles=args.random_obstacles, seed=args.random_seed,
+                                         size=args.random_size, base=base)
+        except GenerateError as e:
+            raise UsageError(f"--random: {e}") from None
     tasks = _spec_error(sw.plan, sources, grid, seeds, args.steps)  # LevelError -> exit 2, before any run
     n_levels = len(sources)
-    desc = (f"{len(tasks)} runs = {n_levels} level{'s' if n_levels != 1 else ''} x "
-            f"{sw.grid_size(grid)} combination{'s' if sw.grid_size(grid) != 1 else ''} x "
-            f"{len(seeds) if seeds is not None else 1} seed{'s' if seeds is None or len(seeds) != 1 else ''}")
+    desc = (f"{_n(len(tasks), 'run')} = {_n(n_levels, 'level')} x {_n(sw.grid_size(grid), 'combination')} x "
+            f"{_n(len(seeds) if seeds is not None else 1, 'seed')}")
     if args.dry_run:
         print(f"sweep: {desc} (dry run, nothing ran)")
         return 0
@@ -146,7 +157,7 @@ def run(args) -> int:
         return 130
 
     print(f"sweep: {desc}: {res.skipped} already done, {res.ran} ran in {res.wall_s:.1f} s, "
-          f"{res.errors} error{'s' if res.errors != 1 else ''}")
+          f"{_n(res.errors, 'error')}")
     for t in res.tables:
         print(f"  table: {t}")
     if res.errors:
@@ -160,5 +171,5 @@ def run(args) -> int:
     if best:
         params, mean, n = best
         where = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
-        print(f"  best mean {args.metric}: {mean:.4g} at {where} (over {n} replicate{'s' if n != 1 else ''})")
+        print(f"  best mean {args.metric}: {mean:.4g} at {where} (over {_n(n, 'replicate')})")
     return 1 if res.errors == res.total and res.total else 0
