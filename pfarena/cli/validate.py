@@ -26,7 +26,7 @@ def register(sub) -> None:
 
 def check_file(path: str) -> str | None:
     """None if the level at ``path`` is valid, else the problem as ``JSON.PATH: what is wrong``."""
-    from ..level import LevelError, load_level
+    from pfarena.level import LevelError, load_level
 
     try:
         load_level(path)
@@ -42,8 +42,8 @@ def check_file(path: str) -> str | None:
 
 
 def run(args) -> int:
-    from ..level import schema_text
-    from .common import UsageError
+    from pfarena.level import schema_text
+    from pfarena.cli.common import UsageError
 
     if args.print_schema:
         sys.stdout.write(schema_text())
