@@ -115,12 +115,26 @@ def gaussian_mix_gradient(points: np.ndarray, centres: np.ndarray, coef: np.ndar
     ``coef_j = -2 A_j / denom_j``, and nothing beyond ``|p - c_j|^2 > cut2_j``. Used by the
     controller to evaluate obstacles (eq. 1) and robots (eq. 17) in one pass for small teams.
     """
-    diff = points[:, None, :] - centres[None, :, :]
-    d2 = np.einsum("kmj,kmj->km", diff, diff)
+    if points.shape[0] * centres.shape[0] <= 256:
+        # Tiny problems: fewest numpy calls wins.
+        diff = points[:, None, :] - centres[None, :, :]
+        d2 = np.einsum("kmj,kmj->km", diff, diff)
+        w = np.exp(d2 * -inv_denom)
+        w *= coef
+        w[d2 > cut2] = 0.0
+        return np.einsum("km,kmj->kj", w, diff)
+    # Larger ones: x and y kept apart; numpy is several times faster on (K, M) planes than on
+    # (K, M, 2) stacks.
+    dx = points[:, 0:1] - centres[:, 0]
+    dy = points[:, 1:2] - centres[:, 1]
+    d2 = dx * dx + dy * dy
     w = np.exp(d2 * -inv_denom)
     w *= coef
     w[d2 > cut2] = 0.0
-    return np.einsum("km,kmj->kj", w, diff)
+    out = np.empty((len(points), 2))
+    out[:, 0] = (w * dx).sum(1)
+    out[:, 1] = (w * dy).sum(1)
+    return out
 
 
 def neighbour_pairs(points: np.ndarray, cutoff: float, tree=None):

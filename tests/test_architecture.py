@@ -1,0 +1,65 @@
+"""The import rules of docs/architecture: who may import what, checked on the source (AST)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "pfarena"
+
+
+def imports(path: Path) -> set[str]:
+    """Top-level module names and pfarena submodules a file imports (relative imports resolved)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    rel = path.relative_to(ROOT).with_suffix("").parts
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(rel[: len(rel) - node.level])
+                mod = ".".join(base + ([node.module] if node.module else []))
+                out.add(mod)
+                out.update(f"{mod}.{a.name}" for a in node.names)
+            elif node.module:
+                out.add(node.module)
+    return out
+
+
+SOURCES = sorted(PKG.rglob("*.py")) + sorted((ROOT / "tools").glob("*.py"))
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_only_physics_imports_pymunk(path):
+    names = imports(path)
+    uses = any(n == "pymunk" or n.startswith("pymunk.") for n in names)
+    allowed = path == PKG / "physics.py" or path == ROOT / "tools" / "bench.py"
+    assert not uses or allowed, f"{path.name} imports pymunk; only pfarena/physics.py may"
+
+
+@pytest.mark.parametrize("name", ["field.py", "level.py"])
+def test_pure_modules_use_numpy_and_stdlib_only(name):
+    names = imports(PKG / name)
+    third_party = {n.split(".")[0] for n in names} - {"pfarena"}
+    import sys
+
+    stdlib = set(sys.stdlib_module_names) | {"__future__"}
+    assert third_party - stdlib <= {"numpy", "scipy"}, third_party - stdlib
+    assert not any(n.startswith("pfarena.") and n.split(".")[1] in ("sim", "physics", "controller", "render", "cli")
+                   for n in names)
+
+
+@pytest.mark.parametrize("path", sorted((PKG / "render").glob("*.py")), ids=lambda p: p.name)
+def test_render_never_imports_physics(path):
+    names = imports(path)
+    assert not any(n.startswith("pfarena.physics") for n in names), path
+
+
+def test_package_never_imports_tools():
+    for path in PKG.rglob("*.py"):
+        names = imports(path)
+        assert not any(n == "tools" or n.startswith("tools.") for n in names), path
