@@ -42,8 +42,8 @@ def check_file(path: str) -> str | None:
 
 
 def run(args) -> int:
-    from pfarena.level import schema_text
     from pfarena.cli.common import UsageError
+    from pfarena.level import schema_text
 
     if args.print_schema:
         sys.stdout.write(schema_text())
