@@ -115,6 +115,8 @@ def test_kdtree_path_taken_for_large_problems(rng, monkeypatch):
         return real(*a, **kw)
 
     monkeypatch.setattr(scipy.spatial, "cKDTree", spy)
+    if hasattr(F, "cKDTree"):  # imported at module level instead of per call
+        monkeypatch.setattr(F, "cKDTree", spy)
     pts = rng.uniform(0, 20, size=(2000, 2))
     centres = rng.uniform(0, 20, size=(20, 2))
     assert len(pts) * len(centres) > F.DENSE_PAIR_LIMIT
