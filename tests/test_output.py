@@ -429,6 +429,19 @@ def test_disk_full_while_writing_a_file(work, capsys, monkeypatch, target, budge
         assert not (work / "m.json").exists()
 
 
+@pytest.mark.parametrize("on_flush", [False, True], ids=["write", "flush"])
+def test_disk_full_while_writing_an_apng(work, capsys, monkeypatch, on_flush):
+    make_old_outputs(work)
+    (work / "a.png").write_bytes(b"old apng")
+    opened = fill_disk_for(monkeypatch, "a.png", budget=4000, on_flush=on_flush)
+    before = tree(work)
+    rc, _, err = run_cli(capsys, *all_outputs(["--apng", "a.png", "--overwrite"]))
+    assert opened
+    assert rc == 1
+    assert "No space left on device" in one_line_error(err)
+    assert_clean(work, before)
+
+
 @pytest.mark.parametrize("target", ["t.csv", "m.json", "a.gif"])
 def test_disk_full_reported_only_at_flush(work, capsys, monkeypatch, target):
     """Some file systems report ENOSPC only when buffered data is flushed at the end. The trace is
