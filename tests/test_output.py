@@ -392,6 +392,23 @@ def test_disk_full_while_writing_frames(work, capsys, monkeypatch, how):
     assert_no_png_anywhere(work.parent)
 
 
+def test_errors_name_the_users_path_not_the_temporary(work, capsys, monkeypatch):
+    real = frames_mod.save_png
+
+    def fake(img, path):
+        if Path(path).name == "frame_00002.png":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real(img, path)
+
+    monkeypatch.setattr(frames_mod, "save_png", fake)
+    before = tree(work)
+    rc, _, err = run_cli(capsys, *all_outputs())
+    assert rc == 1
+    line = one_line_error(err)
+    assert line == "pfarena: error: frames/frame_00002.png: No space left on device"
+    assert_clean(work, before)
+
+
 def test_disk_full_while_writing_frames_keeps_old_outputs(work, capsys, monkeypatch):
     make_old_outputs(work)
     DiskFull(monkeypatch, after=2)
