@@ -58,15 +58,17 @@ def command_line(args, name: str) -> str:
 
 
 def run(args) -> int:
-    from ..output import AtomicDir
+    from ..output import Outputs
     from ..report import make_figures
 
     level = load(args.level)
     steps = check_run_args(args, level)
     runs = 2 if args.compare else 1
-    with AtomicDir(args.out, overwrite=args.overwrite) as tmp, progress(steps * runs, "figures", args.progress) as bar:
-        manifest, rec = make_figures(level, tmp, steps, args.seed, args.dpi, on_step=bar.update,
-                                     compare=args.compare)
+    with Outputs() as outs, progress(steps * runs, "figures", args.progress) as bar:
+        outs.protect(args.level)
+        tmp = outs.dir(args.out, overwrite=args.overwrite)
+        manifest, _ = make_figures(level, tmp, steps, args.seed, args.dpi, on_step=bar.update,
+                                   compare=args.compare)
     figs = manifest["figures"]
     m = {k: v for k, v in figs.items() if "step" in v}
     chosen = ", ".join(f"{k.split('_')[0]}@{v['step']}" for k, v in m.items())

@@ -245,8 +245,8 @@ def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
     return 0
 
 
-#: The blocking call that opens the --show window (None: ``plt.show``). Tests set it to drive the
-#: window headless.
+#: Replaces the blocking ``plt.show()`` of --show when set: called with the LiveWindow (tests set it
+#: to drive the window headless).
 SHOW = None
 
 

@@ -19,14 +19,16 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..output import AtomicDir
+    from ..output import Outputs
     from ..report import write_report
 
     level = load(args.level)
     steps = check_run_args(args, level)
     cmd = command_line(args, "report")
     runs = 2 if args.compare else 1
-    with AtomicDir(args.out, overwrite=args.overwrite) as tmp, progress(steps * runs, "report", args.progress) as bar:
+    with Outputs() as outs, progress(steps * runs, "report", args.progress) as bar:
+        outs.protect(args.level)
+        tmp = outs.dir(args.out, overwrite=args.overwrite)
         manifest = write_report(level, tmp, steps, args.seed, args.dpi, cmd=cmd, on_step=bar.update,
                                 compare=args.compare)
     t = manifest["metrics"]["totals"]

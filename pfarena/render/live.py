@@ -91,13 +91,17 @@ class LiveWindow:
         self.frames_shown += 1
         return (self.image,)
 
-    def run(self, show: Callable[[], None] | None = None) -> int:
-        """Open the window and block until it is closed (``show`` defaults to ``plt.show``).
-        Returns the number of frames shown."""
+    def run(self, show: Callable[["LiveWindow"], None] | None = None) -> int:
+        """Open the window and block until it is closed. ``show`` replaces the blocking
+        ``plt.show()``: it is called with this window (tests drive :meth:`update` and key events
+        from it). Returns the number of frames shown."""
         import matplotlib.pyplot as plt
 
         try:
-            (show or plt.show)()
+            if show is None:
+                plt.show()
+            else:
+                show(self)
         finally:
             plt.close(self.fig)
         return self.frames_shown

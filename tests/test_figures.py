@@ -1,0 +1,173 @@
+"""`pfarena figures`: every figure is written at its size, and the moments of figs. 3-6 are real.
+
+One short run of levels/paper.json (shared by the module) is drawn at a low dpi; the chosen steps
+are checked against an independent run's snapshots and against `pfarena play --trace`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from pfarena.cli import main
+from pfarena.render import figures as FG
+
+STEPS = 1000
+DPI = 50
+
+
+@pytest.fixture(scope="module")
+def figs(tmp_path_factory):
+    from conftest import LEVELS
+
+    out = tmp_path_factory.mktemp("figs") / "out"
+    level_path = str(LEVELS / "paper.json")
+    assert main(["figures", level_path, "--out", str(out), "--steps", str(STEPS), "--dpi", str(DPI)]) == 0
+    manifest = json.loads((out / "figures.json").read_text())
+    return out, manifest, level_path
+
+
+@pytest.fixture(scope="module")
+def trace(figs, tmp_path_factory):
+    """`pfarena play --trace` of the same run: {(step, robot): row}."""
+    _, _, level_path = figs
+    path = tmp_path_factory.mktemp("trace") / "trace.csv"
+    assert main(["play", level_path, "--steps", str(STEPS), "--trace", str(path)]) == 0
+    with open(path, newline="") as fh:
+        return {(int(r["step"]), r["robot"]): r for r in csv.DictReader(fh)}
+
+
+def test_every_figure_is_a_valid_png_of_the_expected_size(figs):
+    out, manifest, _ = figs
+    assert list(manifest["figures"]) == list(FG.FIGURES)
+    for stem in FG.FIGURES:
+        path = out / f"{stem}.png"
+        with Image.open(path) as im:
+            im.verify()
+        with Image.open(path) as im:
+            assert im.format == "PNG"
+            assert im.size == FG.pixel_size(stem, DPI), stem
+            # not a blank canvas: a drawn figure has many distinct colours
+            assert len(im.convert("RGB").getcolors(1 << 16) or range(1 << 16)) > 20, stem
+        entry = manifest["figures"][stem]
+        assert (entry["width"], entry["height"]) == FG.pixel_size(stem, DPI)
+    assert sorted(p.name for p in out.iterdir()) == sorted([f"{s}.png" for s in FG.FIGURES] + ["figures.json"])
+
+
+def test_figures_come_from_the_run_that_the_manifest_describes(figs, paper_level):
+    from pfarena.sim import Simulation
+
+    _, manifest, _ = figs
+    sim = Simulation(paper_level)
+    for _ in sim.run(STEPS):
+        pass
+    assert manifest["steps"] == STEPS
+    assert manifest["metrics"] == sim.metrics()
+
+
+def _events_by_step(level, steps):
+    from pfarena.sim import Simulation
+
+    sim = Simulation(level)
+    out = {}
+    for snap in sim.run(steps):
+        out[snap.step] = snap.events
+    return out
+
+
+def test_chosen_events_happen_at_the_chosen_steps(figs, paper_level):
+    _, manifest, _ = figs
+    events = _events_by_step(paper_level, STEPS)
+    f = manifest["figures"]
+    assert f["fig3_initial"]["step"] == 0 and f["fig3_initial"]["event"] is None
+    expected_kind = {"fig4_at_goal": "goal", "fig5_back_home": "home", "fig6_charging": "charge"}
+    for stem, kind in expected_kind.items():
+        ev = f[stem]["event"]
+        assert ev is not None, f"{stem}: the paper run should have a {kind} event within {STEPS} steps"
+        assert ev["kind"] == kind and ev["step"] == f[stem]["step"]
+        assert any(e.kind == kind and e.robot == ev["robot"] for e in events[ev["step"]]), stem
+    # fig. 4: the latest of the robots' first goal arrivals (every robot has been to the goal by then)
+    first_goal = {}
+    for s in sorted(events):
+        for e in events[s]:
+            if e.kind == "goal":
+                first_goal.setdefault(e.robot, s)
+    assert len(first_goal) == len(paper_level.robots)
+    assert f["fig4_at_goal"]["step"] == max(first_goal.values())
+    # fig. 6: the first charge of the run
+    first_charge = min(s for s, evs in events.items() if any(e.kind == "charge" for e in evs))
+    assert f["fig6_charging"]["step"] == first_charge
+    assert f["fig5_back_home"]["step"] > f["fig4_at_goal"]["step"]
+
+
+def test_chosen_events_agree_with_the_trace(figs, trace, paper_level):
+    """Independent evidence from the CSV trace: positions, targets and batteries at those steps."""
+    _, manifest, _ = figs
+    f = manifest["figures"]
+    r_arr = paper_level.controller.arrival_radius
+    places = {p.id: (p.x, p.y) for p in (*paper_level.homes, *paper_level.goals, *paper_level.chargers)}
+
+    def dist(row, place):
+        px, py = places[place]
+        return math.hypot(float(row["x"]) - px, float(row["y"]) - py)
+
+    for stem, before, after in (("fig4_at_goal", "goal", "home"), ("fig5_back_home", "home", "goal")):
+        ev = f[stem]["event"]
+        s, rid = ev["step"], ev["robot"]
+        assert dist(trace[(s, rid)], ev["other"]) <= r_arr + 1e-9
+        assert trace[(s - 1, rid)]["target"] == before and trace[(s, rid)]["target"] == after
+    # by fig. 4's step every robot has left the goal behind at least once (its target switched)
+    s4 = f["fig4_at_goal"]["step"]
+    for r in paper_level.robots:
+        assert any(trace[(k, r.id)]["target"] == "home" for k in range(1, s4 + 1)), r.id
+    ev = f["fig6_charging"]["event"]
+    s, rid = ev["step"], ev["robot"]
+    assert dist(trace[(s, rid)], ev["other"]) <= r_arr + 1e-9
+    assert float(trace[(s - 1, rid)]["battery"]) < paper_level.switch_threshold
+    assert float(trace[(s, rid)]["battery"]) > float(trace[(s - 1, rid)]["battery"])
+
+
+def test_sum_mode_comparison_shows_the_literal_sum_stalling(figs):
+    _, manifest, _ = figs
+    e = manifest["figures"]["fig8_sum_vs_switch"]
+    assert e["sum_totals"]["stalled_steps"] > 10 * max(1, e["switch_totals"]["stalled_steps"])
+    assert e["sum_totals"]["trips"] < e["switch_totals"]["trips"]
+
+
+def test_stall_band_reproduces_the_analysis_table():
+    # analysis.md section 3: goal (15,15), charger (3,17), start (5,3), alpha 0.05, 2000 steps of <= 0.5
+    d_goal = [0.15, 3.84, 5.75, 6.39, 8.21, 12.46]
+    d_charger = [12.0, 8.32, 6.42, 5.78, 3.96, 0.29]
+    dg, dc = FG.stall_band(FG.BAND_TABLE_RATIOS, alpha=0.05, eps=0.0)
+    np.testing.assert_allclose(dg, d_goal, atol=0.015)
+    np.testing.assert_allclose(dc, d_charger, atol=0.015)
+
+
+def test_moments_without_events_say_so(make_level):
+    from pfarena.report import record_run
+
+    level = make_level(chargers=[])
+    rec = record_run(level, steps=5)
+    m = FG.choose_moments(rec)
+    for stem in ("fig4_at_goal", "fig5_back_home", "fig6_charging"):
+        assert m[stem]["event"] is None and m[stem]["step"] == 5
+    assert "no robot charged" in m["fig6_charging"]["reason"]
+
+
+def test_refuses_a_non_empty_out_dir_and_a_bad_dpi(tmp_path, capsys):
+    from conftest import LEVELS
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    assert main(["figures", str(LEVELS / "paper.json"), "--out", str(out), "--steps", "5"]) == 2
+    assert (out / "keep.txt").read_text() == "x" and len(list(out.iterdir())) == 1
+    assert main(["figures", str(LEVELS / "paper.json"), "--out", str(tmp_path / "p"), "--dpi", "5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("pfarena: error: ") for line in err)
+    assert not (tmp_path / "p").exists()
