@@ -1,0 +1,134 @@
+"""`pfarena report`: Markdown + self-contained HTML with every metric, parameter and event."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import re
+
+import pytest
+from PIL import Image
+
+from pfarena.cli import main
+from pfarena.level import PARAMS
+from pfarena.render import figures as FG
+from pfarena.report import MAX_TIMELINE, ROBOT_COLUMNS, _fmt, flatten_metrics
+
+STEPS = 600
+DPI = 40
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    from conftest import LEVELS
+
+    out = tmp_path_factory.mktemp("rep") / "report"
+    assert main(["report", str(LEVELS / "paper.json"), "--out", str(out), "--steps", str(STEPS),
+                 "--dpi", str(DPI)]) == 0
+    md = (out / "report.md").read_text(encoding="utf-8")
+    page = (out / "report.html").read_text(encoding="utf-8")
+    metrics = json.loads((out / "metrics.json").read_text())
+    return out, md, page, metrics
+
+
+def test_outputs(report):
+    out, _, _, _ = report
+    assert sorted(p.name for p in out.iterdir()) == ["figures", "metrics.json", "report.html", "report.md"]
+    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
+        [f"{s}.png" for s in FG.FIGURES] + ["figures.json"])
+
+
+def test_metrics_are_those_of_the_run(report, paper_level):
+    from pfarena.sim import Simulation
+
+    _, _, _, metrics = report
+    sim = Simulation(paper_level)
+    for _ in sim.run(STEPS):
+        pass
+    assert metrics == sim.metrics()
+
+
+def test_every_metric_appears_with_its_value(report):
+    _, md, page, metrics = report
+    flat = flatten_metrics({k: v for k, v in metrics.items() if k != "robots"})
+    assert len(flat) > 10
+    for key, value in flat:
+        assert f"| {key} | {_fmt(value)} |" in md, key
+        assert f"<td>{html.escape(key)}</td><td>{html.escape(_fmt(value))}</td>" in page, key
+    # every per-robot metric is a column, and each robot's row holds its values in order
+    for rid, rm in metrics["robots"].items():
+        keys = [k for k, _ in flatten_metrics(rm)]
+        assert sorted(keys) == sorted(ROBOT_COLUMNS), "a per-robot metric is missing from the report"
+        fr = dict(flatten_metrics(rm))
+        row = "| " + " | ".join([rid] + [_fmt(fr[c]) for c in ROBOT_COLUMNS]) + " |"
+        assert row in md, rid
+        assert "<tr><td>" + "</td><td>".join(html.escape(x) for x in [rid] + [_fmt(fr[c]) for c in ROBOT_COLUMNS]) \
+            + "</td></tr>" in page, rid
+    for col in ROBOT_COLUMNS:
+        assert f"<th>{col}</th>" in page
+
+
+def test_every_parameter_appears(report, paper_level):
+    _, md, page, _ = report
+    for p in PARAMS:
+        value = _fmt(getattr(getattr(paper_level, p.section), p.key))
+        assert f"| {p.section}.{p.key} | {value} |" in md, p.key
+        assert f"<td>{p.section}.{p.key}</td><td>{html.escape(value)}</td>" in page, p.key
+
+
+def test_timeline_lists_every_event(report, paper_level):
+    from pfarena.sim import Simulation
+
+    _, md, page, _ = report
+    events = [e for snap in Simulation(paper_level).run(STEPS) for e in snap.events]
+    assert 0 < len(events) < MAX_TIMELINE
+    kinds = {e.kind for e in events}
+    assert {"goal", "home", "charge"} <= kinds
+    section = md.split("## Timeline of events", 1)[1].split("## Scene", 1)[0]
+    rows = [line for line in section.splitlines() if re.match(r"\| \d+ \|", line)]
+    assert len(rows) == len(events)
+    for e, row in zip(events, rows):
+        assert row.startswith(f"| {e.step} | {e.step * paper_level.run.dt:.1f} | {e.robot} | {e.kind} |"), row
+    assert page.count('<tr class="kind-') == len(events)
+
+
+def test_html_is_self_contained(report):
+    out, _, page, _ = report
+    srcs = re.findall(r'src="([^"]*)"', page)
+    assert len(srcs) == len(FG.FIGURES)
+    assert not re.search(r'(href|src)="(https?:|//|figures/)', page)
+    assert "<link" not in page and "<script" not in page
+    manifest = json.loads((out / "figures" / "figures.json").read_text())
+    for src, stem in zip(srcs, manifest["figures"]):
+        assert src.startswith("data:image/png;base64,")
+        raw = base64.b64decode(src.split(",", 1)[1])
+        assert raw == (out / "figures" / f"{stem}.png").read_bytes()
+        with Image.open(io.BytesIO(raw)) as im:
+            assert im.size == FG.pixel_size(stem, DPI)
+
+
+def test_markdown_links_the_figure_files(report):
+    out, md, _, _ = report
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert len(links) == len(FG.FIGURES)
+    for link in links:
+        assert (out / link).is_file(), link
+
+
+def test_a_failing_report_leaves_nothing(tmp_path, monkeypatch, capsys):
+    from conftest import LEVELS
+
+    import pfarena.report as R
+
+    def boom(*a, **k):
+        raise RuntimeError("html writer failed")
+
+    monkeypatch.setattr(R, "render_html", boom)
+    out = tmp_path / "rep"
+    assert main(["report", str(LEVELS / "paper.json"), "--out", str(out), "--steps", "20", "--dpi", "30",
+                 "--no-compare"]) == 1
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+    assert capsys.readouterr().err.strip() == "pfarena: error: html writer failed"
