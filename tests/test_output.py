@@ -208,8 +208,14 @@ def fill_disk_for(monkeypatch, target_name: str, budget: int = 200, on_flush: bo
 
 @pytest.mark.parametrize("flag", ["--frames", "--metrics", "--trace", "--gif"])
 @pytest.mark.parametrize("under", ["plain.txt/out", "plain.txt/a/b/out"])
-def test_output_under_a_regular_file_is_refused(work, capsys, flag, under):
+def test_output_under_a_regular_file_is_refused(work, capsys, monkeypatch, flag, under):
     (work / "plain.txt").write_text("not a directory", encoding="utf-8")
+    from pfarena.sim import Simulation
+
+    def no_run(self, *a, **kw):
+        raise AssertionError("the simulation was set up before the output paths were checked")
+
+    monkeypatch.setattr(Simulation, "__init__", no_run)
     before = tree(work)
     rc, out, err = run_cli(capsys, "play", "level.json", flag, under, "--steps", "5", "--scale", "10")
     assert rc == 2

@@ -83,13 +83,6 @@ def run(args) -> int:
 
     animations = bool(args.gif or args.apng or args.mp4)
     want_frames = bool(args.frames or animations)
-    renderer = FrameRenderer(level, scale=args.scale) if want_frames else None
-    sim = Simulation(level, seed=args.seed)
-    view = None
-    if renderer and view_of is not None:
-        from ..render.fieldview import FieldView
-
-        view = FieldView(renderer, view_of)
 
     with contextlib.ExitStack() as stack:
         # All outputs are declared (and their paths checked) here, before the run; they are moved
@@ -112,6 +105,14 @@ def run(args) -> int:
             trace = csv.writer(fh)
             trace.writerow(TRACE_COLUMNS)
         metrics_out = outs.file(args.metrics, "w") if args.metrics else None
+        # the heavy set-up comes after every output path was checked, so a bad path fails fast
+        renderer = FrameRenderer(level, scale=args.scale) if want_frames else None
+        sim = Simulation(level, seed=args.seed)
+        view = None
+        if renderer and view_of is not None:
+            from ..render.fieldview import FieldView
+
+            view = FieldView(renderer, view_of)
         bar = stack.enter_context(progress(steps, "play", args.progress))
         ids, pids = sim.robot_ids, sim.place_ids
         n_frames = 0
