@@ -1,0 +1,49 @@
+"""``pfarena edit LEVEL [--size W H]``: open (or create) a level in the interactive editor.
+
+The editor is :mod:`pfarena.editor_gui` (matplotlib; ``tools/level_editor.py`` is a thin
+launcher for the same class). With no display, use ``pfarena level ...`` instead.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import UsageError
+
+
+def register(sub) -> None:
+    from .level_cmd import _positive
+
+    p = sub.add_parser("edit", help="open a level in the interactive editor (needs a display)",
+                       description="Open LEVEL in the interactive level editor; a missing file is created "
+                       "when you first save.")
+    p.add_argument("level", help="level JSON file to open or create")
+    p.add_argument("--size", nargs=2, type=_positive, metavar=("W", "H"),
+                   help="world size of a new level (default 20 20); only for a file that does not exist")
+    p.add_argument("--preview-steps", type=int, default=200, metavar="N",
+                   help="control steps the Preview button runs (default 200)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from .. import editor_gui
+
+    path = Path(args.level)
+    if path.is_dir():
+        raise UsageError(f"{args.level}: is a directory, not a level file")
+    if path.exists() and args.size:
+        raise UsageError(f"{args.level}: exists; --size is only for a new level (resize it in the editor)")
+    if args.preview_steps < 1:
+        raise UsageError(f"--preview-steps: must be >= 1, got {args.preview_steps}")
+    try:
+        app = editor_gui.open_editor(args.level, size=tuple(args.size) if args.size else None,
+                                     preview_steps=args.preview_steps)
+    except FileNotFoundError:
+        raise UsageError(f"{args.level}: no such file") from None
+    except editor_gui.NoDisplay as e:
+        raise UsageError(str(e)) from None
+    try:
+        app.show()
+    except KeyboardInterrupt:
+        raise
+    return 0
