@@ -501,3 +501,17 @@ def test_shown_escapes_control_characters():
     assert shown("r1") == "r1"
     assert shown("a\x1b[2J\nb\tc") == "a\\x1b[2J\\nb\\tc"
     assert shown("ünïcode→") == "ünïcode→"
+
+
+def test_same_seed_same_outputs(tmp_path, capsys):
+    """Two runs with the same seed write byte-identical frames, trace and metrics."""
+    runs = []
+    for k in range(2):
+        d = tmp_path / f"run{k}"
+        rc, _, err = run_cli(capsys, "play", PAPER, "--frames", d / "f", "--every", 20, "--steps", 60, "--scale", 10,
+                             "--seed", 7, "--trace", d / "t.csv", "--metrics", d / "m.json")
+        assert rc == 0, err
+        runs.append({p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()})
+    assert runs[0] == runs[1]
+    assert strict_json(runs[0]["m.json"].decode())["seed"] == 7
+    assert len([n for n in runs[0] if n.startswith("f/")]) == 3
