@@ -17,10 +17,10 @@ import sys
 
 from ..level import LevelError
 from ..output import OutputError
-from . import check, figures, play, report, sweep, validate
+from . import check, edit, figures, level_cmd, play, report, sweep, validate
 from .common import UsageError
 
-COMMANDS = (play, check, sweep, validate, figures, report)
+COMMANDS = (play, check, sweep, validate, figures, report, edit, level_cmd)
 
 
 class _Parser(argparse.ArgumentParser):

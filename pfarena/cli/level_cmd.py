@@ -1,0 +1,208 @@
+"""``pfarena level new|add|rm|render|random``: author levels from scripts, without a display.
+
+* ``new FILE --size W H`` writes an empty draft (no robot, home or goal yet);
+* ``add FILE KIND --at X Y [--radius R] [--id ID] [--battery B] [--goal G] [--home H]`` adds an
+  obstacle, robot, home, goal or charger;
+* ``rm FILE ID`` removes an item;
+* ``render FILE --png OUT.png`` draws the level's first frame with the renderer of ``play``;
+* ``random FILE --robots N --obstacles M --seed S [--size W H]`` writes a valid random level
+  (:func:`pfarena.generate.random_level`).
+
+Every write is atomic (temporary sibling, fsync, ``os.replace``). ``new``/``add``/``rm`` may
+write a draft that is still *incomplete* (it lacks a robot, home or goal: say so on stdout), but
+never one with any other problem: that is refused with the loader's message, exit 2, and the
+file is left as it was. Existing files are replaced by ``new``/``random`` only with ``--overwrite``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from .common import UsageError, load, nonneg_int
+
+
+def _float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise UsageError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise UsageError(f"expected a finite number, got {text!r}")
+    return v
+
+
+def _positive(text: str) -> float:
+    v = _float(text)
+    if v <= 0:
+        raise UsageError(f"expected a number > 0, got {text!r}")
+    return v
+
+
+def register(sub) -> None:
+    p = sub.add_parser("level", help="create and edit level files from the command line",
+                       description="Create and edit level files from the command line (no display needed).")
+    lsub = p.add_subparsers(dest="level_command", metavar="ACTION")
+    lsub.required = True
+
+    q = lsub.add_parser("new", help="write an empty level of a given world size")
+    q.add_argument("file", help="level JSON file to create")
+    q.add_argument("--size", nargs=2, type=_positive, metavar=("W", "H"), default=(20.0, 20.0),
+                   help="world width and height in world units (default 20 20)")
+    q.add_argument("--name", help="level name (default: untitled)")
+    q.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    q.set_defaults(func=run_new)
+
+    q = lsub.add_parser("add", help="add an obstacle, robot, home, goal or charger")
+    q.add_argument("file", help="level JSON file to edit")
+    q.add_argument("kind", choices=("obstacle", "robot", "home", "goal", "charger"))
+    q.add_argument("--at", nargs=2, type=_float, metavar=("X", "Y"), required=True, help="position, world units")
+    q.add_argument("--radius", type=_positive, help="radius, world units (obstacle default 1, robot 0.2)")
+    q.add_argument("--id", dest="item_id", help="item id (default: next free, e.g. r6)")
+    q.add_argument("--battery", type=_positive, help="robot battery, percent in (0, 100] (default 100)")
+    q.add_argument("--goal", help="id of the goal this robot serves (default: the first goal)")
+    q.add_argument("--home", help="id of the home this robot returns to (default: the first home)")
+    q.set_defaults(func=run_add)
+
+    q = lsub.add_parser("rm", help="remove an item by id")
+    q.add_argument("file", help="level JSON file to edit")
+    q.add_argument("item_id", metavar="ID", help="id of the item to remove")
+    q.set_defaults(func=run_rm)
+
+    q = lsub.add_parser("render", help="draw a preview PNG (the first frame, as play draws it)")
+    q.add_argument("file", help="level JSON file")
+    q.add_argument("--png", required=True, metavar="OUT.png", help="output image")
+    q.add_argument("--scale", type=_positive, default=40.0, metavar="PX_PER_UNIT",
+                   help="pixels per world unit (default 40)")
+    q.add_argument("--overwrite", action="store_true", help="replace an existing image")
+    q.set_defaults(func=run_render)
+
+    q = lsub.add_parser("random", help="write a valid random level (no overlaps, reachable targets)")
+    q.add_argument("file", help="level JSON file to create")
+    q.add_argument("--robots", type=nonneg_int, required=True, metavar="N")
+    q.add_argument("--obstacles", type=nonneg_int, default=0, metavar="M")
+    q.add_argument("--seed", type=nonneg_int, default=0, metavar="S")
+    q.add_argument("--size", nargs=2, type=_positive, metavar=("W", "H"),
+                   help="world size (default: chosen from the counts, at least 20 x 20)")
+    q.add_argument("--overwrite", action="store_true", help="replace an existing file")
+    q.set_defaults(func=run_random)
+
+
+def _refuse_existing(path: str, overwrite: bool) -> None:
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{path}: is a directory")
+    if p.exists() and not overwrite:
+        raise UsageError(f"{path}: exists (pass --overwrite to replace it)")
+
+
+def _open_draft(path: str) -> dict:
+    from ..editing import load_draft
+    from ..level import LevelError
+
+    try:
+        return load_draft(path)
+    except LevelError as e:
+        e.file = path
+        raise
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such level file (create it with `pfarena level new {path}`)") from None
+    except IsADirectoryError:
+        raise UsageError(f"{path}: is a directory, not a level file") from None
+
+
+def _write(data: dict, path: str) -> str:
+    """Write a draft; returns a note for stdout about what is still missing (or "")."""
+    from ..editing import save_draft, validate
+    from ..level import LevelError
+
+    try:
+        save_draft(data, path)
+    except LevelError as e:
+        e.file = path
+        raise
+    v = validate(data)
+    return "" if v.ok else f" (not playable yet: {v.message})"
+
+
+def _edit(args, op, *a, **kw):
+    from ..editing import EditError
+
+    data = _open_draft(args.file)
+    try:
+        result = op(data, *a, **kw)
+    except EditError as e:
+        raise UsageError(f"{args.file}: {e}") from None
+    new, value = result if isinstance(result, tuple) else (result, None)
+    return new, value
+
+
+def run_new(args) -> int:
+    from ..editing import EditError, new_level
+
+    _refuse_existing(args.file, args.overwrite)
+    try:
+        data = new_level(args.size[0], args.size[1], args.name or "untitled")
+    except EditError as e:
+        raise UsageError(str(e)) from None
+    note = _write(data, args.file)
+    print(f"{args.file}: new {args.size[0]:g} x {args.size[1]:g} level{note}")
+    return 0
+
+
+def run_add(args) -> int:
+    from ..editing import add_item
+
+    new, item_id = _edit(args, add_item, args.kind, args.at[0], args.at[1], item_id=args.item_id,
+                         radius=args.radius, battery=args.battery, goal=args.goal, home=args.home)
+    note = _write(new, args.file)
+    print(f"{args.file}: added {args.kind} {item_id} at ({args.at[0]:g}, {args.at[1]:g}){note}")
+    return 0
+
+
+def run_rm(args) -> int:
+    from ..editing import delete_item, kind_of, referencing
+
+    data = _open_draft(args.file)
+    refs = referencing(data, args.item_id)
+    new, _ = _edit(args, delete_item, args.item_id)
+    kind = kind_of(data, args.item_id)[:-1]
+    note = _write(new, args.file)
+    extra = f"; robots {', '.join(refs)} now use the first {kind}" if refs else ""
+    print(f"{args.file}: removed {kind} {args.item_id}{extra}{note}")
+    return 0
+
+
+def run_render(args) -> int:
+    from ..output import AtomicFile
+    from ..render.frames import FrameRenderer
+    from ..sim import Simulation
+
+    _refuse_existing(args.png, args.overwrite)
+    if args.scale > 200:
+        raise UsageError(f"--scale: must be in (0, 200], got {args.scale:g}")
+    level = load(args.file)
+    renderer = FrameRenderer(level, scale=args.scale)
+    snap = Simulation(level).snapshot()
+    renderer.observe(snap)
+    img = renderer.render(snap)
+    with AtomicFile(args.png, "wb") as fh:
+        img.save(fh, format="PNG")
+    print(f"{args.png}: {img.width} x {img.height} preview of {args.file}")
+    return 0
+
+
+def run_random(args) -> int:
+    from ..generate import GenerateError, random_level
+    from ..level import save_level
+
+    _refuse_existing(args.file, args.overwrite)
+    try:
+        level = random_level(args.robots, args.obstacles, args.seed, size=tuple(args.size) if args.size else None)
+    except GenerateError as e:
+        raise UsageError(str(e)) from None
+    save_level(level, args.file)
+    print(f"{args.file}: random level, {len(level.robots)} robots, {len(level.obstacles)} obstacles, "
+          f"{len(level.homes)} homes, {len(level.goals)} goals, {len(level.chargers)} chargers, "
+          f"{level.width:g} x {level.height:g} world, seed {args.seed}")
+    return 0
