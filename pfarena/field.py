@@ -81,7 +81,8 @@ def gaussian_potential(points, centres, amplitude: float, denom: float, tol: flo
     cut = gaussian_cutoff(denom, tol) if tol > 0 else math.inf
     i, j, diff = close_pairs(p, c, cut)
     vals = amplitude * np.exp(-np.einsum("pj,pj->p", diff, diff) / denom)
-    return np.bincount(i, weights=vals, minlength=len(p))
+    # astype: with no pair at all, bincount returns int64 zeros; the field is always float64.
+    return np.bincount(i, weights=vals, minlength=len(p)).astype(np.float64, copy=False)
 
 
 def gaussian_gradient(points, centres, amplitude: float, denom: float, tol: float = 0.0) -> np.ndarray:

@@ -12,8 +12,9 @@ Driving model. A robot's command is a desired velocity ``v* = step / dt`` for th
 Its drive applies, during the first substep, the force ``F = m (v* - v) / h`` (clipped to
 ``physics.max_force``), i.e. a dead-beat velocity controller; pymunk resets forces after each
 substep, so the robot then coasts and only contacts change its velocity. This keeps the per-step
-cost at one bulk write, and with an unclipped drive the robot's free displacement over a control
-step is exactly the commanded one (so it never exceeds ``controller.max_step``).
+cost at one bulk write. pymunk moves positions before it applies forces, so from velocity ``v``
+an unclipped drive displaces a free robot by ``h v + (dt - h) v*`` over the control step: never
+more than ``controller.max_step`` when both speeds are within ``max_step / dt``.
 
 Substeps. With speeds bounded by ``v_max = max_step / dt``, ``n = ceil(max_step / (f * r_min))``
 substeps (``f = TUNNEL_FRACTION``; ``r_min`` the smallest robot, obstacle or wall radius) keep
@@ -84,6 +85,10 @@ class World:
         space.iterations = ph.solver_iterations
         space.gravity = (0.0, 0.0)
         space.damping = 1.0
+        # pymunk's default slop (0.1 units) would let resting robots of radius 0.2 overlap by half a
+        # radius; scale it to the smallest shape instead.
+        space.collision_slop = 0.05 * min([r.radius for r in level.robots] + [o.radius for o in level.obstacles]
+                                          + [WALL_RADIUS])
         self.space = space
 
         # Robots first (pymunk.batch then lists them first, in level order), then one static body per

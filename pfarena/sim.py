@@ -234,9 +234,13 @@ class Simulation:
         """Advance one control step and return the new snapshot."""
         step_no = self.step_count + 1
         busy = self.depleted | self.charging  # robots that do not move this step
+        any_busy = np.count_nonzero(busy)
 
         if self.switch:
-            latch = ~busy & ~self.to_charger & (self.battery < self.threshold)
+            latch = self.battery < self.threshold
+            latch &= ~self.to_charger
+            if any_busy:
+                latch &= ~busy
             if np.count_nonzero(latch):
                 self._update_chargers(latch)
                 self.to_charger |= latch
@@ -246,9 +250,10 @@ class Simulation:
         pos, k, w = self._terms()
         grad = self.ctrl.team_gradient(self._pos, pos, k, w)
         cmd = self.ctrl.command(grad, self.rng)
-        if np.count_nonzero(busy):
+        if any_busy:
             cmd[busy] = 0.0
-        contacts = self.world.step(cmd * self.inv_dt)
+        cmd *= self.inv_dt
+        contacts = self.world.step(cmd)
 
         new_pos = self.world.positions
         delta = new_pos - self._pos
@@ -259,55 +264,68 @@ class Simulation:
 
         # battery: distance always costs; time costs unless charging or flat
         drain = self.drain_unit * moved
-        drain += np.where(busy, 0.0, self.drain_time * self.dt)
+        if any_busy:
+            drain += np.where(busy, 0.0, self.drain_time * self.dt)
+        else:
+            drain += self.drain_time * self.dt
         battery = self.battery - drain
-        flat = battery <= 0.0
-        flat &= ~self.depleted
-        np.maximum(battery, 0.0, out=battery)
-        any_flat = np.count_nonzero(flat)
+        flat = self._none
+        any_flat = np.count_nonzero(battery <= 0.0)
         if any_flat:
+            flat = (battery <= 0.0) & ~self.depleted
+            np.maximum(battery, 0.0, out=battery)
+            any_flat = np.count_nonzero(flat)
             self.depleted |= flat
             self.to_charger &= ~self.depleted
+        idle = self.charging | self.depleted
 
         # charging at the robot's charger, only when below the switch threshold
+        start = done = self._none
         if self.has_chargers:
             dc = self._pos - self._charger_pos
-            start = np.einsum("ij,ij->i", dc, dc) <= self.arrival_r2
-            start &= battery < self.threshold
-            start &= ~(self.charging | self.depleted)
+            near = np.einsum("ij,ij->i", dc, dc) <= self.arrival_r2
+            if np.count_nonzero(near):
+                start = near & (battery < self.threshold) & ~idle
             if self.instant:
-                battery[start] = 100.0
+                if np.count_nonzero(start):
+                    battery[start] = 100.0
                 done = start
             else:
                 self.charging |= start
                 ch = self.charging
-                battery[ch] = np.minimum(battery[ch] + self.charge_rate * self.dt, 100.0)
+                if np.count_nonzero(ch):
+                    battery[ch] = np.minimum(battery[ch] + self.charge_rate * self.dt, 100.0)
                 done = ch & (battery >= 100.0)
                 self.charging &= ~done
-            self.to_charger &= ~done
-        else:
-            start = done = self._none
+                idle = self.charging | self.depleted
+            if np.count_nonzero(done):
+                self.to_charger &= ~done
         self.battery = battery
 
         # task arrivals (not while heading to or sitting at a charger)
         dt_ = self._pos - self._task_pos
         arrived = np.einsum("ij,ij->i", dt_, dt_) <= self.arrival_r2
-        arrived &= ~(self.to_charger | self.charging | self.depleted)
         was_home = self.heading_home
         task = None
         if np.count_nonzero(arrived):
-            task = self.task_targets
-            self.heading_home = was_home ^ arrived
-            self._task_pos = self.place_pos[self.task_targets]
+            arrived &= ~(self.to_charger | idle)
+            if np.count_nonzero(arrived):
+                task = self.task_targets
+                self.heading_home = was_home ^ arrived
+                self._task_pos = self.place_pos[self.task_targets]
 
-        # stalls: net motion over the last `window` steps
+        # stalls: net motion over the last `window` steps. A robot that just charged restarts its
+        # window, so the time it sat at the charger does not count as a stall.
+        if np.count_nonzero(done):
+            self._history[:, done] = self._pos[done]
         slot = step_no % self.window
         net = self._pos - self._history[slot]
         self._history[slot] = self._pos
         stalled = np.einsum("ij,ij->i", net, net) < self.stall_d2
-        stalled &= ~(self.charging | self.depleted | arrived | start)
         if step_no < self.window:
             stalled[:] = False
+        elif np.count_nonzero(stalled):
+            stalled &= ~(idle | arrived | start | done)
         changed = stalled ^ self.stalled
         self.stalled = stalled
 

@@ -362,9 +362,6 @@ def test_simulation_potential_is_the_documented_sum(paper_level):
         np.testing.assert_allclose(sim.potential(i, q), exp_own, rtol=0, atol=10 * fp.cutoff_tolerance * A)
 
 
-@pytest.mark.xfail(reason="bug in pfarena.field.gaussian_potential: with tol > 0 and no centre within the cutoff, "
-                          "np.bincount of empty weights returns int64 zeros, so Controller.view's `pot +=` of a "
-                          "float raises UFuncTypeError", strict=False)
 def test_gaussian_potential_dtype_without_pairs(paper_level):
     """Far from every centre the potential is 0.0 as float64, and Simulation.potential works there."""
     u = F.gaussian_potential([[0.0, 0.0]], [[10.0, 10.0]], 10.0, 2.0, tol=1e-6)
