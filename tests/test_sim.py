@@ -165,11 +165,6 @@ def test_rate_charging_takes_the_expected_steps(make_level):
     assert sim.metrics()["robots"]["r1"]["charges"] == 1
 
 
-@pytest.mark.xfail(reason="bug in pfarena.sim.Simulation.step: the stall window spans the charging time and "
-                          "`stalled &= ~(self.charging | ...)` runs after `charging` was cleared for robots that just "
-                          "finished, so when charging lasts longer than stall_window the 'charged' step reports mode 'stalled' with a "
-                          "spurious stall/unstall pair",
-                   strict=False)
 def test_no_spurious_stall_when_rate_charging_ends(make_level):
     # Charging takes ~155 steps, longer than the 40-step stall window.
     lv = make_level({**QUIET, **NO_DRAIN, "battery.charging": "rate", "battery.charge_rate": 5.0},
@@ -371,7 +366,7 @@ def test_sum_mode_stalls_on_the_paper_scene(paper_run):
         task = sim.place_pos[sim.task_targets[i]]
         assert np.linalg.norm(p - task) > r_arr and np.linalg.norm(p - charger) > r_arr
         assert np.dot(task - p, charger - p) < 0  # target and charger on opposite sides
-        q = np.vstack([p, sim.ctrl.obstacles[0]])  # (obstacle row: see test_field's dtype xfail)
+        q = np.vstack([p, sim.ctrl.obstacles[0]])
         assert np.linalg.norm(sim.gradient(i, q)[0]) < 0.05  # vs 2*alpha*d ~ 1 when travelling
 
 
