@@ -141,6 +141,8 @@ def _signals_deferred():
 
     old = {}
     for s in (signal.SIGINT, signal.SIGTERM):
+        if signal.getsignal(s) is None:  # a handler installed outside Python: cannot be restored, leave it
+            continue
         try:
             old[s] = signal.signal(s, hold)
         except (ValueError, OSError):  # pragma: no cover - platform without the signal
