@@ -121,8 +121,8 @@ ROBOT_COLUMNS = ("goal_arrivals", "home_arrivals", "trips", "charges", "min_batt
                  "contacts.wall")
 
 EVENT_TEXT = {
-    "goal": "reached goal {other}",
-    "home": "reached home {other}",
+    "goal": "arrived at {other} (a goal)",
+    "home": "arrived at {other} (a home)",
     "charge": "started charging at {other} (battery {value:.1f}% after)",
     "charged": "fully charged at {other} ({value:.1f}%)",
     "depleted": "battery ran flat",
