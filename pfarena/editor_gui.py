@@ -227,7 +227,7 @@ class LevelEditorApp:
                      "scroll: resize   arrows: nudge (shift ×10)   Del: remove\n"
                      "^Z undo   ^Y redo   ^S save   p preview")
         fig.text(px, 0.125, help_text, fontsize=8, color="#444", linespacing=1.5, family="monospace")
-        self.counts_text = fig.text(px, 0.205, "", fontsize=9, color="#333")
+        self.counts_text = fig.text(px, 0.195, "", fontsize=9, color="#333", linespacing=1.5)
 
         # --- status bar ---------------------------------------------------------------------
         self.status = fig.text(0.012, 0.045, "", fontsize=10, va="center", family="monospace",
@@ -362,7 +362,9 @@ class LevelEditorApp:
             self.status.get_bbox_patch().set(fc="#fff4d6" if v.incomplete else _BAD,
                                              ec="#d8b55a" if v.incomplete else _RED)
         self.info.set_text(self.message)
-        self.counts_text.set_text("   ".join(f"{k} {len(E.items(data, k))}" for k in E.KINDS))
+        n = {k: len(E.items(data, k)) for k in E.KINDS}
+        self.counts_text.set_text(f"obstacles {n['obstacles']}   robots {n['robots']}\n"
+                                  f"homes {n['homes']}   goals {n['goals']}   chargers {n['chargers']}")
         for t in TOOLS:
             b = self.buttons[t]
             b.color = _ACTIVE if t == self.tool else _BUTTON

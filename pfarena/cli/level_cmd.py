@@ -16,6 +16,7 @@ file is left as it was. Existing files are replaced by ``new``/``random`` only w
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
@@ -23,19 +24,20 @@ from .common import UsageError, load, nonneg_int
 
 
 def _float(text: str) -> float:
+    """argparse type: a finite number (ArgumentTypeError keeps our message in argparse's line)."""
     try:
         v = float(text)
     except ValueError:
-        raise UsageError(f"expected a number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not math.isfinite(v):
-        raise UsageError(f"expected a finite number, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return v
 
 
 def _positive(text: str) -> float:
     v = _float(text)
     if v <= 0:
-        raise UsageError(f"expected a number > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
     return v
 
 
@@ -168,7 +170,7 @@ def run_rm(args) -> int:
     new, _ = _edit(args, delete_item, args.item_id)
     kind = kind_of(data, args.item_id)[:-1]
     note = _write(new, args.file)
-    extra = f"; robots {', '.join(refs)} now use the first {kind}" if refs else ""
+    extra = f"; {', '.join(refs)} no longer name it (the first {kind} is used)" if refs else ""
     print(f"{args.file}: removed {kind} {args.item_id}{extra}{note}")
     return 0
 
