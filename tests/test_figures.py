@@ -99,9 +99,20 @@ def test_chosen_events_happen_at_the_chosen_steps(figs, paper_level):
                 first_goal.setdefault(e.robot, s)
     assert len(first_goal) == len(paper_level.robots)
     assert f["fig4_at_goal"]["step"] == max(first_goal.values())
-    # fig. 6: the first charge of the run
-    first_charge = min(s for s, evs in events.items() if any(e.kind == "charge" for e in evs))
-    assert f["fig6_charging"]["step"] == first_charge
+    # fig. 6: the charge with the most other robots heading for a charger, the earliest among equals
+    from pfarena.sim import Simulation
+
+    sim = Simulation(paper_level)
+    diverting = {}
+    for snap in sim.run(STEPS):
+        for e in snap.events:
+            if e.kind == "charge":
+                names = [m for rid, m in zip(sim.robot_ids, sim.mode_names()) if rid != e.robot]
+                diverting[(snap.step, e.robot)] = names.count("to_charger")
+    assert diverting
+    best = max(diverting.values())
+    want = min(s for (s, _), k in diverting.items() if k == best)
+    assert f["fig6_charging"]["step"] == want and f["fig6_charging"]["diverting"] == best
     assert f["fig5_back_home"]["step"] > f["fig4_at_goal"]["step"]
 
 
@@ -130,6 +141,8 @@ def test_chosen_events_agree_with_the_trace(figs, trace, paper_level):
     assert dist(trace[(s, rid)], ev["other"]) <= r_arr + 1e-9
     assert float(trace[(s - 1, rid)]["battery"]) < paper_level.switch_threshold
     assert float(trace[(s, rid)]["battery"]) > float(trace[(s - 1, rid)]["battery"])
+    others = [trace[(s, r.id)]["mode"] for r in paper_level.robots if r.id != rid]
+    assert others.count("to_charger") == f["fig6_charging"]["diverting"]
 
 
 def test_sum_mode_comparison_shows_the_literal_sum_stalling(figs):

@@ -48,7 +48,7 @@ SIZE_WIDE = (10.0, 4.4)
 SIZE_SCENE = (5.6, 5.6)
 SIZE_PLOT = (8.0, 4.4)
 SIZE = {
-    "fig1_goal_potential": SIZE_WIDE,
+    "fig1_goal_potential": (13.0, 4.4),
     "fig2_obstacle_potential": SIZE_WIDE,
     "fig3_initial": SIZE_SCENE,
     "fig4_at_goal": SIZE_SCENE,
@@ -143,7 +143,8 @@ def choose_moments(rec: Recording) -> dict[str, dict]:
       each robot's first ``goal`` event);
     * fig5: the home arrival that completes the team's return (the latest of each robot's first
       ``home`` event after its first goal arrival);
-    * fig6: the first ``charge`` event (a robot at the charger while the others carry on).
+    * fig6: a ``charge`` event (a robot at the charger): the one at which the most other robots are
+      heading for a charger (mode ``to_charger``), the earliest among equals.
 
     Returns ``{stem: {"step", "event" (dict or None), "reason", "trail_from"}}``; when the run has
     no such event the figure shows the final step and ``event`` is None, with the reason saying so.
@@ -175,12 +176,24 @@ def choose_moments(rec: Recording) -> dict[str, dict]:
                                  "reason": f"no robot came home after the goal in {last} steps; final state shown"}
     charges = [e for e in ev if e.kind == "charge"]
     if charges:
-        e = charges[0]
+        # Prefer the charge at which the most other robots are diverting to a charger (the paper's
+        # fig. 6); ties, and a run where nobody else is diverting, go to the earliest charge.
+        idx = {r: i for i, r in enumerate(rec.robot_ids)}
+
+        def diverting(e):
+            m = rec.modes[e.step]
+            return int(np.count_nonzero(m == 2)) - int(m[idx[e.robot]] == 2)
+
+        e = max(charges, key=lambda e: (diverting(e), -e.step))
+        k = diverting(e)
+        others = (f"{k} other robot{'s' if k != 1 else ''} heading for a charger" if k else
+                  "no other robot heading for a charger at any charge")
         out["fig6_charging"] = {"step": e.step, "event": event_dict(e), "trail_from": max(0, e.step - 80),
-                                "reason": f"{e.robot} reaches {e.other}: the run's first charge "
-                                          f"(battery {e.value:.0f}% after)"}
+                                "diverting": k,
+                                "reason": f"{e.robot} reaches {e.other} and charges (battery {e.value:.0f}% after); "
+                                          f"{others}"}
     else:
-        out["fig6_charging"] = {"step": last, "event": None, "trail_from": max(0, last - 80),
+        out["fig6_charging"] = {"step": last, "event": None, "trail_from": max(0, last - 80), "diverting": 0,
                                 "reason": f"no robot charged in {last} steps; final state shown"}
     return out
 
@@ -340,8 +353,8 @@ def _save(fig, path: str | os.PathLike, small: bool = True) -> None:
 
 
 def _surface_and_heat(fig, level: Level, vals_hw: np.ndarray, xs, ys, title: str, zlabel: str, norm_power: float,
-                      vmin: float, vmax: float, overlay=None, azim: float = -60):
-    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+                      vmin: float, vmax: float, overlay=None, azim: float = -60, ncols: int = 2):
+    ax3 = fig.add_subplot(1, ncols, 1, projection="3d")
     gx, gy = np.meshgrid(xs, ys)
     step = max(1, len(xs) // 80)
     ax3.plot_surface(gx[::step, ::step], gy[::step, ::step], vals_hw[::step, ::step], cmap=style.HEATMAP_CMAP,
@@ -352,7 +365,7 @@ def _surface_and_heat(fig, level: Level, vals_hw: np.ndarray, xs, ys, title: str
     ax3.set_zlabel(zlabel)
     ax3.set_title(title + ": surface")
     ax3.view_init(elev=32, azim=azim)
-    ax = fig.add_subplot(1, 2, 2)
+    ax = fig.add_subplot(1, ncols, 2)
     im = _heat(ax, level, vals_hw, vmin, vmax, norm_power)
     ax.contour(xs, ys, vals_hw, levels=12, colors=[_rgb(style.INK)], linewidths=0.4, alpha=0.5)
     if overlay:
@@ -378,10 +391,27 @@ def fig_goal_potential(level: Level, dpi: float = 100):
         ax.plot([g.x], [g.y], marker="*", ms=14, mfc=_rgb(style.GOAL), mec=_rgb(style.INK), mew=0.6, ls="none")
 
     _surface_and_heat(fig, level, vals, xs, ys, "goal potential", "U_goal", 1.0, float(vals.min()),
-                      float(vals.max()), overlay, azim=-60)
+                      float(vals.max()), overlay, azim=-60, ncols=3)
+    # The well: a section through the goal, the paper's -1/d^2 against the softened one.
+    ax = fig.add_subplot(1, 3, 3)
+    x = np.linspace(0.0, level.width, 2001)
+    line = np.column_stack([x, np.full_like(x, g.y)])
+    with np.errstate(divide="ignore"):
+        paper = F.attractor_potential(line, [g.x, g.y], fp.alpha, fp.well_strength, 0.0)
+    soft = F.attractor_potential(line, [g.x, g.y], fp.alpha, fp.well_strength, fp.epsilon)
+    floor = min(-12.0, float(soft.min()) * 2)
+    ax.plot(x, np.maximum(paper, floor), color=_rgb(style.INK), lw=1.0, ls="--", label="paper: -1/d^2 (to -inf)")
+    ax.plot(x, soft, color=_rgb(style.GOAL), lw=1.6, label=f"pfarena: -1/(d^2+{fp.epsilon:g}^2)")
+    ax.axvline(g.x, color=_rgb(style.INK), lw=0.5, alpha=0.4)
+    ax.set_ylim(floor, max(float(soft.max()), 1.0) * 1.05)
+    ax.set_xlim(0, level.width)
+    ax.set_xlabel(f"x (world units), section at y = {g.y:g}")
+    ax.set_ylabel("U_goal")
+    ax.set_title("the well at the goal")
+    ax.legend(loc="lower left", fontsize=7, framealpha=0.9)
     fig.suptitle(f"Fig. 1  goal potential  alpha={fp.alpha:g}, well {fp.well_strength:g}, "
                  f"eps={fp.epsilon:g} (softened -1/d^2)", fontsize=10)
-    fig.subplots_adjust(left=0.02, right=0.95, bottom=0.11, top=0.86, wspace=0.15)
+    fig.subplots_adjust(left=0.01, right=0.98, bottom=0.12, top=0.86, wspace=0.28)
     return fig
 
 
@@ -598,7 +628,7 @@ SNAPSHOT_TITLES = {
     "fig3_initial": "Fig. 3  initial setup",
     "fig4_at_goal": "Fig. 4  robots at the goal",
     "fig5_back_home": "Fig. 5  robots back home",
-    "fig6_charging": "Fig. 6  a robot at the charger while the others carry on",
+    "fig6_charging": "Fig. 6  a robot reaches the charger",
 }
 
 
@@ -636,7 +666,7 @@ def write_all(rec: Recording, other: Recording | None, out_dir: str | os.PathLik
         for stem, title in SNAPSHOT_TITLES.items():
             m = moments[stem]
             emit(stem, fig_snapshot(rec, stem, m, title, dpi, cache), {
-                "step": m["step"], "event": m["event"], "reason": m["reason"], "trail_from": m["trail_from"]})
+                k: v for k, v in m.items()})
         emit("fig7_battery", fig_battery(rec, dpi), {"charge_events": sum(e.kind == "charge" for e in rec.events)})
         if other is not None:
             sw, sm = (other, rec) if rec.mode == "sum" else (rec, other)
