@@ -379,7 +379,11 @@ Runner = Callable[[Task], dict]
 def run_inline(tasks: Sequence[Task], runner: Runner = run_task) -> Iterator[tuple[Task, dict]]:
     """In this process, one after another (``--workers 1``)."""
     for t in tasks:
-        yield t, runner(t)
+        try:
+            row = runner(t)
+        except Exception as e:  # a runner other than run_task may raise
+            row = _error_row(t, e)
+        yield t, row
 
 
 def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_task) -> Iterator[tuple[Task, dict]]:
@@ -448,7 +452,7 @@ class DaskMissing(RuntimeError):
 
 
 def run_dask(tasks: Sequence[Task], address: str, workers: int | None = None,
-             runner: Runner = run_task) -> Iterator[tuple[Task, dict]]:
+             runner: Runner = run_task, info: dict | None = None) -> Iterator[tuple[Task, dict]]:
     """On a Dask cluster: ``address="local"`` starts a LocalCluster on 127.0.0.1 (``workers``
     processes, default the CPU count, one thread each, no dashboard) for the sweep; any other
     address (``tcp://host:8786``) connects to a running scheduler whose workers can import pfarena."""
@@ -475,6 +479,13 @@ def run_dask(tasks: Sequence[Task], address: str, workers: int | None = None,
                 client = Client(address, timeout="10s")
             except (OSError, TimeoutError) as e:
                 raise RuntimeError(f"--dask {address}: cannot reach the scheduler ({_one_line(e)})") from None
+        if info is not None:
+            try:
+                sched = client.scheduler_info(n_workers=-1)  # newer dask lists only 5 by default
+            except TypeError:
+                sched = client.scheduler_info()
+            n = len(sched.get("workers", {}))
+            info["executor"] = f"dask {client.scheduler.address} ({n} worker{'s' if n != 1 else ''})"
         by_key = {t.key: t for t in tasks}
         futs = client.map(runner, list(tasks), key=[f"pfarena-run-{t.key}" for t in tasks], pure=False)
         for f in as_completed(futs):
@@ -627,6 +638,7 @@ class SweepResult:
     tables: list[Path]
     interrupted: bool = False
     wall_s: float = 0.0
+    executor: str = ""
 
 
 class _DirLock:
@@ -704,14 +716,18 @@ def run_sweep(tasks: Sequence[Task], out_dir: str | os.PathLike, *, workers: int
         if on_start:
             on_start(len(tasks), len(todo))
         workers = workers or os.cpu_count() or 1
+        info: dict = {"executor": "none (nothing to run)"}
         if not todo:
             stream: Iterable = ()
         elif dask:
-            stream = run_dask(todo, dask, workers if dask == "local" else None, runner)
+            stream = run_dask(todo, dask, workers if dask == "local" else None, runner, info)
         elif workers == 1 or len(todo) == 1:
             stream = run_inline(todo, runner)
+            info["executor"] = "this process"
         else:
-            stream = run_process_pool(todo, min(workers, len(todo)), runner)
+            n = min(workers, len(todo))
+            stream = run_process_pool(todo, n, runner)
+            info["executor"] = f"process pool ({n} workers)"
         ran = 0
         interrupted = False
         try:
@@ -730,7 +746,8 @@ def run_sweep(tasks: Sequence[Task], out_dir: str | os.PathLike, *, workers: int
             rows = table_rows(tasks, journal.rows)
             tables = write_tables(rows, param_keys, out)
     errors = sum(1 for r in rows if r["status"] != "ok")
-    return SweepResult(len(tasks), skipped, ran, errors, rows, tables, interrupted, time.perf_counter() - t0)
+    return SweepResult(len(tasks), skipped, ran, errors, rows, tables, interrupted, time.perf_counter() - t0,
+                       info["executor"])
 
 
 def write_spec(out_dir: str | os.PathLike, spec: dict) -> Path:
@@ -864,8 +881,7 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
         import numpy as np
 
         arr = np.ma.masked_invalid(np.array(grid, dtype=float))
-        cmap = __import__("matplotlib").colormaps["viridis"].copy()
-        cmap.set_bad("#bbbbbb")
+        cmap = __import__("matplotlib").colormaps["viridis"].with_extremes(bad="#bbbbbb")
         im = ax.imshow(arr, origin="lower", aspect="auto", cmap=cmap, interpolation="nearest")
         ax.set_xticks(range(len(xs)), [_label(x) for x in xs], rotation=45 if len(xs) > 8 else 0)
         ax.set_yticks(range(len(ys)), [_label(y) for y in ys])

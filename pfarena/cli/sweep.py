@@ -156,7 +156,7 @@ def run(args) -> int:
               "(run the same command again to resume)", file=sys.stderr)
         return 130
 
-    print(f"sweep: {desc}: {res.skipped} already done, {res.ran} ran in {res.wall_s:.1f} s, "
+    print(f"sweep: {desc}: {res.skipped} already done, {res.ran} ran in {res.wall_s:.1f} s on {res.executor}, "
           f"{_n(res.errors, 'error')}")
     for t in res.tables:
         print(f"  table: {t}")
