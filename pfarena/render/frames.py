@@ -190,12 +190,25 @@ class FrameRenderer:
             col = c["BATTERY_OK"] if bat[i] >= self.threshold else (c["BATTERY_LOW"] if bat[i] > 10 else c["BATTERY_BAD"])
             if frac > 0:
                 d.rectangle([x - bw / 2, top, x - bw / 2 + bw * frac, top + 3], fill=col)
-        hud = f"step {snap.step}  t={snap.time:.1f}s  " + "  ".join(
-            f"{rid} {b:.0f}%" for rid, b in zip((r.id for r in self.level.robots[:8]), bat[:8]))
-        if self.n > 8:
-            hud += f"  (+{self.n - 8} more, min {bat.min():.0f}%)"
-        d.text((4, 3), hud, fill=c["INK"], font=self.font)
+        d.text((4, 3), self._hud(snap, bat), fill=c["INK"], font=self.font)
         return img
+
+    def _hud(self, snap, bat) -> str:
+        """One HUD line that fits the frame: step, time, then as many robots' batteries as fit."""
+        head = f"step {snap.step}  t={snap.time:.1f}s"
+        room = self.width - 8
+        parts = []
+        for k, r in enumerate(self.level.robots[:12]):
+            rest = self.n - k - 1
+            more = f"  (+{rest} more, min {bat.min():.0f}%)" if rest else ""
+            trial = "  ".join([head, *parts, f"{r.id} {bat[k]:.0f}%"]) + more
+            if self.font.getlength(trial) > room:
+                break
+            parts.append(f"{r.id} {bat[k]:.0f}%")
+        line = "  ".join([head, *parts])
+        if len(parts) < self.n:
+            line += f"  (+{self.n - len(parts)} more, min {bat.min():.0f}%)"
+        return line
 
 
 def save_png(img: Image.Image, path: str | os.PathLike) -> None:
