@@ -457,17 +457,30 @@ def parse_json_text(text: str | bytes) -> Any:
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels") from None
 
 
+def _read_level_file(path: str | os.PathLike) -> Any:
+    size = os.path.getsize(path)
+    if size > MAX_FILE_BYTES:
+        raise LevelError("", f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
+    with open(path, "rb") as fh:
+        return parse_json_text(fh.read(MAX_FILE_BYTES + 1))
+
+
 def load_level(path: str | os.PathLike) -> Level:
     """Read and validate a level file (size checked before reading).
 
     Raises LevelError (``str(err)`` is ``JSON.PATH: problem``, without the file name) or OSError
     for files that cannot be read."""
-    size = os.path.getsize(path)
-    if size > MAX_FILE_BYTES:
-        raise LevelError("", f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
-    with open(path, "rb") as fh:
-        data = parse_json_text(fh.read(MAX_FILE_BYTES + 1))
-    return parse_level(data)
+    return parse_level(_read_level_file(path))
+
+
+def validate_file(path: str | os.PathLike, limit: int = 100) -> list[LevelError]:
+    """Every problem of a level file (see :func:`validate_level`); ``[]`` means it loads.
+    Raises OSError for files that cannot be read."""
+    try:
+        data = _read_level_file(path)
+    except LevelError as e:
+        return [e]
+    return validate_level(data, limit)
 
 
 # --------------------------------------------------------------------------------------------
@@ -481,14 +494,40 @@ def _unknown(path: str, key: str, allowed: Iterable[str]) -> LevelError:
     return LevelError(join_path(path, key), f"unknown key{hint}")
 
 
-def _obj(value: Any, path: str, required: Iterable[str], optional: Iterable[str] = ()) -> dict:
+class _Enough(Exception):
+    """Collect mode has gathered as many problems as it was asked for."""
+
+
+class _Report:
+    """Where non-fatal problems go: raised at once (strict) or collected (``pfarena validate``)."""
+
+    def __init__(self, collect: bool = False, limit: int = 100):
+        self.collect = collect
+        self.limit = limit
+        self.items: list[LevelError] = []
+
+    def __call__(self, err: LevelError) -> None:
+        if not self.collect:
+            raise err
+        self.items.append(err)
+        if len(self.items) >= self.limit:
+            raise _Enough
+
+
+_STRICT = _Report()
+
+
+def _obj(value: Any, path: str, required: Iterable[str], optional: Iterable[str] = (),
+         report: _Report = _STRICT) -> dict:
+    """Check an object's keys: unknown keys are reported (did you mean ...?), a missing required
+    key raises."""
     if not isinstance(value, dict):
         raise LevelError(path, f"must be an object, got {_tname(value)}")
     required = list(required)
     allowed = set(required) | set(optional)
     for k in value:
         if k not in allowed:
-            raise _unknown(path, k, allowed)
+            report(_unknown(path, k, allowed))
     for k in required:
         if k not in value:
             raise LevelError(join_path(path, k), "missing required field")
@@ -545,25 +584,29 @@ def _str(value: Any, path: str, *, ident: bool = False, multiline: bool = False)
     return value
 
 
-def _parse_section(data: dict, section: str):
+def _parse_section(data: dict, section: str, report: _Report = _STRICT):
     raw = data.get(section, {})
     params = {p.key: p for p in PARAMS if p.section == section}
-    _obj(raw, section, (), params)
+    _obj(raw, section, (), params, report)
     values = {}
     for key, p in params.items():
         if key not in raw:
             continue
         path = f"{section}.{key}"
         v = raw[key]
-        if p.kind == "choice":
-            v = _str(v, path)
-            if v not in p.choices:
-                close = difflib.get_close_matches(v, p.choices, n=1)
-                hint = f" (did you mean {close[0]!r}?)" if close else ""
-                raise LevelError(path, f"must be one of {', '.join(p.choices)}; got {v!r}{hint}")
-        else:
-            v = _num(v, path, minimum=p.minimum, exclusive=p.exclusive_min, maximum=p.maximum,
-                     integer=p.kind == "int")
+        try:
+            if p.kind == "choice":
+                v = _str(v, path)
+                if v not in p.choices:
+                    close = difflib.get_close_matches(v, p.choices, n=1)
+                    hint = f" (did you mean {close[0]!r}?)" if close else ""
+                    raise LevelError(path, f"must be one of {', '.join(p.choices)}; got {_clip(repr(v), 40)}{hint}")
+            else:
+                v = _num(v, path, minimum=p.minimum, exclusive=p.exclusive_min, maximum=p.maximum,
+                         integer=p.kind == "int")
+        except LevelError as e:
+            report(e)  # collect mode: the default stands in
+            continue
         values[key] = v
     return _SECTION_CLASSES[section](**values)
 
@@ -582,17 +625,49 @@ ENTITY_FIELDS = {
 
 
 def parse_level(data: Any) -> Level:
-    """Validate a parsed JSON value (or JSON text) and build a :class:`Level` (raises LevelError).
+    """Validate a parsed JSON value (or JSON text) and build a :class:`Level`.
 
-    Order of checks: nesting and sizes first, then structure and types, then ranges, references,
-    bounds, and last the geometric overlaps (a grid, O(n) for sensible levels)."""
+    Raises LevelError at the first problem. Order of checks: nesting and sizes first, then
+    structure and types, then ranges, references, bounds, costs, and last the geometric overlaps
+    (a grid, O(n) for sensible levels). :func:`validate_level` lists every problem instead."""
+    return _build(data, _Report())
+
+
+def validate_level(data: Any, limit: int = 100) -> list[LevelError]:
+    """Every problem of a level (parsed JSON value, JSON text or bytes), in the order
+    :func:`parse_level` meets them, at most ``limit``; ``[]`` means valid.
+
+    The first item is always the error parse_level raises. After a problem inside one entity
+    or parameter, checking goes on with the next one (a bad parameter takes its default, a bad
+    entity is left out); problems that leave nothing sensible to check (bad JSON text, a bad
+    ``world``, missing top-level keys, sizes over the limits) end the list."""
+    report = _Report(collect=True, limit=limit)
+    try:
+        _build(data, report)
+    except _Enough:
+        pass
+    except LevelError as e:
+        report.items.append(e)
+    return report.items[:limit]
+
+
+def _build(data: Any, report: _Report) -> Level:
     if isinstance(data, (str, bytes, bytearray)):
         data = parse_json_text(data)
     if _depth(data, MAX_NESTING) > MAX_NESTING:
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels")
-    _obj(data, "", TOP_REQUIRED, TOP_OPTIONAL)
+    _obj(data, "", TOP_REQUIRED, TOP_OPTIONAL, report)
+
+    def check(fn, *args, **kw):
+        """Run one check; in collect mode a problem is recorded and None returned."""
+        try:
+            return fn(*args, **kw)
+        except LevelError as e:
+            report(e)
+            return None
+
     if "$schema" in data:
-        _str(data["$schema"], "$schema")
+        check(_str, data["$schema"], "$schema")
     fmt = data["format"]
     if fmt != FORMAT:
         raise LevelError("format", f"must be {FORMAT!r}, got {_clip(repr(fmt), 40)}")
@@ -600,18 +675,21 @@ def parse_level(data: Any) -> Level:
     if isinstance(version, bool) or not isinstance(version, (int, float)) or version != VERSION:
         raise LevelError("version", f"unsupported version {_clip(json.dumps(version, default=repr), 40)}; "
                          f"this pfarena reads version {VERSION}")
-    name = _str(data.get("name", "untitled"), "name")
-    description = _str(data.get("description", ""), "description", multiline=True)
+    name = check(_str, data.get("name", "untitled"), "name") or "untitled"
+    description = check(_str, data.get("description", ""), "description", multiline=True) or ""
     notes = data.get("notes", {})
     if not isinstance(notes, dict):
-        raise LevelError("notes", f"must be an object of strings, got {_tname(notes)}")
+        report(LevelError("notes", f"must be an object of strings, got {_tname(notes)}"))
+        notes = {}
     if len(notes) > MAX_NOTES:
         raise LevelError("notes", f"{len(notes)} notes, over the limit of {MAX_NOTES}")
+    good_notes = {}
     for k, v in notes.items():
-        _str(k, join_path("notes", k))
-        _str(v, join_path("notes", k), multiline=True)
+        if check(_str, k, join_path("notes", k)) is not None and \
+                check(_str, v, join_path("notes", k), multiline=True) is not None:
+            good_notes[k] = v
 
-    world = _obj(data["world"], "world", ("width", "height"))
+    world = _obj(data["world"], "world", ("width", "height"), (), report)
     width = _num(world["width"], "world.width", minimum=MIN_WORLD, maximum=MAX_WORLD)
     height = _num(world["height"], "world.height", minimum=MIN_WORLD, maximum=MAX_WORLD)
 
@@ -644,36 +722,26 @@ def parse_level(data: Any) -> Level:
             what = f"circle of radius {r:g}" if r else what
             raise LevelError(path, f"{what} at ({x:g}, {y:g}) lies outside the {width:g} x {height:g} world")
 
-    def places(key: str) -> tuple[Place, ...]:
-        out = []
-        for i, item in enumerate(data.get(key, [])):
-            p = f"{key}[{i}]"
-            _obj(item, p, *ENTITY_FIELDS[key])
-            pid = ident(item["id"], f"{p}.id")
-            x, y = coord(item, p, "x"), coord(item, p, "y")
-            inside(p, x, y)
-            out.append(Place(pid, x, y))
-        return tuple(out)
+    def place(key: str, i: int, item: Any) -> Place:
+        p = f"{key}[{i}]"
+        _obj(item, p, *ENTITY_FIELDS[key], report)
+        pid = ident(item["id"], f"{p}.id")
+        x, y = coord(item, p, "x"), coord(item, p, "y")
+        inside(p, x, y)
+        return i, Place(pid, x, y)
 
-    # Entities in file order (obstacles, robots, homes, goals, chargers), so that a duplicate id
-    # is reported at its second occurrence; robots' references are resolved after the places.
-    obstacles = []
-    for i, item in enumerate(data.get("obstacles", [])):
+    def obstacle(i: int, item: Any) -> tuple[int, Obstacle]:
         p = f"obstacles[{i}]"
-        _obj(item, p, *ENTITY_FIELDS["obstacles"])
+        _obj(item, p, *ENTITY_FIELDS["obstacles"], report)
         oid = ident(item["id"], f"{p}.id")
         x, y = coord(item, p, "x"), coord(item, p, "y")
         r = _num(item["radius"], f"{p}.radius", minimum=MIN_RADIUS, maximum=MAX_WORLD)
         inside(p, x, y, what="centre")
-        obstacles.append(Obstacle(oid, x, y, r))
+        return i, Obstacle(oid, x, y, r)
 
-    robots_raw = data["robots"]
-    if not robots_raw:
-        raise LevelError("robots", "must list at least one robot")
-    robots_pre = []
-    for i, item in enumerate(robots_raw):
+    def robot(i: int, item: Any) -> tuple:
         p = f"robots[{i}]"
-        _obj(item, p, *ENTITY_FIELDS["robots"])
+        _obj(item, p, *ENTITY_FIELDS["robots"], report)
         rid = ident(item["id"], f"{p}.id")
         x, y = coord(item, p, "x"), coord(item, p, "y")
         r = _num(item["radius"], f"{p}.radius", minimum=MIN_RADIUS, maximum=MAX_WORLD)
@@ -681,31 +749,60 @@ def parse_level(data: Any) -> Level:
         goal = _str(item["goal"], f"{p}.goal") if "goal" in item else None
         home = _str(item["home"], f"{p}.home") if "home" in item else None
         inside(p, x, y, r)
-        robots_pre.append((rid, x, y, r, b, goal, home))
+        return i, rid, x, y, r, b, goal, home
 
-    homes, goals, chargers = places("homes"), places("goals"), places("chargers")
-    if not homes:
-        raise LevelError("homes", "must list at least one home")
-    if not goals:
-        raise LevelError("goals", "must list at least one goal")
+    # Entities in file order (obstacles, robots, homes, goals, chargers), so that a duplicate id
+    # is reported at its second occurrence; robots' references are resolved after the places.
+    # In collect mode an entity with a problem is left out (and keeps its list index in paths).
+    obstacles = [o for o in (check(obstacle, i, item) for i, item in enumerate(data.get("obstacles", []))) if o]
+    if not data["robots"]:
+        report(LevelError("robots", "must list at least one robot"))
+    robots_pre = [r for r in (check(robot, i, item) for i, item in enumerate(data["robots"])) if r]
+    found = {}
+    for key in ("homes", "goals", "chargers"):
+        found[key] = [p for p in (check(place, key, i, item) for i, item in enumerate(data.get(key, []))) if p]
+    homes, goals, chargers = (tuple(p for _, p in found[k]) for k in ("homes", "goals", "chargers"))
+    if not data["homes"]:
+        report(LevelError("homes", "must list at least one home"))
+    if not data["goals"]:
+        report(LevelError("goals", "must list at least one goal"))
     goal_ids = {g.id for g in goals}
     home_ids = {h.id for h in homes}
+    # ids of places that are in the file but had a problem (already reported, collect mode only)
+    broken = {item.get("id") for key in ("homes", "goals") for item in data[key]
+              if isinstance(item, dict) and isinstance(item.get("id"), str)} - goal_ids - home_ids
     robots = []
-    for i, (rid, x, y, r, b, goal, home) in enumerate(robots_pre):
+    for i, rid, x, y, r, b, goal, home in robots_pre:
+        if not goals or not homes:
+            continue  # already reported: no goal or no home (or none valid)
         goal = goals[0].id if goal is None else goal
         home = homes[0].id if home is None else home
         if goal not in goal_ids:
-            raise LevelError(f"robots[{i}].goal", f"no goal has id {_clip(repr(goal), 70)}{_suggest(goal, goals)}")
+            if goal not in broken:
+                report(LevelError(f"robots[{i}].goal",
+                                  f"no goal has id {_clip(repr(goal), 70)}{_suggest(goal, goals)}"))
+            continue
         if home not in home_ids:
-            raise LevelError(f"robots[{i}].home", f"no home has id {_clip(repr(home), 70)}{_suggest(home, homes)}")
-        robots.append(Robot(rid, x, y, r, b, goal, home))
+            if home not in broken:
+                report(LevelError(f"robots[{i}].home",
+                                  f"no home has id {_clip(repr(home), 70)}{_suggest(home, homes)}"))
+            continue
+        robots.append((i, Robot(rid, x, y, r, b, goal, home)))
 
-    sections = {sec: _parse_section(data, sec) for sec in SECTIONS}
-    level = Level(name=name, width=width, height=height, obstacles=tuple(obstacles), robots=tuple(robots),
-                  homes=homes, goals=goals, chargers=chargers, description=description, notes=dict(notes),
-                  **sections)
-    _check_costs(level)
-    _check_geometry(level)
+    sections = {sec: _parse_section(data, sec, report) for sec in SECTIONS}
+    level = Level(name=name, width=width, height=height, obstacles=tuple(o for _, o in obstacles),
+                  robots=tuple(r for _, r in robots), homes=homes, goals=goals, chargers=chargers,
+                  description=description, notes=good_notes, **sections)
+    if report.items:
+        # Collect mode with problems: check what was built, but name entities by their place
+        # in the file, not in the (shorter) built lists.
+        index = {"robots": [i for i, _ in robots], "obstacles": [i for i, _ in obstacles],
+                 **{k: [i for i, _ in found[k]] for k in found}}
+    else:
+        index = None
+    if level.robots:
+        _check_costs(level, report, index)
+        _check_geometry(level, report, index)
     return level
 
 
@@ -718,7 +815,14 @@ def _suggest(word: str, places: Iterable[Place]) -> str:
     return f" (known: {shown})"
 
 
-def _check_costs(level: Level) -> None:
+def _namer(index: dict[str, list[int]] | None):
+    """``name("robots", i)`` -> ``robots[k]``, k the entity's index in the file."""
+    if index is None:
+        return lambda kind, i: f"{kind}[{i}]"
+    return lambda kind, i: f"{kind}[{index[kind][i]}]"
+
+
+def _check_costs(level: Level, report: _Report = _STRICT, index: dict | None = None) -> None:
     """Combinations of in-range values that would make a run impractically slow or large.
 
     * Physics substeps per control step: ``pfarena.physics.safe_substeps`` needs
@@ -726,67 +830,71 @@ def _check_costs(level: Level) -> None:
       the walls' radius 1 included) so that nothing tunnels; more than MAX_SUBSTEPS is refused.
     * The stall detector keeps ``stall_window`` positions per robot.
     """
-    radii = [(r.radius, f"robots[{i}].radius") for i, r in enumerate(level.robots)]
-    radii += [(o.radius, f"obstacles[{i}].radius") for i, o in enumerate(level.obstacles)]
+    name = _namer(index)
+    radii = [(r.radius, f"{name('robots', i)}.radius") for i, r in enumerate(level.robots)]
+    radii += [(o.radius, f"{name('obstacles', i)}.radius") for i, o in enumerate(level.obstacles)]
     r_min, where = min(radii)
-    r_min = min(r_min, 1.0)
+    if r_min > 1.0:
+        r_min, where = 1.0, "the walls"
     need = math.ceil(level.controller.max_step / (SUBSTEP_TRAVEL * r_min) - 1e-12)
     if need > MAX_SUBSTEPS:
-        raise LevelError("controller.max_step", f"{level.controller.max_step:g} with the smallest radius {r_min:g} "
-                         f"({where}) needs {need} physics substeps per control step, over the limit of "
-                         f"{MAX_SUBSTEPS}; lower max_step or enlarge the radius")
+        report(LevelError("controller.max_step", f"{level.controller.max_step:g} with the smallest radius {r_min:g} "
+                          f"({where}) needs {need} physics substeps per control step, over the limit of "
+                          f"{MAX_SUBSTEPS}; lower max_step or enlarge the radius"))
     history = level.controller.stall_window * len(level.robots)
     if history > MAX_STALL_HISTORY:
-        raise LevelError("controller.stall_window", f"{level.controller.stall_window} steps x {len(level.robots)} "
-                         f"robots of position history is over the limit of {MAX_STALL_HISTORY}")
+        report(LevelError("controller.stall_window", f"{level.controller.stall_window} steps x {len(level.robots)} "
+                          f"robots of position history is over the limit of {MAX_STALL_HISTORY}"))
 
 
-def _check_geometry(level: Level) -> None:
+def _check_geometry(level: Level, report: _Report = _STRICT, index: dict | None = None) -> None:
     """Start-state overlaps: robot-obstacle, robot-robot, and places inside obstacles.
 
     Robots and places are binned in a uniform grid whose cell is the largest robot diameter; a
     robot is compared with the robots in its 3 x 3 block, an obstacle with the grid cells its
     bounding box touches (or, for an obstacle wider than the whole grid, with every robot), so a
     level is checked in O(n) unless its obstacles are huge and overlap many robots' cells.
-    Touching is allowed; overlapping (distance < sum of radii) is not."""
+    Touching is allowed; overlapping (distance < sum of radii) is not. Problems come in this
+    order: robots in obstacles (by robot), robots overlapping robots, places in obstacles."""
+    name = _namer(index)
     robots = level.robots
     rmax = max(r.radius for r in robots)
     cell = 2.0 * rmax
     rgrid: dict[tuple[int, int], list[int]] = {}
-    pgrid: dict[tuple[int, int], list[tuple[str, int]]] = {}
+    pgrid: dict[tuple[int, int], list[tuple[int, int]]] = {}
     for i, r in enumerate(robots):
         rgrid.setdefault((int(r.x // cell), int(r.y // cell)), []).append(i)
     kinds = ("homes", "goals", "chargers")
-    for kind in kinds:
+    for k, kind in enumerate(kinds):
         for i, p in enumerate(getattr(level, kind)):
-            pgrid.setdefault((int(p.x // cell), int(p.y // cell)), []).append((kind, i))
+            pgrid.setdefault((int(p.x // cell), int(p.y // cell)), []).append((k, i))
     n_points = len(robots) + sum(len(getattr(level, k)) for k in kinds)
 
-    hit_robot: tuple[int, int] | None = None  # (robot index, obstacle index), smallest first
-    hit_place: tuple[int, int, int, int] | None = None  # (kind order, place index, obstacle index)
+    robot_hits: dict[int, int] = {}  # robot index -> first obstacle it overlaps
+    place_hits: dict[tuple[int, int], int] = {}  # (kind, place index) -> first obstacle containing it
     for j, o in enumerate(level.obstacles):
         reach = o.radius + rmax
         x0, x1 = int((o.x - reach) // cell), int((o.x + reach) // cell)
         y0, y1 = int((o.y - reach) // cell), int((o.y + reach) // cell)
         if (x1 - x0 + 1) * (y1 - y0 + 1) <= n_points:
-            cand_r = [i for gx in range(x0, x1 + 1) for gy in range(y0, y1 + 1) for i in rgrid.get((gx, gy), ())]
-            cand_p = [kp for gx in range(x0, x1 + 1) for gy in range(y0, y1 + 1) for kp in pgrid.get((gx, gy), ())]
+            cells = [(gx, gy) for gx in range(x0, x1 + 1) for gy in range(y0, y1 + 1)]
+            cand_r = [i for c in cells for i in rgrid.get(c, ())]
+            cand_p = [kp for c in cells for kp in pgrid.get(c, ())]
         else:
             cand_r = range(len(robots))
-            cand_p = [(k, i) for k in kinds for i in range(len(getattr(level, k)))]
+            cand_p = [(k, i) for k, kind in enumerate(kinds) for i in range(len(getattr(level, kind)))]
         for i in cand_r:
             r = robots[i]
-            if math.hypot(r.x - o.x, r.y - o.y) < r.radius + o.radius and (hit_robot is None or (i, j) < hit_robot):
-                hit_robot = (i, j)
-        for kind, i in cand_p:
-            p = getattr(level, kind)[i]
-            key = (kinds.index(kind), i, j)
-            if math.hypot(p.x - o.x, p.y - o.y) < o.radius and (hit_place is None or key < hit_place):
-                hit_place = key
-    if hit_robot is not None:
-        i, j = hit_robot
-        raise LevelError(f"robots[{i}]", f"robot {robots[i].id!r} overlaps obstacle {level.obstacles[j].id!r} "
-                         f"(obstacles[{j}]) at its start")
+            if i not in robot_hits and math.hypot(r.x - o.x, r.y - o.y) < r.radius + o.radius:
+                robot_hits[i] = j
+        for kp in cand_p:
+            p = getattr(level, kinds[kp[0]])[kp[1]]
+            if kp not in place_hits and math.hypot(p.x - o.x, p.y - o.y) < o.radius:
+                place_hits[kp] = j
+    for i in sorted(robot_hits):
+        o = level.obstacles[robot_hits[i]]
+        report(LevelError(name("robots", i), f"robot {robots[i].id!r} overlaps obstacle {o.id!r} "
+                          f"({name('obstacles', robot_hits[i])}) at its start"))
     for i, r in enumerate(robots):
         cx, cy = int(r.x // cell), int(r.y // cell)
         for gx in (cx - 1, cx, cx + 1):
@@ -795,14 +903,14 @@ def _check_geometry(level: Level) -> None:
                     if j < i:
                         o = robots[j]
                         if math.hypot(r.x - o.x, r.y - o.y) < r.radius + o.radius:
-                            raise LevelError(f"robots[{i}]", f"robot {r.id!r} overlaps robot {o.id!r} "
-                                             f"(robots[{j}]) at its start")
-    if hit_place is not None:
-        k, i, j = hit_place
+                            report(LevelError(name("robots", i), f"robot {r.id!r} overlaps robot {o.id!r} "
+                                              f"({name('robots', j)}) at its start"))
+    for k, i in sorted(place_hits):
         kind = kinds[k]
         p = getattr(level, kind)[i]
-        raise LevelError(f"{kind}[{i}]", f"{kind[:-1]} {p.id!r} lies inside obstacle {level.obstacles[j].id!r} "
-                         f"(obstacles[{j}])")
+        j = place_hits[(k, i)]
+        report(LevelError(name(kind, i), f"{kind[:-1]} {p.id!r} lies inside obstacle {level.obstacles[j].id!r} "
+                          f"({name('obstacles', j)})"))
 
 
 # --------------------------------------------------------------------------------------------

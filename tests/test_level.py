@@ -65,6 +65,88 @@ def test_bad_level_fails_with_its_message(path):
     _one_line_with_path(info.value)
 
 
+@pytest.mark.parametrize("path", BAD_LEVELS, ids=lambda p: p.name)
+def test_collect_mode_starts_with_the_strict_error(path):
+    found = L.validate_file(path)
+    assert [str(e) for e in found] == [EXPECTED[path.name]["error"]]  # one problem each, no follow-on noise
+
+
+def test_collect_mode_lists_every_problem_in_order():
+    # several independent problems: each entity or parameter is reported, the rest still checked
+    found = [str(e) for e in L.validate_file(BAD / "multi_problem.json")]
+    assert found == [
+        "nmae: unknown key (did you mean 'name'?)",
+        "obstacles[0].radius: must be >= 0.001, got -1",
+        "robots[1].battery: must be <= 100, got 150",
+        "goals[1].id: duplicate id 'r1' (already used at robots[0].id)",
+        "robots[2].goal: no goal has id 'gaol' (did you mean 'goal'?)",
+        "physics.frction: unknown key (did you mean 'friction'?)",
+        "physics.robot_mass: must be >= 1e-6, got -1",
+        "run.dt: must be >= 1e-6, got 0",
+        # geometry of what did parse, named by the entities' places in the file
+        "robots[0]: robot 'r1' overlaps obstacle 'o2' (obstacles[1]) at its start",
+        "robots[4]: robot 'r5' overlaps robot 'r4' (robots[3]) at its start",
+        "homes[0]: home 'h' lies inside obstacle 'o2' (obstacles[1])",
+    ]
+    assert [str(e) for e in L.validate_file(BAD / "multi_problem.json", limit=3)] == found[:3]
+    with pytest.raises(LevelError) as info:
+        load_level(BAD / "multi_problem.json")
+    assert str(info.value) == found[0]
+
+
+_JUNK = [None, True, -1, 0, 1e308, -1e-9, 2.5, "", "x", "r1", [], [1], {}, {"id": "z"}, "a" * 100]
+
+
+def _mutations(n: int):
+    import random
+
+    rng = random.Random(1234)
+    for _ in range(n):
+        data = _base()
+        for _ in range(rng.randint(1, 4)):
+            # walk to a random container and replace, delete or add a key / element
+            node, path = data, []
+            while isinstance(node, (dict, list)) and node and rng.random() < 0.75:
+                key = rng.choice(list(node)) if isinstance(node, dict) else rng.randrange(len(node))
+                if not isinstance(node[key], (dict, list)):
+                    break
+                node, path = node[key], path + [key]
+            if isinstance(node, dict) and node:
+                key = rng.choice(list(node))
+                op = rng.random()
+                if op < 0.4:
+                    node[key] = rng.choice(_JUNK)
+                elif op < 0.7:
+                    del node[key]
+                else:
+                    node[key + "_"] = rng.choice(_JUNK)
+            elif isinstance(node, list) and node:
+                i = rng.randrange(len(node))
+                node[i] = copy.deepcopy(rng.choice(_JUNK + [node[0]]))
+        yield data
+
+
+def test_collect_mode_agrees_with_strict_mode_on_random_damage():
+    kinds = set()
+    for data in _mutations(400):
+        found = L.validate_level(copy.deepcopy(data))
+        try:
+            parse_level(copy.deepcopy(data))
+        except LevelError as e:
+            assert found and str(found[0]) == str(e)
+            for f in found:
+                _one_line_with_path(f)
+            kinds.add(len(found) > 1)
+        else:
+            assert found == []
+    assert kinds == {True, False}  # both single- and multi-problem cases were exercised
+
+
+def test_collect_mode_on_valid_levels_is_empty():
+    for path in GOOD_LEVELS:
+        assert L.validate_file(path) == []
+
+
 # -- strict JSON ---------------------------------------------------------------------------
 
 
@@ -371,13 +453,22 @@ def test_validate_reports_one_line_per_problem(capsys, tmp_path):
 
 
 def test_validate_quiet_and_all_bad(capsys):
-    assert main(["validate", "-q", *map(str, BAD_LEVELS)]) == 2
+    assert main(["validate", "-q", "--max-problems", "1", *map(str, BAD_LEVELS)]) == 2
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == len(BAD_LEVELS)
     for path, line in zip(BAD_LEVELS, lines):
         assert line == f"{path}: {EXPECTED[path.name]['error']}"
     assert main(["validate", "-q", str(REPO / "levels" / "paper.json")]) == 0
     assert capsys.readouterr().out == ""
+
+
+def test_validate_lists_several_problems_per_file(capsys):
+    path = str(BAD / "multi_problem.json")
+    assert main(["validate", path]) == 2
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 11 and all(line.startswith(f"{path}: ") for line in lines)
+    assert main(["validate", "--max-problems", "1", path]) == 2
+    assert capsys.readouterr().out.splitlines() == lines[:1]
 
 
 def test_validate_needs_a_file(capsys):

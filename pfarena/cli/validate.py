@@ -1,11 +1,12 @@
 """``pfarena validate LEVEL...``: check level files without running them.
 
 Prints one line per problem, ``FILE: JSON.PATH: what is wrong`` (the root is ``$``), and
-``FILE: ok (...)`` for each valid file unless ``--quiet``. Exit 0 when every level is valid,
-2 when any is not (or cannot be found or read as a file). The loader stops at the first
-problem in a file, so a file yields at most one problem line.
+``FILE: ok`` for each valid file unless ``--quiet``. Exit 0 when every level is valid, 2 when
+any is not (or cannot be found or read as a file).
 
-``--print-schema`` writes the level JSON Schema (draft 2020-12) to stdout instead.
+Checking goes on past a problem inside one entity or parameter, so a file can yield several
+lines (at most ``--max-problems``); the first is always the error that ``play`` or ``check``
+would stop at. ``--print-schema`` writes the level JSON Schema (draft 2020-12) to stdout.
 """
 
 from __future__ import annotations
@@ -20,25 +21,24 @@ def register(sub) -> None:
                                    "Exit 0 when all are valid, 2 otherwise.")
     p.add_argument("levels", nargs="*", metavar="LEVEL", help="level JSON files")
     p.add_argument("-q", "--quiet", action="store_true", help="print only problems")
+    p.add_argument("--max-problems", metavar="N", type=int, default=20,
+                   help="report at most N problems per file (default 20; 1: only the first)")
     p.add_argument("--print-schema", action="store_true", help="print the level JSON Schema and exit")
     p.set_defaults(func=run)
 
 
-def check_file(path: str) -> str | None:
-    """None if the level at ``path`` is valid, else the problem as ``JSON.PATH: what is wrong``."""
-    from pfarena.level import LevelError, load_level
+def problems(path: str, limit: int = 20) -> list[str]:
+    """The problems of the level file at ``path``, each ``JSON.PATH: what is wrong``; [] if valid."""
+    from pfarena.level import validate_file
 
+    if os.path.isdir(path):
+        return ["$: is a directory, not a level file"]
     try:
-        load_level(path)
-    except LevelError as e:
-        return str(e)
+        return [str(e) for e in validate_file(path, limit)]
     except FileNotFoundError:
-        return "$: no such file"
-    except IsADirectoryError:
-        return "$: is a directory, not a level file"
+        return ["$: no such file"]
     except OSError as e:
-        return f"$: cannot read: {e.strerror or e}"
-    return None
+        return [f"$: cannot read: {e.strerror or e}"]
 
 
 def run(args) -> int:
@@ -50,16 +50,16 @@ def run(args) -> int:
         return 0
     if not args.levels:
         raise UsageError("validate: give at least one LEVEL file (or --print-schema)")
+    if args.max_problems < 1:
+        raise UsageError(f"--max-problems: expected a number >= 1, got {args.max_problems}")
     bad = 0
     for path in args.levels:
-        if os.path.isdir(path):
-            problem = "$: is a directory, not a level file"
-        else:
-            problem = check_file(path)
+        found = problems(path, args.max_problems)
         name = " ".join(path.splitlines())
-        if problem is not None:
+        if found:
             bad += 1
-            print(f"{name}: {problem}")
+            for line in found:
+                print(f"{name}: {line}")
         elif not args.quiet:
             print(f"{name}: ok")
     sys.stdout.flush()
