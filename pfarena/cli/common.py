@@ -24,24 +24,24 @@ def load(path: str):
         raise UsageError(f"{path}: is a directory, not a level file") from None
 
 
-def positive_int(text: str) -> int:
+def _int_at_least(text: str, lo: int) -> int:
     try:
         v = int(text)
     except ValueError:
         raise UsageError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise UsageError(f"expected a number >= 1, got {v}")
+    if v < lo:
+        raise UsageError(f"expected a number >= {lo}, got {v}")
     return v
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    return _int_at_least(text, 1)
 
 
 def nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise UsageError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise UsageError(f"expected a number >= 0, got {v}")
-    return v
+    """argparse type: a whole number >= 0."""
+    return _int_at_least(text, 0)
 
 
 def progress(total: int, desc: str, enabled: bool | None = None):
