@@ -239,7 +239,9 @@ class LevelEditorApp:
                       c.mpl_connect("button_release_event", self.on_release),
                       c.mpl_connect("motion_notify_event", self.on_motion),
                       c.mpl_connect("scroll_event", self.on_scroll),
-                      c.mpl_connect("key_press_event", self.on_key)]
+                      c.mpl_connect("key_press_event", self.on_key),
+                      c.mpl_connect("close_event", self.on_close)]
+        self.recovered: Path | None = None
         self.refresh()
 
     # ------------------------------------------------------------------------------------------
@@ -482,7 +484,49 @@ class LevelEditorApp:
             return 0
         self.message = f"Preview: {self.preview_steps} steps, {n} frames written to {out}/ (same renderer as play)."
         self.refresh()
+        if self._live and n:
+            self._show_frame(out / f"frame_{n - 1:05d}.png", f"preview: last frame (step {(n - 1) * (v.level.run.frame_every)})")
         return n
+
+    def _show_frame(self, png: Path, title: str) -> None:
+        import matplotlib.pyplot as plt
+        from PIL import Image
+
+        with Image.open(png) as im:
+            arr = np.asarray(im.convert("RGB"))
+        h, w = arr.shape[:2]
+        f = plt.figure(figsize=(min(10.0, w / 80), min(10.0, w / 80) * h / w))
+        a = f.add_axes([0, 0, 1, 1])
+        a.imshow(arr)
+        a.set_axis_off()
+        mgr = getattr(f.canvas, "manager", None)
+        if mgr is not None:
+            try:
+                mgr.set_window_title(title)
+            except Exception:
+                pass
+        f.show()
+
+    def recovery_path(self) -> Path:
+        base = Path(self.ed.path) if self.ed.path else Path("untitled.json")
+        return base.with_name(base.stem + ".unsaved.json")
+
+    def on_close(self, event=None) -> None:
+        """Closing with unsaved changes never loses them: the draft (valid or not) is written,
+        atomically, to ``<level>.unsaved.json`` next to the level; the level file is untouched."""
+        if not self.ed.dirty:
+            return
+        import json
+
+        from .output import AtomicFile
+
+        path = self.recovery_path()
+        try:
+            with AtomicFile(path, "w") as fh:
+                fh.write(json.dumps(self.ed.state, indent=2, allow_nan=False) + "\n")
+        except (OSError, ValueError):
+            return
+        self.recovered = path
 
     def delete(self, item_id: str) -> None:
         self._do(E.delete_item, item_id)

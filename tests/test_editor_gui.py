@@ -232,3 +232,31 @@ def test_open_editor_without_display_says_so(tmp_path):
         G.open_editor(tmp_path / "x.json")
     app = G.open_editor(tmp_path / "x.json", size=(12, 8), require_display=False)
     assert E.world_size(app.ed.state) == (12, 8)
+
+
+def test_closing_with_unsaved_changes_keeps_them(app):
+    from matplotlib.backend_bases import CloseEvent
+
+    original = open(app.ed.path).read()
+    app.fig.canvas.callbacks.process("close_event", CloseEvent("close_event", app.fig.canvas))
+    assert app.recovered is None  # nothing to keep
+    o = E.get(app.ed.state, "o1")
+    app.ed.do(E.move_item, "r1", o["x"], o["y"])  # unsaved, and invalid
+    app.fig.canvas.callbacks.process("close_event", CloseEvent("close_event", app.fig.canvas))
+    assert app.recovered == app.recovery_path() and app.recovered.name == "paper.unsaved.json"
+    kept = E.load_draft(app.recovered)
+    assert E.get(kept, "r1")["x"] == o["x"]
+    assert open(app.ed.path).read() == original
+
+
+def test_tools_launcher_runs_the_same_command(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parent.parent / "tools" / "level_editor.py"
+    env = dict(os.environ, MPLBACKEND="Agg")
+    p = subprocess.run([sys.executable, str(script), str(tmp_path / "new.json")], capture_output=True, text=True,
+                       env=env, timeout=60)
+    assert p.returncode == 2 and p.stderr.startswith("pfarena: error: no display") and p.stderr.count("\n") == 1
+    assert not (tmp_path / "new.json").exists()

@@ -44,6 +44,9 @@ def run(args) -> int:
         raise UsageError(str(e)) from None
     try:
         app.show()
-    except KeyboardInterrupt:
-        raise
+    finally:
+        if app.ed.dirty and app.recovered is None:
+            app.on_close()
+        if app.recovered is not None:
+            print(f"{args.level}: closed with unsaved changes; they are kept in {app.recovered}")
     return 0
