@@ -25,12 +25,14 @@ def load(path: str):
 
 
 def _int_at_least(text: str, lo: int) -> int:
+    import argparse
+
     try:
         v = int(text)
     except ValueError:
-        raise UsageError(f"expected a whole number, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
     if v < lo:
-        raise UsageError(f"expected a number >= {lo}, got {v}")
+        raise argparse.ArgumentTypeError(f"expected a number >= {lo}, got {v}")
     return v
 
 
