@@ -329,9 +329,21 @@ def _trails(ax, rec: Recording, a: int, b: int, alpha: float = 0.9, lw: float = 
                 solid_capstyle="round")
 
 
+def _fixed_colours() -> list[tuple[int, int, int]]:
+    named = [getattr(style, n) for n in ("OBSTACLE", "OBSTACLE_EDGE", "HOME", "GOAL", "CHARGER", "INK", "PAPER",
+                                         "BATTERY_OK", "BATTERY_LOW", "BATTERY_BAD", "STALLED_RING", "CHARGING_RING",
+                                         "DEPLETED")]
+    out: list[tuple[int, int, int]] = [(255, 255, 255), (0, 0, 0)]
+    for c in [*style.ROBOT_COLORS, *named]:
+        if c not in out:
+            out.append(tuple(c))
+    return out
+
+
 def _save(fig, path: str | os.PathLike, small: bool = True) -> None:
-    """PNG at the figure's own size; ``small`` re-encodes it as a 256-colour palette PNG (about 3x
-    smaller; the figures use few colours, and the gradients survive the quantisation)."""
+    """PNG at the figure's own size. ``small`` re-encodes it as a 256-colour palette PNG (about 4x
+    smaller): the style's colours (robots, markers) are kept exactly, the rest of the palette is
+    fitted to the image."""
     from PIL import Image
 
     buf = io.BytesIO()
@@ -343,8 +355,12 @@ def _save(fig, path: str | os.PathLike, small: bool = True) -> None:
     buf.seek(0)
     with Image.open(buf) as im:
         rgb = im.convert("RGB")
-    rgb.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
-        path, format="PNG", optimize=True)
+    fixed = _fixed_colours()
+    adaptive = rgb.quantize(colors=256 - len(fixed), method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    palette = [v for c in fixed for v in c] + adaptive.getpalette()[: 3 * (256 - len(fixed))]
+    pal_img = Image.new("P", (1, 1))
+    pal_img.putpalette(palette + [0] * (768 - len(palette)))
+    rgb.quantize(palette=pal_img, dither=Image.Dither.NONE).save(path, format="PNG", optimize=True)
 
 
 # --------------------------------------------------------------------------------------------
