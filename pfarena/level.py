@@ -228,6 +228,8 @@ class Level:
     run: Any = dc_field(default_factory=RunParams)
     description: str = ""
     notes: Mapping[str, str] = dc_field(default_factory=dict)
+    #: The level's ``"$schema"`` value (for editors), kept so that saving does not drop it.
+    schema: str = ""
 
     @property
     def switch_threshold(self) -> float:
@@ -236,7 +238,8 @@ class Level:
 
     def to_dict(self) -> dict:
         """The level as a JSON-ready dict in format v1 (round-trips through :func:`parse_level`)."""
-        out: dict[str, Any] = {"format": FORMAT, "version": VERSION, "name": self.name}
+        out: dict[str, Any] = {"$schema": self.schema} if self.schema else {}
+        out.update({"format": FORMAT, "version": VERSION, "name": self.name})
         if self.description:
             out["description"] = self.description
         out["world"] = {"width": self.width, "height": self.height}
@@ -666,8 +669,7 @@ def _build(data: Any, report: _Report) -> Level:
             report(e)
             return None
 
-    if "$schema" in data:
-        check(_str, data["$schema"], "$schema")
+    schema = check(_str, data["$schema"], "$schema") if "$schema" in data else ""
     fmt = data["format"]
     if fmt != FORMAT:
         raise LevelError("format", f"must be {FORMAT!r}, got {_clip(repr(fmt), 40)}")
@@ -792,7 +794,7 @@ def _build(data: Any, report: _Report) -> Level:
     sections = {sec: _parse_section(data, sec, report) for sec in SECTIONS}
     level = Level(name=name, width=width, height=height, obstacles=tuple(o for _, o in obstacles),
                   robots=tuple(r for _, r in robots), homes=homes, goals=goals, chargers=chargers,
-                  description=description, notes=good_notes, **sections)
+                  description=description, notes=good_notes, schema=schema or "", **sections)
     if report.items:
         # Collect mode with problems: check what was built, but name entities by their place
         # in the file, not in the (shorter) built lists.

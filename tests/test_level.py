@@ -239,10 +239,16 @@ def test_unknown_override_suggests(paper_level):
         paper_level.with_overrides({"field.betta": 1.0})
 
 
-def test_schema_key_is_accepted():
+def test_schema_key_is_accepted_and_kept_on_save(tmp_path):
     data = _base()
     data["$schema"] = "../pfarena/data/level.schema.json"
-    assert parse_level(data).name == "paper"
+    level = parse_level(data)
+    assert level.schema == "../pfarena/data/level.schema.json"
+    L.save_level(level, tmp_path / "a.json")
+    saved = json.loads((tmp_path / "a.json").read_text(encoding="utf-8"))
+    assert next(iter(saved)) == "$schema" and saved["$schema"] == data["$schema"]
+    assert load_level(tmp_path / "a.json") == level
+    assert "$schema" not in parse_level(_base()).to_dict()
 
 
 def test_messages_stay_on_one_line_for_hostile_keys_and_ids():
