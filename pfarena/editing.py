@@ -9,10 +9,11 @@ which may be invalid while someone is building it (a robot dragged into an obsta
 no goal yet). Every operation is a pure function ``draft -> new draft`` that never mutates its
 input (unchanged lists are shared, changed ones copied), so undo is a stack of earlier drafts.
 
-Validation (:func:`validate`) asks the loader, :func:`pfarena.level.parse_level`, and reports its
-one-line message verbatim, plus the ids of the items at fault: the item the loader's JSON path
-points at, any ids quoted in its message, and every item a full geometric scan finds overlapping
-or out of bounds (the loader stops at the first problem; the editor wants to colour them all).
+Validation (:func:`validate`) asks the loader (:func:`pfarena.level.validate_level`, which lists
+every problem, the first being what :func:`pfarena.level.parse_level` raises) and reports its
+one-line messages verbatim, plus the ids of the items at fault: the items the loader's JSON paths
+point at, any ids quoted in its messages, and every item a geometric scan finds overlapping or out
+of bounds (so that the editor can colour them all, also where the loader stops early).
 
 Coordinates and radii are world units; battery is percent in (0, 100].
 """
@@ -26,7 +27,16 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from .level import FORMAT, VERSION, Level, LevelError, parse_json_text, parse_level, save_level
+from .level import (
+    FORMAT,
+    VERSION,
+    Level,
+    LevelError,
+    parse_json_text,
+    parse_level,
+    save_level,
+    validate_level,
+)
 
 #: The item lists of a level, in file order.
 KINDS = ("obstacles", "robots", "homes", "goals", "chargers")
@@ -374,6 +384,7 @@ class Validation:
     ``faults`` maps each offending item id to a short reason (the loader's for the item it
     named); ``level`` is the parsed :class:`Level` when valid. ``incomplete`` is true when the
     only thing the loader objects to is a missing robot, home or goal (a draft in progress).
+    ``problems``: every problem the loader lists, one line each (``message`` is the first).
     """
 
     ok: bool
@@ -382,6 +393,7 @@ class Validation:
     faults: dict[str, str] = field(default_factory=dict)
     level: Level | None = None
     incomplete: bool = False
+    problems: tuple[str, ...] = ()
 
     @property
     def fault_ids(self) -> frozenset[str]:
@@ -393,30 +405,37 @@ _QUOTED = re.compile(r"'([^']*)'")
 
 
 def validate(data: dict) -> Validation:
-    """Validate a draft with the loader, and find every item at fault (see module docstring)."""
+    """Validate a draft with the loader, and find every item at fault (see module docstring).
+
+    ``message`` is what :func:`parse_level` raises; ``problems`` lists every problem the loader
+    finds (:func:`pfarena.level.validate_level`, same words)."""
     faults = geometry_faults(data)
-    try:
-        level = parse_level(copy.deepcopy(data))
-    except LevelError as e:
-        path, msg = e.path, str(e)
+    errors = validate_level(copy.deepcopy(data), limit=200)
+    if not errors:
+        try:
+            level = parse_level(copy.deepcopy(data))
+        except LevelError as e:  # the two loader entry points disagree: trust the strict one
+            errors = [e]
+        else:
+            if faults:  # the scan is stricter than the loader in no case we know of; report it anyway
+                first = next(iter(faults.items()))
+                return Validation(False, f"{first[0]}: {first[1]}", "", faults, None, False, (first[1],))
+            return Validation(True, "", "", {}, level, False, ())
+    known = all_ids(data)
+    for e in reversed(errors):  # the first problem's reason wins for the items it names
         ids = set()
-        m = _PATH_ITEM.match(path or "")
+        m = _PATH_ITEM.match(e.path or "")
         if m:
             lst = items(data, m.group(1))
             k = int(m.group(2))
             if k < len(lst) and isinstance(lst[k], dict) and isinstance(lst[k].get("id"), str):
                 ids.add(lst[k]["id"])
-        known = all_ids(data)
         ids.update(q for q in _QUOTED.findall(e.message) if q in known)
-        # the loader's reason wins for the items it named
         for i in ids:
             faults[i] = e.message
-        incomplete = path in _INCOMPLETE_PATHS and "at least one" in e.message and not faults
-        return Validation(False, msg, path, faults, None, incomplete)
-    if faults:  # the scan is stricter than the loader in no case we know of; report it anyway
-        first = next(iter(faults.items()))
-        return Validation(False, f"{first[0]}: {first[1]}", "", faults, None, False)
-    return Validation(True, "", "", {}, level, False)
+    first = errors[0]
+    incomplete = not faults and all(e.path in _INCOMPLETE_PATHS and "at least one" in e.message for e in errors)
+    return Validation(False, str(first), first.path, faults, None, incomplete, tuple(str(e) for e in errors))
 
 
 def geometry_faults(data: dict) -> dict[str, str]:

@@ -56,6 +56,7 @@ _HOVER = "#dcdcd8"
 _OK = "#e3f4e1"
 _BAD = "#fde2e0"
 _RED = "#d62728"
+_BAD_OBSTACLE = "#f4b4b0"
 _SELECT = "#1f6feb"
 
 
@@ -299,8 +300,8 @@ class LevelEditorApp:
         obs = E.items(data, "obstacles")
         if obs:
             circles = [Circle((o["x"], o["y"]), o["radius"]) for o in obs]
-            fc = [_RED if o["id"] in bad else _hex(style.OBSTACLE) for o in obs]
-            ec = ["#7f0000" if o["id"] in bad else _hex(style.OBSTACLE_EDGE) for o in obs]
+            fc = [_BAD_OBSTACLE if o["id"] in bad else _hex(style.OBSTACLE) for o in obs]
+            ec = [_RED if o["id"] in bad else _hex(style.OBSTACLE_EDGE) for o in obs]
             lw = [2.5 if o["id"] in bad else 1.0 for o in obs]
             pc = PatchCollection(circles, facecolors=fc, edgecolors=ec, linewidths=lw, alpha=0.92, zorder=2)
             arts.append(ax.add_collection(pc))
@@ -308,8 +309,8 @@ class LevelEditorApp:
         if robots:
             circles = [Circle((r["x"], r["y"]), r["radius"]) for r in robots]
             fc = [_RED if r["id"] in bad else style.robot_color_hex(i) for i, r in enumerate(robots)]
-            ec = ["#7f0000" if r["id"] in bad else "#141414" for r in robots]
-            lw = [2.5 if r["id"] in bad else 1.0 for r in robots]
+            ec = ["#4a0000" if r["id"] in bad else "#141414" for r in robots]
+            lw = [2.0 if r["id"] in bad else 1.0 for r in robots]
             pc = PatchCollection(circles, facecolors=fc, edgecolors=ec, linewidths=lw, zorder=4)
             arts.append(ax.add_collection(pc))
         ms = 11 if len(robots) + len(obs) < 300 else 7
@@ -324,11 +325,11 @@ class LevelEditorApp:
             if good.any():
                 arts.extend(ax.plot(xy[good, 0], xy[good, 1], linestyle="none", marker=marker, ms=size,
                                     mfc=color, mec=edge, mew=2.2 if kind == "homes" else 1.0, zorder=5))
-            if (~good).any():
+            if (~good).any():  # keep the marker, ring it in red on a white halo
+                arts.extend(ax.plot(xy[~good, 0], xy[~good, 1], linestyle="none", marker="o", ms=size * 2.0,
+                                    mfc="white", mec=_RED, mew=2.5, zorder=5, alpha=0.95))
                 arts.extend(ax.plot(xy[~good, 0], xy[~good, 1], linestyle="none", marker=marker, ms=size,
-                                    mfc=_RED if kind != "homes" else "none", mec=_RED, mew=2.5, zorder=5))
-                arts.extend(ax.plot(xy[~good, 0], xy[~good, 1], linestyle="none", marker="o", ms=size * 1.9,
-                                    mfc="none", mec=_RED, mew=2.0, zorder=5))
+                                    mfc=color, mec=edge, mew=2.2 if kind == "homes" else 1.0, zorder=5))
         n_items = sum(len(E.items(data, k)) for k in E.KINDS)
         if n_items <= LABEL_LIMIT:
             for kind in E.KINDS:
@@ -360,7 +361,8 @@ class LevelEditorApp:
             self.status.get_bbox_patch().set(fc=_OK, ec="#9ac59a")
         else:
             prefix = "… incomplete: " if v.incomplete else "✗ "
-            self.status.set_text(prefix + v.message)
+            more = f"   (+{len(v.problems) - 1} more)" if len(v.problems) > 1 else ""
+            self.status.set_text(prefix + v.message + more)
             self.status.get_bbox_patch().set(fc="#fff4d6" if v.incomplete else _BAD,
                                              ec="#d8b55a" if v.incomplete else _RED)
         self.info.set_text(self.message)

@@ -99,6 +99,11 @@ def test_all_overlaps_are_flagged_not_just_the_first(paper):
     v = E.validate(d)
     assert {"r1", "o1", "r3", "o2", gid, "o3"} <= v.fault_ids
     assert "r2" not in v.fault_ids
+    # every problem, in the loader's words; the first is what parse_level raises
+    assert len(v.problems) == 3 and v.problems[0] == v.message
+    assert any("'r3'" in p and "'o2'" in p for p in v.problems)
+    assert any(p.startswith("goals[0]") and "'o3'" in p for p in v.problems)
+    assert "'o3'" in v.faults[gid]
 
 
 def test_out_of_bounds_and_robot_robot(paper):
