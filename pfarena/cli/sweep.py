@@ -167,7 +167,8 @@ def run(args) -> int:
         title = sources[0].level.name if n_levels == 1 else f"{n_levels} levels"
         for path in sw.plot_summary(res.rows, keys, args.metric, out, heatmap=heat, title=title):
             print(f"  plot: {path}")
-    best = sw.best_combination(res.rows, keys, args.metric, maximize=not args.minimize) if keys else None
+    swept = [k for k, v in grid if len(v) > 1]
+    best = sw.best_combination(res.rows, swept, args.metric, maximize=not args.minimize) if swept else None
     if best:
         params, mean, n = best
         where = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
