@@ -688,7 +688,10 @@ class LevelEditorApp:
     def on_key(self, event) -> None:
         if self._typing():
             return
-        key = (event.key or "").lower()
+        raw = event.key or ""
+        key = raw.lower()
+        if raw in ("ctrl+Z", "cmd+Z"):  # ctrl+shift+z arrives with a capital Z
+            key = "ctrl+shift+z"
         if key in ("ctrl+z", "cmd+z"):
             self.undo()
         elif key in ("ctrl+y", "cmd+y", "ctrl+shift+z", "cmd+shift+z"):

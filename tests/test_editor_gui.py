@@ -144,6 +144,9 @@ def test_toolbar_buttons_scroll_resize_and_fields(app):
     assert E.get(app.ed.state, oid)["radius"] == 1.0
     key(app, "ctrl+y")
     assert E.get(app.ed.state, oid)["radius"] == pytest.approx(1.331, rel=1e-6)
+    key(app, "ctrl+z")
+    key(app, "ctrl+Z")  # ctrl+shift+z is redo too
+    assert E.get(app.ed.state, oid)["radius"] == pytest.approx(1.331, rel=1e-6)
 
     # edit the selected robot's fields in the text boxes
     key(app, "v")
@@ -171,6 +174,17 @@ def test_delete_tool_right_click_and_keys(app):
     key(app, "ctrl+z")
     key(app, "ctrl+z")
     assert {"o1", "r2"} <= E.all_ids(app.ed.state)
+    # arrows nudge the selection, Delete removes it
+    key(app, "v")
+    r3 = E.get(app.ed.state, "r3")
+    mouse(app, "button_press_event", r3["x"], r3["y"])
+    mouse(app, "button_release_event", r3["x"], r3["y"])
+    key(app, "shift+right")
+    key(app, "up")
+    assert (E.get(app.ed.state, "r3")["x"], E.get(app.ed.state, "r3")["y"]) == pytest.approx(
+        (r3["x"] + 1.0, r3["y"] + 0.1))
+    key(app, "delete")
+    assert "r3" not in E.all_ids(app.ed.state) and app.selected is None
     # the plain pyplot keymap (s = save figure, o = zoom, ...) is not in the way: 'o' picks a tool
     key(app, "o")
     assert app.tool == "obstacle"
