@@ -266,9 +266,10 @@ ROOT = "$"  # how the top-level value is named in error messages
 
 _IDENT_KEY = re.compile(r"[A-Za-z_$][A-Za-z0-9_$]*\Z")
 #: One JSON token (after optional whitespace): a string, punctuation, a number or a bare word.
-_TOKEN = re.compile(r'[ \t\n\r]*(?:("(?:[^"\\]|\\.)*")|([{}\[\],:])'
+_TOKEN = re.compile(r'[ \t\n\r]*(?:("[^"\\]*(?:\\.[^"\\]*)*")|([{}\[\],:])'
                     r'|(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)|(-?[A-Za-z]+))', re.S)
-_BRACKETS = re.compile(r'"(?:[^"\\]|\\.)*"|[\[\]{}]', re.S)
+_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
+_BRACKETS = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]', re.S)
 _SURROGATE = re.compile("[\ud800-\udfff]")
 _CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
 _CONTROL_TEXT = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")  # as _CONTROL, but tab and newline are fine
@@ -401,19 +402,40 @@ def _located(text: str, path: str, pos: int, problem: str) -> LevelError:
 
 
 def _depth(obj: Any, limit: int) -> int:
-    """Nesting depth of a parsed JSON value, iteratively (no recursion); stops once over ``limit``."""
+    """Nesting depth of a parsed JSON value: the number of arrays/objects on the deepest path
+    (as in the text: ``[[1]]`` is 2, a scalar 0). Iterative (no recursion); stops once over ``limit``."""
     stack = [(obj, 1)]
     worst = 0
     while stack:
         o, d = stack.pop()
+        if isinstance(o, dict):
+            children = o.values()
+        elif isinstance(o, (list, tuple)):
+            children = o
+        else:
+            continue
         worst = max(worst, d)
         if d > limit:
             return d
-        if isinstance(o, dict):
-            stack.extend((v, d + 1) for v in o.values())
-        elif isinstance(o, (list, tuple)):
-            stack.extend((v, d + 1) for v in o)
+        stack.extend((v, d + 1) for v in children)
     return worst
+
+
+_NOT_BRACKET = re.compile(r"[^\[\]{}]+")
+_PAIR = re.compile(r"\[\]|\{\}")
+
+
+def _too_deep(text: str) -> bool:
+    """Might ``text`` nest deeper than MAX_NESTING? Without a Python loop over characters: drop the
+    strings and everything but brackets, then strip innermost ``[]``/``{}`` pairs MAX_NESTING
+    times; a well-formed text within the limit is then empty. True also for unbalanced brackets."""
+    skeleton = _NOT_BRACKET.sub("", _STRING.sub("", text))
+    for _ in range(MAX_NESTING):
+        reduced = _PAIR.sub("", skeleton)
+        if reduced == skeleton:
+            break
+        skeleton = reduced
+    return bool(skeleton)
 
 
 def parse_json_text(text: str | bytes) -> Any:
@@ -434,8 +456,8 @@ def parse_json_text(text: str | bytes) -> Any:
     if len(text) > MAX_FILE_BYTES:
         raise LevelError("", f"text is {len(text)} characters, over the {MAX_FILE_BYTES} limit")
     # Bound nesting before json recurses into it (a deep file would raise RecursionError).
-    if text.count("[") + text.count("{") > MAX_NESTING:
-        depth = 0
+    if text.count("[") + text.count("{") > MAX_NESTING and _too_deep(text):
+        depth = 0  # find where, the slow way (only for a file that is too deep or broken)
         for m in _BRACKETS.finditer(text):
             ch = m.group()
             if ch in "[{":
@@ -473,7 +495,7 @@ def load_level(path: str | os.PathLike) -> Level:
 
     Raises LevelError (``str(err)`` is ``JSON.PATH: problem``, without the file name) or OSError
     for files that cannot be read."""
-    return parse_level(_read_level_file(path))
+    return _build(_read_level_file(path), _Report(), depth_known=True)
 
 
 def validate_file(path: str | os.PathLike, limit: int = 100) -> list[LevelError]:
@@ -483,7 +505,7 @@ def validate_file(path: str | os.PathLike, limit: int = 100) -> list[LevelError]
         data = _read_level_file(path)
     except LevelError as e:
         return [e]
-    return validate_level(data, limit)
+    return validate_level(data, limit, depth_known=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -636,7 +658,7 @@ def parse_level(data: Any) -> Level:
     return _build(data, _Report())
 
 
-def validate_level(data: Any, limit: int = 100) -> list[LevelError]:
+def validate_level(data: Any, limit: int = 100, *, depth_known: bool = False) -> list[LevelError]:
     """Every problem of a level (parsed JSON value, JSON text or bytes), in the order
     :func:`parse_level` meets them, at most ``limit``; ``[]`` means valid.
 
@@ -646,7 +668,7 @@ def validate_level(data: Any, limit: int = 100) -> list[LevelError]:
     ``world``, missing top-level keys, sizes over the limits) end the list."""
     report = _Report(collect=True, limit=limit)
     try:
-        _build(data, report)
+        _build(data, report, depth_known)
     except _Enough:
         pass
     except LevelError as e:
@@ -654,10 +676,12 @@ def validate_level(data: Any, limit: int = 100) -> list[LevelError]:
     return report.items[:limit]
 
 
-def _build(data: Any, report: _Report) -> Level:
+def _build(data: Any, report: _Report, depth_known: bool = False) -> Level:
+    """The loader proper. ``depth_known``: ``data`` came from :func:`parse_json_text`, which has
+    bounded its nesting already."""
     if isinstance(data, (str, bytes, bytearray)):
-        data = parse_json_text(data)
-    if _depth(data, MAX_NESTING) > MAX_NESTING:
+        data, depth_known = parse_json_text(data), True
+    if not depth_known and _depth(data, MAX_NESTING) > MAX_NESTING:
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels")
     _obj(data, "", TOP_REQUIRED, TOP_OPTIONAL, report)
 

@@ -197,6 +197,25 @@ def test_deep_nesting_is_an_error_not_a_recursion_error(opener):
     assert info.value.line == 1
 
 
+@pytest.mark.parametrize("inner", ["[1]", '{"k": 1}'])
+def test_nesting_limit_is_exact(inner):
+    def nest(depth):  # a level whose notes hold a value nested `depth` levels from the root
+        return '{"notes": {"n": ' + "[" * (depth - 3) + inner + "]" * (depth - 3) + "}}"
+
+    data = parse_json_text(nest(L.MAX_NESTING))
+    assert L._depth(data, 99) == L.MAX_NESTING
+    assert "nesting" not in str(_err(data))  # python data at the limit passes the same check
+    with pytest.raises(LevelError, match="nesting deeper than"):
+        parse_json_text(nest(L.MAX_NESTING + 1))
+    deeper = {"notes": {"n": [data["notes"]["n"]]}}
+    assert "nesting deeper than" in str(_err(deeper))
+
+
+def test_unbalanced_shallow_brackets_are_malformed_not_deep():
+    with pytest.raises(LevelError, match="malformed JSON"):
+        parse_json_text("[{" * 10 + "]" * 40)
+
+
 def test_deeply_nested_python_data_is_an_error():
     deep: list = []
     for _ in range(100_000):
