@@ -19,6 +19,10 @@ from typing import Any, Callable
 import numpy as np
 
 from .level import PARAMS, SECTIONS, Level
+from .render.figures import MODE_NAMES
+
+#: File name of the per-robot field frame that make_figures writes beside the figures.
+FIELD_VIEW_FILE = "field_view.png"
 
 #: A timeline longer than this is cut (the report says how many events were left out).
 MAX_TIMELINE = 2000
@@ -54,6 +58,50 @@ def record_run(level: Level, steps: int | None = None, seed: int | None = None,
                      modes=modes, targets=targets, events=events, metrics=sim.metrics())
 
 
+def robot_terms(sim, i: int):
+    """Robot i's attractor terms now: positions (T, 2), strengths (T,), well weights (T,)."""
+    pos, k, w = sim._terms()  # the simulator has no public accessor for one robot's terms
+    return pos[i], k[i], w[i]
+
+
+def field_view_moment(rec) -> dict:
+    """Robot and step for the field-view frame: the first robot to charge, half-way between the
+    step it turned for the charger and the step it arrived; without charges, the first robot at
+    the middle of the run."""
+    charges = [e for e in rec.events if e.kind == "charge"]
+    if charges:
+        e = charges[0]
+        i = rec.robot_ids.index(e.robot)
+        heading = np.flatnonzero(rec.modes[: e.step, i] != 2)
+        start = int(heading[-1]) + 1 if len(heading) else 0
+        step = (start + e.step) // 2
+        return {"robot": e.robot, "step": step,
+                "reason": f"{e.robot} heading for {e.other} (turned at step {start}, arrives at step {e.step})"}
+    return {"robot": rec.robot_ids[0], "step": rec.steps // 2, "reason": "no robot charged; the middle of the run"}
+
+
+def write_field_view(level: Level, rec, path: str | os.PathLike, scale: float = 30.0) -> dict:
+    """Re-run the (deterministic) level to the chosen step and write the ``--field-of`` frame there."""
+    from .render.fieldview import FieldView
+    from .render.frames import FrameRenderer, save_png
+    from .sim import Simulation
+
+    m = field_view_moment(rec)
+    sim = Simulation(level, seed=rec.seed)
+    renderer = FrameRenderer(level, scale=scale)
+    i = rec.robot_ids.index(m["robot"])
+    view = FieldView(renderer, i)
+    snap = sim.snapshot()
+    renderer.observe(snap)
+    for _ in range(m["step"]):
+        snap = sim.step()
+        renderer.observe(snap)
+    save_png(view.frame(snap, *robot_terms(sim, i)), path)
+    m.update({"file": os.path.basename(os.fspath(path)), "width": renderer.width, "height": renderer.height,
+              "mode": MODE_NAMES[int(snap.modes[i])]})
+    return m
+
+
 def sum_variant(level: Level) -> Level:
     """The same scene with the literal eq. 9 controller (``controller.mode = "sum"``)."""
     return level.with_overrides({"controller.mode": "sum"})
@@ -82,6 +130,9 @@ def make_figures(level: Level, out_dir: str | os.PathLike, steps: int | None = N
             other = record_run(sum_variant(level), steps, seed, on_step)
     manifest = FG.write_all(rec, other, out_dir, dpi, on_figure=on_figure)
     manifest["figures"] = {k: manifest["figures"][k] for k in FG.FIGURES if k in manifest["figures"]}
+    manifest["field_view"] = write_field_view(level, rec, os.path.join(os.fspath(out_dir), FIELD_VIEW_FILE))
+    if on_figure:
+        on_figure("field_view")
     manifest["metrics"] = rec.metrics
     with open(os.path.join(os.fspath(out_dir), "figures.json"), "w", encoding="utf-8") as fh:
         json.dump(manifest, fh, indent=2, allow_nan=False)
@@ -203,6 +254,10 @@ def _figure_list(manifest: dict):
         if entry.get("reason"):
             cap += f" (step {entry['step']}: {entry['reason']})"
         out.append((stem, entry["file"], cap))
+    fv = manifest.get("field_view")
+    if fv:
+        out.append(("field_view", fv["file"], f"The field {fv['robot']} sees at step {fv['step']} "
+                                              f"(pfarena play --field-of {fv['robot']}): {fv['reason']}"))
     return out
 
 

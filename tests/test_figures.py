@@ -56,7 +56,8 @@ def test_every_figure_is_a_valid_png_of_the_expected_size(figs):
             assert len(im.convert("RGB").getcolors(1 << 16) or range(1 << 16)) > 20, stem
         entry = manifest["figures"][stem]
         assert (entry["width"], entry["height"]) == FG.pixel_size(stem, DPI)
-    assert sorted(p.name for p in out.iterdir()) == sorted([f"{s}.png" for s in FG.FIGURES] + ["figures.json"])
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [f"{s}.png" for s in FG.FIGURES] + ["figures.json", "field_view.png"])
 
 
 def test_figures_come_from_the_run_that_the_manifest_describes(figs, paper_level):
@@ -184,3 +185,15 @@ def test_refuses_a_non_empty_out_dir_and_a_bad_dpi(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("pfarena: error: ") for line in err)
     assert not (tmp_path / "p").exists()
+
+
+def test_field_view_frame_shows_a_robot_heading_for_the_charger(figs, trace, paper_level):
+    out, manifest, _ = figs
+    fv = manifest["field_view"]
+    with Image.open(out / fv["file"]) as im:
+        im.verify()
+    with Image.open(out / fv["file"]) as im:
+        assert im.size == (fv["width"], fv["height"]) == (600, 600 + 18)  # --scale 30 on a 20 x 20 world
+    assert fv["mode"] == "to_charger"
+    assert trace[(fv["step"], fv["robot"])]["mode"] == "to_charger"
+    assert trace[(fv["step"], fv["robot"])]["target"] == paper_level.chargers[0].id

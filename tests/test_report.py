@@ -37,7 +37,7 @@ def test_outputs(report):
     out, _, _, _ = report
     assert sorted(p.name for p in out.iterdir()) == ["figures", "metrics.json", "report.html", "report.md"]
     assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(
-        [f"{s}.png" for s in FG.FIGURES] + ["figures.json"])
+        [f"{s}.png" for s in FG.FIGURES] + ["figures.json", "field_view.png"])
 
 
 def test_metrics_are_those_of_the_run(report, paper_level):
@@ -97,22 +97,25 @@ def test_timeline_lists_every_event(report, paper_level):
 def test_html_is_self_contained(report):
     out, _, page, _ = report
     srcs = re.findall(r'src="([^"]*)"', page)
-    assert len(srcs) == len(FG.FIGURES)
+    assert len(srcs) == len(FG.FIGURES) + 1  # and the field view
     assert not re.search(r'(href|src)="(https?:|//|figures/)', page)
     assert "<link" not in page and "<script" not in page
     manifest = json.loads((out / "figures" / "figures.json").read_text())
-    for src, stem in zip(srcs, manifest["figures"]):
+    sizes = [FG.pixel_size(stem, DPI) for stem in manifest["figures"]]
+    sizes.append((manifest["field_view"]["width"], manifest["field_view"]["height"]))
+    files = [f"{stem}.png" for stem in manifest["figures"]] + [manifest["field_view"]["file"]]
+    for src, file, size in zip(srcs, files, sizes, strict=True):
         assert src.startswith("data:image/png;base64,")
         raw = base64.b64decode(src.split(",", 1)[1])
-        assert raw == (out / "figures" / f"{stem}.png").read_bytes()
+        assert raw == (out / "figures" / file).read_bytes()
         with Image.open(io.BytesIO(raw)) as im:
-            assert im.size == FG.pixel_size(stem, DPI)
+            assert im.size == size
 
 
 def test_markdown_links_the_figure_files(report):
     out, md, _, _ = report
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
-    assert len(links) == len(FG.FIGURES)
+    assert len(links) == len(FG.FIGURES) + 1
     for link in links:
         assert (out / link).is_file(), link
 

@@ -176,9 +176,10 @@ def _robot_index(level, robot_id: str) -> int:
 
 
 def robot_terms(sim, i: int):
-    """Robot i's attractor terms now: positions (T, 2), strengths (T,), well weights (T,)."""
-    pos, k, w = sim._terms()  # the simulator has no public accessor for one robot's terms
-    return pos[i], k[i], w[i]
+    """Robot i's attractor terms now (see :func:`pfarena.report.robot_terms`)."""
+    from ..report import robot_terms as terms
+
+    return terms(sim, i)
 
 
 def _read_frames(frames_dir: Path, n: int):
