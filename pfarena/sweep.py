@@ -386,26 +386,66 @@ def run_inline(tasks: Sequence[Task], runner: Runner = run_task) -> Iterator[tup
         yield t, row
 
 
-def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_task) -> Iterator[tuple[Task, dict]]:
+def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_task,
+                     max_restarts: int = 3) -> Iterator[tuple[Task, dict]]:
     """On a local :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes
-    (forkserver start method where available). Workers ignore SIGINT; when the consumer stops
-    (Ctrl-C, an error) pending runs are cancelled and the workers terminated."""
+    (forkserver start method where available), at most ``2 * workers`` runs submitted at a time.
+
+    Workers ignore SIGINT; when the consumer stops (Ctrl-C, an error) queued runs are cancelled
+    and the workers terminated. A worker process that dies (a crash in native code, the OOM
+    killer) breaks the pool: the runs in flight at that moment get error rows (the culprit cannot
+    be told from its neighbours; ``--retry-errors`` runs them again) and a new pool takes the rest,
+    up to ``max_restarts`` times, after which the remaining runs get error rows too.
+    """
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from collections import deque
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+
+    def new_pool() -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+
+    window = 2 * workers
+    queue = deque(tasks)
+    inflight: dict = {}
+    ex = new_pool()
+    restarts = 0
+    broken = False
     clean = False
     try:
-        futs = {ex.submit(runner, t): t for t in tasks}
-        for f in as_completed(futs):
-            t = futs[f]
-            try:
-                row = f.result()
-            except Exception as e:  # the worker died (BrokenProcessPool) or the result did not pickle
-                row = _error_row(t, e)
-            yield t, row
+        while queue or inflight:
+            while queue and len(inflight) < window and not broken:
+                t = queue.popleft()
+                try:
+                    inflight[ex.submit(runner, t)] = t
+                except BrokenProcessPool:
+                    queue.appendleft(t)
+                    broken = True
+            if broken and not inflight:
+                ex.shutdown(wait=True)
+                restarts += 1
+                if restarts > max_restarts:
+                    err = RuntimeError(f"worker processes died {restarts} times; not restarting the pool")
+                    while queue:
+                        t = queue.popleft()
+                        yield t, _error_row(t, err)
+                    break
+                ex, broken = new_pool(), False
+                continue
+            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            for f in done:
+                t = inflight.pop(f)
+                try:
+                    row = f.result()
+                except BrokenProcessPool as e:
+                    broken = True
+                    row = _error_row(t, RuntimeError(f"a worker process died while this run was in flight ({e})"))
+                except Exception as e:  # the result or the task did not pickle, ...
+                    row = _error_row(t, e)
+                yield t, row
         clean = True
     finally:
         if clean:

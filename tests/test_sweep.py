@@ -250,6 +250,23 @@ def test_a_failed_run_is_recorded_and_the_sweep_goes_on(tmp_path, paper_level):
     assert (retried.ran, retried.errors) == (2, 0)
 
 
+def _crash_on_seed_3(task):
+    if task.seed == 3:
+        os._exit(70)  # the worker process dies, as in a crash in native code
+    return sw.run_task(task)
+
+
+def test_a_dying_worker_costs_only_its_runs_and_the_pool_is_restarted(tmp_path, paper_level):
+    tasks = sw.plan([sw.LevelSource(paper_level, PAPER)], [], list(range(8)), 20)
+    rows = dict((t.seed, r) for t, r in sw.run_process_pool(tasks, 2, _crash_on_seed_3))
+    assert sorted(rows) == list(range(8))
+    assert rows[3]["status"] == "error" and "worker process died" in rows[3]["error"]
+    bad = [s for s, r in rows.items() if r["status"] != "ok"]
+    assert 3 in bad and len(bad) <= 4  # the crashed run and at most the others then in flight (window 4)
+    ok = sw.run_task(tasks[0])
+    assert rows[0]["status"] != "ok" or rows[0]["trips"] == ok["trips"]
+
+
 def test_run_task_turns_an_exception_into_an_error_row(paper_level):
     task = sw.plan([sw.LevelSource(paper_level, PAPER)], [], [0], 5)[0]
     broken = sw.Task(**{**task.__dict__, "level_json": task.level_json.replace('"robots":', '"robotz":')})
