@@ -47,6 +47,10 @@ SUBSTEP_TRAVEL = 0.5
 MAX_STALL_HISTORY = 10_000_000
 
 
+#: How the whole document is named in error messages.
+ROOT = "$"
+
+
 class LevelError(ValueError):
     """A level is invalid. ``str(err)`` is one line that starts with the JSON path.
 
@@ -60,7 +64,7 @@ class LevelError(ValueError):
         self.message = " ".join(str(message).splitlines())
         self.line = line
         self.column = column
-        super().__init__(f"{path or '$'}: {self.message}")
+        super().__init__(f"{path or ROOT}: {self.message}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -261,8 +265,6 @@ class Level:
 # --------------------------------------------------------------------------------------------
 # JSON reading
 # --------------------------------------------------------------------------------------------
-
-ROOT = "$"  # how the top-level value is named in error messages
 
 _IDENT_KEY = re.compile(r"[A-Za-z_$][A-Za-z0-9_$]*\Z")
 #: One JSON token (after optional whitespace): a string, punctuation, a number or a bare word.
