@@ -134,3 +134,23 @@ def test_edit_without_display_is_a_clear_error(tmp_path, capsys):
     f.write_text("{}")
     code, _, err = run(capsys, "edit", str(f), "--size", "5", "5")
     assert code == 2 and "--size is only for a new level" in err
+
+
+def test_set_moves_and_edits_and_can_fix_a_broken_file(tmp_path, capsys):
+    f = tmp_path / "lv.json"
+    data = json.loads(open(PAPER).read())
+    data["robots"][0].update(x=6.0, y=10.5)  # inside o1: the file does not load
+    f.write_text(json.dumps(data))
+    code, _, err = run(capsys, "play", str(f), "--steps", "1")
+    assert code == 2 and "overlaps obstacle 'o1'" in err
+    code, _, err = run(capsys, "level", "set", str(f), "r1", "--battery", "50")  # still broken: refused
+    assert code == 2 and "overlaps obstacle 'o1'" in err
+    code, out, _ = run(capsys, "level", "set", str(f), "r1", "--at", "1.5", "6", "--battery", "50", "--id", "lead")
+    assert code == 0 and "lead" in out
+    lv = load_level(f)
+    r = lv.robots[0]
+    assert (r.id, r.x, r.y, r.battery) == ("lead", 1.5, 6.0, 50.0)
+    code, _, err = run(capsys, "level", "set", str(f), "o1", "--battery", "3")
+    assert code == 2 and "no field 'battery'" in err
+    code, _, err = run(capsys, "level", "set", str(f), "o1")
+    assert code == 2 and "nothing to change" in err

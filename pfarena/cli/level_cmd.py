@@ -1,8 +1,10 @@
-"""``pfarena level new|add|rm|render|random``: author levels from scripts, without a display.
+"""``pfarena level new|add|set|rm|render|random``: author levels from scripts, without a display.
 
 * ``new FILE --size W H`` writes an empty draft (no robot, home or goal yet);
 * ``add FILE KIND --at X Y [--radius R] [--id ID] [--battery B] [--goal G] [--home H]`` adds an
   obstacle, robot, home, goal or charger;
+* ``set FILE ID [--at X Y] [--radius R] [--battery B] [--goal G] [--home H] [--id NEW]`` moves an
+  item or changes its fields;
 * ``rm FILE ID`` removes an item;
 * ``render FILE --png OUT.png`` draws the level's first frame with the renderer of ``play``;
 * ``random FILE --robots N --obstacles M --seed S [--size W H]`` writes a valid random level
@@ -65,6 +67,17 @@ def register(sub) -> None:
     q.add_argument("--goal", help="id of the goal this robot serves (default: the first goal)")
     q.add_argument("--home", help="id of the home this robot returns to (default: the first home)")
     q.set_defaults(func=run_add)
+
+    q = lsub.add_parser("set", help="move an item or change its fields")
+    q.add_argument("file", help="level JSON file to edit")
+    q.add_argument("item_id", metavar="ID", help="id of the item to change")
+    q.add_argument("--at", nargs=2, type=_float, metavar=("X", "Y"), help="new position, world units")
+    q.add_argument("--radius", type=_positive, help="new radius (obstacles and robots)")
+    q.add_argument("--battery", type=_positive, help="new battery, percent (robots)")
+    q.add_argument("--goal", help="goal id this robot serves ('' for the first goal)")
+    q.add_argument("--home", help="home id this robot returns to ('' for the first home)")
+    q.add_argument("--id", dest="new_id", help="rename the item (robots' references follow)")
+    q.set_defaults(func=run_set)
 
     q = lsub.add_parser("rm", help="remove an item by id")
     q.add_argument("file", help="level JSON file to edit")
@@ -159,6 +172,33 @@ def run_add(args) -> int:
                          radius=args.radius, battery=args.battery, goal=args.goal, home=args.home)
     note = _write(new, args.file)
     print(f"{args.file}: added {args.kind} {item_id} at ({args.at[0]:g}, {args.at[1]:g}){note}")
+    return 0
+
+
+def run_set(args) -> int:
+    from ..editing import EditError, move_item, set_field
+
+    data = _open_draft(args.file)
+    changes = []
+    try:
+        item_id = args.item_id
+        if args.at is not None:
+            data = move_item(data, item_id, args.at[0], args.at[1])
+            changes.append(f"at ({args.at[0]:g}, {args.at[1]:g})")
+        for name in ("radius", "battery", "goal", "home"):
+            value = getattr(args, name)
+            if value is not None:
+                data = set_field(data, item_id, name, value)
+                changes.append(f"{name} {value if value != '' else '(first)'}")
+        if args.new_id is not None:
+            data = set_field(data, item_id, "id", args.new_id)
+            changes.append(f"id {args.new_id}")
+    except EditError as e:
+        raise UsageError(f"{args.file}: {e}") from None
+    if not changes:
+        raise UsageError("level set: nothing to change (give --at, --radius, --battery, --goal, --home or --id)")
+    note = _write(data, args.file)
+    print(f"{args.file}: {args.item_id}: {', '.join(changes)}{note}")
     return 0
 
 
