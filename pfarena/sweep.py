@@ -936,7 +936,9 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
                         ax.text(i, j, f"{v:.3g}", ha="center", va="center", fontsize=8,
                                 color="black" if v > mid else "white")
         fig.colorbar(im, ax=ax, label=f"{metric} (mean)")
-        ax.set_title(f"{title + ': ' if title else ''}{metric}, mean over {rep_word}", fontsize=10)
+        rest = [k for k in swept if k not in pair]
+        also = f"\n(averaged over {', '.join(rest)})" if rest else ""
+        ax.set_title(f"{title + ': ' if title else ''}{metric}, mean over {rep_word}{also}", fontsize=10)
         fig.tight_layout()
         save(fig, f"heatmap_{metric}.png")
 
@@ -997,7 +999,9 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
             spread = "bands: ± std and min–max" if one else "bands: ± std"
         else:
             spread = "thick bar: ± std, thin line: min–max"
-        ax.set_title(f"{title + ': ' if title else ''}{metric} vs {kx}\nmean, {spread} over {rep_word}",
+        rest = [k for k in swept if k not in (kx, kl)]
+        also = f"; averaged over {', '.join(rest)}" if rest else ""
+        ax.set_title(f"{title + ': ' if title else ''}{metric} vs {kx}\nmean, {spread} over {rep_word}{also}",
                      fontsize=9)
         fig.tight_layout()
         save(fig, f"lines_{metric}_{kx}.png")

@@ -147,6 +147,10 @@ def run(args) -> int:
                            on_start=on_start, on_row=on_row)
     except sw.DaskMissing as e:
         raise UsageError(str(e)) from None
+    except KeyboardInterrupt:  # outside the run loop (e.g. while writing the tables)
+        print(f"pfarena: error: interrupted; finished runs are kept in {out / sw.JOURNAL} "
+              "(run the same command again to resume)", file=sys.stderr)
+        return 130
     finally:
         if state["bar"] is not None:
             state["bar"].close()
