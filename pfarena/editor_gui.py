@@ -162,12 +162,17 @@ class LevelEditorApp:
         ax = self.ax = fig.add_axes([0.045, 0.105, 0.60, 0.80])
         ax.set_facecolor("white")
         fp = _field_params(self.ed.state)
-        self.heat = ax.imshow(np.zeros((2, 2)), origin="lower", cmap=style.HEATMAP_CMAP,
+        from matplotlib import colormaps
+        from matplotlib.colors import ListedColormap
+
+        # the same slice of the colormap as the play frames (render/frames.py: 0 .. 0.7)
+        cmap = ListedColormap(colormaps[style.HEATMAP_CMAP](np.linspace(0.0, 0.7, 256)), name="pfarena-heat")
+        self.heat = ax.imshow(np.zeros((2, 2)), origin="lower", cmap=cmap,
                               norm=PowerNorm(0.5, vmin=0.0, vmax=fp["obstacle_amplitude"]),
                               interpolation="bilinear", zorder=0, alpha=0.9)
-        cax = fig.add_axes([0.652, 0.105, 0.008, 0.80])
+        cax = self.cax = fig.add_axes([0.652, 0.105, 0.008, 0.80])
         cb = fig.colorbar(self.heat, cax=cax)
-        cb.set_label("static obstacle potential  A·exp(−d²/2σ²)", fontsize=8)
+        cb.set_label("obstacle potential", fontsize=8)
         cb.ax.tick_params(labelsize=7)
         self._scene_artists: list = []
 
@@ -294,6 +299,9 @@ class LevelEditorApp:
         ax.set_xlim(-pad, w + pad)
         ax.set_ylim(-pad, h + pad)
         ax.set_aspect("equal", adjustable="box")
+        ax.apply_aspect()  # the scene box for this world shape; the colour bar follows its height
+        pos = ax.get_position()
+        self.cax.set_position([pos.x1 + 0.008, pos.y0, 0.008, pos.height])
         ax.tick_params(labelsize=8)
         arts.append(ax.add_patch(Rectangle((0, 0), w, h, fill=False, ec="#333", lw=1.5, zorder=1)))
 
