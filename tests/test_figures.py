@@ -197,3 +197,26 @@ def test_field_view_frame_shows_a_robot_heading_for_the_charger(figs, trace, pap
     assert fv["mode"] == "to_charger"
     assert trace[(fv["step"], fv["robot"])]["mode"] == "to_charger"
     assert trace[(fv["step"], fv["robot"])]["target"] == paper_level.chargers[0].id
+
+
+def test_gallery_is_up_to_date(paper_level):
+    """docs/gallery and the numbers quoted in docs/figures.md come from this run; when the level or
+    the simulator changes, regenerate: pfarena figures levels/paper.json --out docs/gallery --overwrite
+    (and update the numbers in docs/figures.md)."""
+    from conftest import REPO
+
+    from pfarena.report import record_run, sum_variant
+
+    manifest = json.loads((REPO / "docs" / "gallery" / "figures.json").read_text())
+    steps = manifest["steps"]
+    rec = record_run(paper_level, steps)
+    assert manifest["metrics"] == rec.metrics, "docs/gallery is stale"
+    assert {k: v["step"] for k, v in FG.choose_moments(rec).items()} == {
+        k: manifest["figures"][k]["step"] for k in FG.SNAPSHOT_TITLES}
+    summ = record_run(sum_variant(paper_level), steps)
+    assert manifest["figures"]["fig8_sum_vs_switch"]["sum_totals"] == summ.metrics["totals"]
+    doc = (REPO / "docs" / "figures.md").read_text()
+    t, s = rec.metrics["totals"], summ.metrics["totals"]
+    for quoted in (f"| goal -> home trips | {t['trips']} | {s['trips']} |", f"| charges | {t['charges']} | {s['charges']} |",
+                   f"{t['min_battery']:.1f} %", f"{s['stalled_steps']}"):
+        assert quoted in doc, quoted
