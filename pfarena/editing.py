@@ -127,7 +127,12 @@ def load_draft(path: str | os.PathLike) -> dict:
     """Read a level file as a draft: strict JSON (the loader's reader), shape-checked by
     :func:`check_shape`, but possibly invalid as a level. Raises LevelError or OSError."""
     with open(path, "rb") as fh:
-        return check_shape(parse_json_text(fh.read()))
+        data = parse_json_text(fh.read())
+    try:
+        return check_shape(data)
+    except LevelError as shape:
+        errors = validate_level(data, limit=1)  # the loader's words are better (did you mean ...?)
+        raise (errors[0] if errors else shape) from None
 
 
 # --------------------------------------------------------------------------------------------

@@ -204,8 +204,13 @@ def test_drafts_open_even_when_invalid(tmp_path, paper):
     p.write_text(json.dumps(d))
     ed = E.Editor.open(p)
     assert "r1" in ed.validation().fault_ids
-    p.write_text('{"world": {"width": "wide", "height": 3}}')
+    p.write_text(json.dumps(dict(d, world={"width": "wide", "height": 3})))
     with pytest.raises(LevelError, match="world.width"):
+        E.load_draft(p)
+    bad = json.loads(json.dumps(d))
+    bad["robots"][1]["raduis"] = bad["robots"][1].pop("radius")
+    p.write_text(json.dumps(bad))
+    with pytest.raises(LevelError, match=r"robots\[1\].raduis.*did you mean 'radius'"):
         E.load_draft(p)
     p.write_text('{"world": ')
     with pytest.raises(LevelError, match="malformed JSON"):
