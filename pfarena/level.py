@@ -316,44 +316,48 @@ def _scan(text: str, stop: int | None = None) -> tuple[str, int, str] | None:
             out = join_path(out, k)
         return out
 
+    last = len(text) + 1 if stop is None else stop
     for m in _TOKEN.finditer(text):
-        start = m.start(m.lastindex)
-        if stop is not None and start >= stop:
+        kind = m.lastindex  # 1 string, 2 punctuation, 3 number, 4 bare word
+        start = m.start(kind)
+        if start >= last:
             return path(), start, ""
-        s, punct, num, word = m.groups()
-        top = stack[-1] if stack else None
-        if punct is not None:
-            if punct == "{":
-                stack.append([True, None, set()])
-            elif punct == "[":
-                stack.append([False, 0, None])
-            elif punct in "}]":
+        tok = m.group(kind)
+        if kind == 2:
+            if tok == ",":
                 if stack:
-                    stack.pop()
-            elif punct == "," and top is not None:
-                if top[0]:
-                    top[1] = None
-                else:
-                    top[1] += 1
-            continue
-        if s is not None:
+                    top = stack[-1]
+                    if top[0]:
+                        top[1] = None
+                    else:
+                        top[1] += 1
+            elif tok == "{":
+                stack.append([True, None, set()])
+            elif tok == "[":
+                stack.append([False, 0, None])
+            elif tok != ":" and stack:
+                stack.pop()
+        elif kind == 1:
+            top = stack[-1] if stack else None
             if top is not None and top[0] and top[1] is None:
-                try:
-                    key = json.loads(s)
-                except ValueError:
-                    key = s[1:-1]
+                if "\\" in tok:
+                    try:
+                        key = json.loads(tok)
+                    except ValueError:
+                        key = tok[1:-1]
+                else:
+                    key = tok[1:-1]
                 top[1] = key
                 if key in top[2]:
                     return path(), start, f"duplicate key {key!r} (JSON keeps only the last one)"
                 top[2].add(key)
-            continue
-        if num is not None:
-            problem = _number_problem(num)
-            if problem:
-                return path(), start, problem
-            continue
-        if word is not None and word not in ("true", "false", "null"):
-            return path(), start, f"invalid number literal {word} (NaN and Infinity are not allowed)"
+        elif kind == 3:
+            if len(tok) > 15 or "e" in tok or "E" in tok:
+                problem = _number_problem(tok)
+                if problem:
+                    return path(), start, problem
+        elif tok not in ("true", "false", "null"):
+            return path(), start, f"invalid number literal {tok} (NaN and Infinity are not allowed)"
     return (path(), len(text), "") if stop is not None else None
 
 

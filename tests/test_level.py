@@ -160,6 +160,12 @@ def test_duplicate_key_names_path_line_and_column():
     assert "duplicate key 'x'" in str(e)
 
 
+def test_duplicate_key_spelled_with_an_escape_is_found():
+    with pytest.raises(LevelError) as info:
+        parse_json_text('{"world": {"w\\u0069dth": 1, "width": 2}}')
+    assert info.value.path == "world.width" and (info.value.line, info.value.column) == (1, 29)
+
+
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity", "1e999", "-1e400", "1" * 400, "1" * 5000])
 def test_non_finite_and_overflowing_literals_are_refused(literal):
     with pytest.raises(LevelError) as info:
