@@ -532,6 +532,17 @@ def test_docs_mention_every_key():
     assert '"json.schemas"' in doc and "level.schema.json" in doc
 
 
+def test_docs_example_level_is_valid_and_its_errors_are_real():
+    doc = (REPO / "docs" / "level-format.md").read_text(encoding="utf-8")
+    example = doc.split("```json\n", 1)[1].split("```", 1)[0]
+    level = parse_level(parse_json_text(example))
+    assert level.schema == "../pfarena/data/level.schema.json" and len(level.robots) == 1
+    # every corpus message quoted in the docs is what the loader says today
+    quoted = [line for line in doc.splitlines() if line.startswith(("robots[", "obstacles[", "goals[", "chargers[", "homes[", "physics.", "$: "))]
+    errors = {v["error"] for v in EXPECTED.values()} | {str(e) for e in L.validate_file(BAD / "multi_problem.json")}
+    assert len(quoted) >= 8 and all(q in errors for q in quoted), [q for q in quoted if q not in errors]
+
+
 def test_params_table_lists_every_parameter():
     table = L.params_table()
     for p in L.PARAMS:
