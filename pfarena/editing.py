@@ -577,8 +577,9 @@ class Editor:
 
     @classmethod
     def create(cls, path: str | os.PathLike | None, width: float, height: float) -> "Editor":
-        name = "untitled"
-        return cls(new_level(width, height, name), path)
+        ed = cls(new_level(width, height, "untitled"), path)
+        ed._saved_state = ed.state  # nothing to lose yet: an untouched new level is not "modified"
+        return ed
 
     # -- history -----------------------------------------------------------------------------
 
