@@ -60,8 +60,7 @@ def record_run(level: Level, steps: int | None = None, seed: int | None = None,
 
 def robot_terms(sim, i: int):
     """Robot i's attractor terms now: positions (T, 2), strengths (T,), well weights (T,)."""
-    pos, k, w = sim._terms()  # the simulator has no public accessor for one robot's terms
-    return pos[i], k[i], w[i]
+    return sim.attractor_terms(i)
 
 
 def field_view_moment(rec) -> dict:

@@ -188,6 +188,14 @@ class Simulation:
         if self.has_chargers:
             self._charger_pos = self.place_pos[self.charger_of]
 
+    def attractor_terms(self, i: int):
+        """Robot i's attractor terms now: positions ``(T, 2)``, strengths ``(T,)`` and well weights
+        ``(T,)`` (T = 1 in switch mode or without chargers, 2 in sum mode)."""
+        if not 0 <= i < self.n:
+            raise IndexError(f"robot index {i} out of range 0..{self.n - 1}")
+        pos, k, w = self._terms()
+        return pos[i].copy(), k[i].copy(), w[i].copy()
+
     def _view(self, i: int, points):
         if not 0 <= i < self.n:
             raise IndexError(f"robot index {i} out of range 0..{self.n - 1}")
