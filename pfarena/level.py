@@ -274,7 +274,7 @@ _STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
 _BRACKETS = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]', re.S)
 _SURROGATE = re.compile("[\ud800-\udfff]")
 _CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
-_CONTROL_TEXT = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")  # as _CONTROL, but tab and newline are fine
+_CONTROL_TEXT = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")  # as _CONTROL, but tab, CR, LF are fine
 #: Longest integer literal read (more digits than any finite 64-bit float has).
 MAX_INT_DIGITS = 309
 
@@ -1070,12 +1070,13 @@ def json_schema() -> dict:
         defs[sec] = {"type": "object", "description": f"The {sec} parameters (all optional, defaults below).",
                      "additionalProperties": False,
                      "properties": {p.key: _param_schema(p) for p in PARAMS if p.section == sec}}
-    text = {"type": "string", "maxLength": MAX_TEXT_CHARS}
+    line = {"type": "string", "maxLength": MAX_TEXT_CHARS, "pattern": r"^[^\x00-\x1f\x7f-\x9f]*$"}
+    text = {"type": "string", "maxLength": MAX_TEXT_CHARS, "pattern": r"^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]*$"}
     props: dict[str, Any] = {
         "$schema": {"type": "string", "description": "Optional: where editors find this schema."},
         "format": {"const": FORMAT},
         "version": {"const": VERSION, "description": "Level format version."},
-        "name": {**text, "description": "Shown in frames and reports (default: untitled)."},
+        "name": {**line, "description": "Shown in frames and reports (default: untitled); one line."},
         "description": {**text, "description": "Free text."},
         "world": {"type": "object", "description": "The world rectangle [0, width] x [0, height], world units.",
                   "additionalProperties": False, "required": ["width", "height"],
@@ -1088,6 +1089,7 @@ def json_schema() -> dict:
             arr["minItems"] = 1
         props[kind] = arr
     props["notes"] = {"type": "object", "maxProperties": MAX_NOTES, "additionalProperties": text,
+                      "propertyNames": {"maxLength": MAX_TEXT_CHARS, "pattern": line["pattern"]},
                       "description": "Free-form string notes."}
     for sec in SECTIONS:
         props[sec] = {"$ref": f"#/$defs/{sec}"}

@@ -159,3 +159,18 @@ def test_loader_and_schema_agree_on_every_parameter_range(param, value, ok, vali
         loader_ok = False
         assert e.path == f"{param.section}.{param.key}", str(e)
     assert (schema_ok, loader_ok) == (ok, ok)
+
+
+@pytest.mark.parametrize("key,value,ok", [("description", "two\r\nlines\tand a tab", True), ("name", "two\nlines", False),
+                                          ("description", "bell\x07", False), ("name", "caf\u00e9 \u2603", True)])
+def test_loader_and_schema_agree_on_text(key, value, ok, validator):
+    data = _paper()
+    data[key] = value
+    schema_ok = not _schema_errors(validator, data)
+    try:
+        parse_level(copy.deepcopy(data))
+        loader_ok = True
+    except LevelError as e:
+        loader_ok = False
+        assert e.path == key
+    assert (schema_ok, loader_ok) == (ok, ok)
