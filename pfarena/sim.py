@@ -168,9 +168,12 @@ class Simulation:
         return [MODES[m] for m in self.modes]
 
     def snapshot(self) -> Snapshot:
-        return Snapshot(self.step_count, self.time, self._pos.copy(), self.world.velocities,
-                        self.battery.copy(), self.modes, self.targets, self.odometer.copy(),
-                        self._last_events)
+        """The current state as an immutable Snapshot: fresh arrays, marked read-only."""
+        arrays = (self._pos.copy(), self.world.velocities, self.battery.copy(), self.modes, self.targets,
+                  self.odometer.copy())
+        for a in arrays:
+            a.flags.writeable = False
+        return Snapshot(self.step_count, self.time, *arrays[:5], arrays[5], self._last_events)
 
     def metrics(self) -> dict:
         """Run metrics so far (see :mod:`pfarena.metrics`)."""
