@@ -18,11 +18,27 @@ from PIL import Image, ImageDraw, ImageFont
 
 from .. import field as F
 from ..level import Level
+from ..output import OutputError
 from . import style
 
 HEAT_LEVELS = 200
 HUD_HEIGHT = 18
 MAX_FRAME_PIXELS = 16_000_000
+
+
+class FrameSizeError(OutputError):
+    """The requested frame would be larger than MAX_FRAME_PIXELS (bad input, exit 2: lower the scale)."""
+
+
+def frame_size(level: Level, scale: float) -> tuple[int, int]:
+    """Pixel size ``(width, height)`` of a frame of ``level`` at ``scale`` px/unit (HUD included);
+    raises FrameSizeError over MAX_FRAME_PIXELS, before any pixel is allocated."""
+    width = max(1, round(level.width * scale))
+    height = max(1, round(level.height * scale)) + HUD_HEIGHT
+    if width * height > MAX_FRAME_PIXELS:
+        raise FrameSizeError(f"--scale {scale:g}: a {level.width:g} x {level.height:g} world makes "
+                             f"{width}x{height}-pixel frames, over the {MAX_FRAME_PIXELS:,}-pixel limit; lower --scale")
+    return width, height
 
 
 class _Palette:
@@ -59,12 +75,8 @@ class FrameRenderer:
     def __init__(self, level: Level, scale: float = 40.0, trail: int = 40, field_layer: bool = True):
         self.level = level
         self.scale = float(scale)
-        self.width = max(1, round(level.width * self.scale))
-        self.world_h = max(1, round(level.height * self.scale))
-        self.height = self.world_h + HUD_HEIGHT
-        if self.width * self.height > MAX_FRAME_PIXELS:
-            raise ValueError(f"frame of {self.width}x{self.height} pixels is over the {MAX_FRAME_PIXELS}-pixel limit; "
-                             "lower --scale")
+        self.width, self.height = frame_size(level, self.scale)
+        self.world_h = self.height - HUD_HEIGHT
         self.pal = _Palette(style.HEATMAP_CMAP)
         self.n = len(level.robots)
         # Cycle robot colours; fixed colours are allocated once so every frame shares one palette.
