@@ -16,7 +16,7 @@ from pfarena.level import PARAMS
 from pfarena.render import figures as FG
 from pfarena.report import MAX_TIMELINE, ROBOT_COLUMNS, _fmt, flatten_metrics
 
-STEPS = 600
+STEPS = 900  # the first charge of paper.json happens near step 780
 DPI = 40
 
 
