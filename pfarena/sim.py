@@ -118,6 +118,7 @@ class Simulation:
         self.odometer = np.zeros(n)
         self._none = np.zeros(n, dtype=bool)
         self._charger_tree = None
+        self._label_key = None
         self._history = np.repeat(self._pos[None], self.window, axis=0)
         self._last_events: tuple[Event, ...] = ()
         from .metrics import MetricsCollector
@@ -152,28 +153,42 @@ class Simulation:
 
     @property
     def targets(self) -> np.ndarray:
-        """Place index of each robot's current attractor (goal, home or charger)."""
-        return np.where(self.to_charger | self.charging, self.charger_of, self.task_targets)
+        """Place index of each robot's current attractor (goal, home or charger), ``(N,)`` read-only."""
+        return self._labels()[1]
 
     @property
     def modes(self) -> np.ndarray:
-        m = self.heading_home.astype(np.int8)  # TO_GOAL = 0, TO_HOME = 1
-        for mask, code in ((self.to_charger, TO_CHARGER), (self.stalled, STALLED), (self.charging, CHARGING),
-                           (self.depleted, DEPLETED)):
-            if np.count_nonzero(mask):
-                m[mask] = code
-        return m
+        """Each robot's mode, ``(N,)`` int8 codes into MODES, read-only."""
+        return self._labels()[0]
+
+    def _labels(self) -> tuple[np.ndarray, np.ndarray]:
+        """Modes and targets, recomputed only when the state they derive from changed (they change
+        on events, not every step)."""
+        key = b"".join(a.tobytes() for a in (self.heading_home, self.to_charger, self.charging, self.depleted,
+                                             self.stalled, self.charger_of))
+        if key != self._label_key:
+            m = self.heading_home.astype(np.int8)  # TO_GOAL = 0, TO_HOME = 1
+            for mask, code in ((self.to_charger, TO_CHARGER), (self.stalled, STALLED), (self.charging, CHARGING),
+                               (self.depleted, DEPLETED)):
+                if np.count_nonzero(mask):
+                    m[mask] = code
+            t = np.where(self.to_charger | self.charging, self.charger_of, self.task_targets)
+            m.flags.writeable = False
+            t.flags.writeable = False
+            self._label_key, self._labels_cache = key, (m, t)
+        return self._labels_cache
 
     def mode_names(self) -> list[str]:
         return [MODES[m] for m in self.modes]
 
     def snapshot(self) -> Snapshot:
         """The current state as an immutable Snapshot: fresh arrays, marked read-only."""
-        arrays = (self._pos.copy(), self.world.velocities, self.battery.copy(), self.modes, self.targets,
-                  self.odometer.copy())
+        modes, targets = self._labels()  # cached, already read-only
+        arrays = (self._pos.copy(), self.world.velocities, self.battery.copy(), self.odometer.copy())
         for a in arrays:
             a.flags.writeable = False
-        return Snapshot(self.step_count, self.time, *arrays[:5], arrays[5], self._last_events)
+        pos, vel, bat, odo = arrays
+        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events)
 
     def metrics(self) -> dict:
         """Run metrics so far (see :mod:`pfarena.metrics`)."""
@@ -294,7 +309,7 @@ class Simulation:
         start = done = self._none
         if self.has_chargers:
             dc = self._pos - self._charger_pos
-            near = np.einsum("ij,ij->i", dc, dc) <= self.arrival_r2
+            near = (dc * dc).sum(1) <= self.arrival_r2
             if np.count_nonzero(near):
                 start = near & (battery < self.threshold) & ~idle
             if self.instant:
@@ -315,7 +330,7 @@ class Simulation:
 
         # task arrivals (not while heading to or sitting at a charger)
         dt_ = self._pos - self._task_pos
-        arrived = np.einsum("ij,ij->i", dt_, dt_) <= self.arrival_r2
+        arrived = (dt_ * dt_).sum(1) <= self.arrival_r2
         was_home = self.heading_home
         task = None
         if np.count_nonzero(arrived):
@@ -332,7 +347,7 @@ class Simulation:
         slot = step_no % self.window
         net = self._pos - self._history[slot]
         self._history[slot] = self._pos
-        stalled = np.einsum("ij,ij->i", net, net) < self.stall_d2
+        stalled = (net * net).sum(1) < self.stall_d2
         if step_no < self.window:
             stalled[:] = False
         elif np.count_nonzero(stalled):
