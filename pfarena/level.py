@@ -861,6 +861,8 @@ def _check_costs(level: Level, report: _Report = _STRICT, index: dict | None = N
       ``ceil(max_step / (SUBSTEP_TRAVEL * r_min))`` of them (r_min over robots and obstacles,
       the walls' radius 1 included) so that nothing tunnels; more than MAX_SUBSTEPS is refused.
     * The stall detector keeps ``stall_window`` positions per robot.
+    * With chargers, the switch threshold ``beta/alpha`` must be below 100 %: otherwise a full
+      robot is still "low" and would charge on every step.
     """
     name = _namer(index)
     radii = [(r.radius, f"{name('robots', i)}.radius") for i, r in enumerate(level.robots)]
@@ -873,6 +875,11 @@ def _check_costs(level: Level, report: _Report = _STRICT, index: dict | None = N
         report(LevelError("controller.max_step", f"{level.controller.max_step:g} with the smallest radius {r_min:g} "
                           f"({where}) needs {need} physics substeps per control step, over the limit of "
                           f"{MAX_SUBSTEPS}; lower max_step or enlarge the radius"))
+    if level.chargers and level.switch_threshold >= 100.0:
+        report(LevelError("field.beta", f"beta/alpha = {level.field.beta:g}/{level.field.alpha:g} = "
+                          f"{level.switch_threshold:g} % is not below 100 %: a robot would be below the switch "
+                          f"threshold even when full and charge forever; use beta < 100 * alpha = "
+                          f"{100 * level.field.alpha:g}"))
     history = level.controller.stall_window * len(level.robots)
     if history > MAX_STALL_HISTORY:
         report(LevelError("controller.stall_window", f"{level.controller.stall_window} steps x {len(level.robots)} "

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .modes import STALLED
+
 _CONTACT_KEY = {"robot-robot": "robot", "robot-obstacle": "obstacle", "robot-wall": "wall"}
 
 
@@ -41,7 +43,7 @@ class MetricsCollector:
     def update(self, snap) -> None:
         self.last = snap
         np.minimum(self.min_battery, snap.batteries, out=self.min_battery)
-        self.stalled_steps += snap.modes == 5
+        self.stalled_steps += snap.modes == STALLED
         for ev in snap.events:
             i = self._index[ev.robot]
             if ev.kind == "goal":
@@ -54,6 +56,8 @@ class MetricsCollector:
                     self._been_to_goal[i] = False
             elif ev.kind == "charge":
                 self.charges[i] += 1
+                # an instant charge refills within the step: the low point is only in the event
+                self.min_battery[i] = min(self.min_battery[i], ev.value)
             elif ev.kind == "depleted":
                 self.depleted_at.setdefault(ev.robot, ev.step)
             elif ev.kind == "contact":

@@ -35,10 +35,12 @@ import threading
 import uuid
 from pathlib import Path
 
+from .errors import InputError
+
 __all__ = ["OutputError", "AtomicFile", "AtomicDir", "Outputs"]
 
 
-class OutputError(ValueError):
+class OutputError(InputError):
     """An output path that cannot be used as asked (refused before anything is written)."""
 
 

@@ -200,6 +200,13 @@ class World:
         """Robot velocities ``(N, 2)`` in units/s, a fresh copy."""
         return self._vel.copy()
 
+    def bare_steps(self, steps: int) -> None:
+        """Step the space ``steps`` control steps (``substeps`` each) with no drive, no reads and no
+        contact bookkeeping: the floor that benchmarks compare a pfarena step against."""
+        space, h = self.space, self.h
+        for _ in range(steps * self.substeps):
+            space.step(h)
+
     def step(self, velocity_command: np.ndarray) -> list[Contact]:
         """Advance one control step (``dt``) driving each robot toward ``velocity_command`` ``(N, 2)``.
 
@@ -223,16 +230,3 @@ class World:
         self._read()
         out, self._pending = self._pending, []
         return out
-
-
-def bare_pymunk_steps(level: Level, steps: int) -> float:
-    """Floor for benchmarks: step the same bodies in bare pymunk (same substeps), return seconds."""
-    import time
-
-    w = World(level)
-    space, h, n = w.space, w.h, w.substeps
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        for _ in range(n):
-            space.step(h)
-    return time.perf_counter() - t0

@@ -58,11 +58,6 @@ def record_run(level: Level, steps: int | None = None, seed: int | None = None,
                      modes=modes, targets=targets, events=events, metrics=sim.metrics())
 
 
-def robot_terms(sim, i: int):
-    """Robot i's attractor terms now: positions (T, 2), strengths (T,), well weights (T,)."""
-    return sim.attractor_terms(i)
-
-
 def field_view_moment(rec) -> dict:
     """Robot and step for the field-view frame: the first robot to charge, half-way between the
     step it turned for the charger and the step it arrived; without charges, the first robot at
@@ -95,7 +90,7 @@ def write_field_view(level: Level, rec, path: str | os.PathLike, scale: float = 
     for _ in range(m["step"]):
         snap = sim.step()
         renderer.observe(snap)
-    save_png(view.frame(snap, *robot_terms(sim, i)), path)
+    save_png(view.frame(snap, *sim.attractor_terms(i)), path)
     m.update({"file": os.path.basename(os.fspath(path)), "width": renderer.width, "height": renderer.height,
               "mode": MODE_NAMES[int(snap.modes[i])]})
     return m

@@ -25,9 +25,7 @@ from .controller import Controller
 from .level import Level
 from .physics import World
 
-#: Robot modes, as reported in snapshots and traces (index = code).
-MODES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled")
-TO_GOAL, TO_HOME, TO_CHARGER, CHARGING, DEPLETED, STALLED = range(len(MODES))
+from .modes import CHARGING, DEPLETED, MODES, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
 
 
 @dataclass(frozen=True)
@@ -37,7 +35,8 @@ class Event:
     ``kind``: ``goal``, ``home`` (arrivals), ``charge`` (charging began), ``charged`` (full again),
     ``depleted``, ``stall``, ``unstall``, or ``contact``. ``robot`` is a robot id; ``other`` the id of
     the place or body involved (for contacts, the other robot, obstacle or wall); ``detail``
-    holds the contact kind; ``value`` the contact impulse or the battery level.
+    holds the contact kind; ``value`` the contact impulse, or the battery level (for ``charge``:
+    the battery the robot arrived with, before charging; for ``charged``: after).
     """
 
     step: int
@@ -101,6 +100,7 @@ class Simulation:
         self.window = c.stall_window
         self.stall_distance = c.stall_distance
         self.stall_d2 = c.stall_distance**2
+        self.unstall_d2 = (2.0 * c.stall_distance) ** 2
         b = level.battery
         self.drain_unit, self.drain_time = b.drain_per_unit, b.drain_per_second
         self.instant = b.charging == "instant"
@@ -120,6 +120,7 @@ class Simulation:
         self._charger_tree = None
         self._label_key = None
         self._history = np.repeat(self._pos[None], self.window, axis=0)
+        self._window_start = np.zeros(n, dtype=np.int64)  # step at which each robot's stall window began
         self._last_events: tuple[Event, ...] = ()
         from .metrics import MetricsCollector
 
@@ -312,6 +313,7 @@ class Simulation:
             near = (dc * dc).sum(1) <= self.arrival_r2
             if np.count_nonzero(near):
                 start = near & (battery < self.threshold) & ~idle
+                self._arrival_battery = battery.copy()  # what each robot arrived with (events, metrics)
             if self.instant:
                 if np.count_nonzero(start):
                     battery[start] = 100.0
@@ -340,18 +342,20 @@ class Simulation:
                 self.heading_home = was_home ^ arrived
                 self._task_pos = self.place_pos[self.task_targets]
 
-        # stalls: net motion over the last `window` steps. A robot that just charged restarts its
-        # window, so the time it sat at the charger does not count as a stall.
-        if np.count_nonzero(done):
-            self._history[:, done] = self._pos[done]
+        # stalls: net motion over the last `window` steps. Arriving, starting or finishing a charge
+        # restarts a robot's window (a robot that turned at its goal, or sat at the charger, has not
+        # stalled), and a stalled robot must move twice stall_distance to count as moving again.
+        restart = arrived | start | done
+        if np.count_nonzero(restart):
+            self._window_start[restart] = step_no
         slot = step_no % self.window
         net = self._pos - self._history[slot]
         self._history[slot] = self._pos
-        stalled = (net * net).sum(1) < self.stall_d2
-        if step_no < self.window:
-            stalled[:] = False
-        elif np.count_nonzero(stalled):
-            stalled &= ~(idle | arrived | start | done)
+        net2 = (net * net).sum(1)
+        stalled = net2 < np.where(self.stalled, self.unstall_d2, self.stall_d2)
+        if np.count_nonzero(stalled):
+            stalled &= (step_no - self._window_start) >= self.window
+            stalled &= ~idle
         changed = stalled ^ self.stalled
         self.stalled = stalled
 
@@ -371,7 +375,8 @@ class Simulation:
         for i in np.flatnonzero(arrived):
             events.append(Event(step_no, "home" if was_home[i] else "goal", ids[i], pids[task[i]]))
         for i in np.flatnonzero(start):
-            events.append(Event(step_no, "charge", ids[i], pids[self.charger_of[i]], value=float(self.battery[i])))
+            events.append(Event(step_no, "charge", ids[i], pids[self.charger_of[i]],
+                                value=float(self._arrival_battery[i])))
         for i in np.flatnonzero(done):
             events.append(Event(step_no, "charged", ids[i], pids[self.charger_of[i]], value=float(self.battery[i])))
         for i in np.flatnonzero(flat):

@@ -270,8 +270,12 @@ class Task:
 
 
 def task_key(level_json: str, seed: int, steps: int) -> str:
-    """SHA-256 of (level JSON after overrides, seed, steps)."""
-    return _sha(json.dumps({"level": level_json, "seed": int(seed), "steps": int(steps)}, sort_keys=True))
+    """SHA-256 of (level JSON after overrides, seed, steps, pfarena version): a resumed sweep never
+    reuses results computed by another version of the simulator."""
+    from . import __version__
+
+    return _sha(json.dumps({"level": level_json, "seed": int(seed), "steps": int(steps), "pfarena": __version__},
+                           sort_keys=True))
 
 
 def grid_size(grid: Sequence[tuple[str, Sequence]]) -> int:
@@ -289,6 +293,8 @@ def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], s
     ``run.seed``; ``steps=None`` each (overridden) level's ``run.steps``.
     """
     keys = [k for k, _ in grid]
+    if "run.seed" in keys:
+        raise SweepSpecError("--set run.seed: use --seeds to choose the seeds")
     dup = {k for k in keys if keys.count(k) > 1}
     if dup:
         raise SweepSpecError(f"--set {sorted(dup)[0]}: given more than once (list all values in one --set)")
@@ -310,7 +316,7 @@ def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], s
             params = tuple((k, getattr(getattr(lv, k.split(".")[0]), k.split(".")[1])) for k in keys)
             text = canonical_json(lv)
             n = lv.run.steps if steps is None else int(steps)
-            for seed in (seeds if seeds is not None else [base.run.seed]):
+            for seed in (seeds if seeds is not None else [lv.run.seed]):
                 key = task_key(text, seed, n)
                 if key in seen:  # e.g. --set 1,1.0 or a level listed twice
                     continue

@@ -37,7 +37,7 @@ SOURCES = sorted(PKG.rglob("*.py")) + sorted((ROOT / "tools").glob("*.py"))
 def test_only_physics_imports_pymunk(path):
     names = imports(path)
     uses = any(n == "pymunk" or n.startswith("pymunk.") for n in names)
-    allowed = path == PKG / "physics.py" or path == ROOT / "tools" / "bench.py"
+    allowed = path == PKG / "physics.py"
     assert not uses or allowed, f"{path.name} imports pymunk; only pfarena/physics.py may"
 
 
@@ -54,9 +54,30 @@ def test_pure_modules_use_numpy_and_stdlib_only(name):
 
 
 @pytest.mark.parametrize("path", sorted((PKG / "render").glob("*.py")), ids=lambda p: p.name)
-def test_render_never_imports_physics(path):
+def test_render_never_imports_physics_or_sim(path):
+    """Renderers are functions of snapshots: they may use field, level, modes and errors."""
     names = imports(path)
-    assert not any(n.startswith("pfarena.physics") for n in names), path
+    bad = [n for n in names if n.startswith(("pfarena.physics", "pfarena.sim", "pfarena.controller",
+                                              "pfarena.output", "pfarena.cli"))]
+    assert not bad, f"{path.name} imports {bad}"
+
+
+def _prints(tree: ast.AST) -> list[int]:
+    """Lines of print() calls outside ``if __name__ == "__main__":`` blocks."""
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Compare) and \
+                isinstance(node.test.left, ast.Name) and node.test.left.id == "__name__":
+            skip.update(id(n) for n in ast.walk(node))
+    return [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+            and n.func.id == "print" and id(n) not in skip]
+
+
+@pytest.mark.parametrize("path", [p for p in sorted(PKG.rglob("*.py")) if "cli" not in p.parts],
+                         ids=lambda p: str(p.relative_to(PKG)))
+def test_only_the_cli_prints(path):
+    lines = _prints(ast.parse(path.read_text(encoding="utf-8")))
+    assert not lines, f"{path.relative_to(ROOT)} prints at lines {lines}; only pfarena/cli/ may"
 
 
 def test_package_never_imports_tools():

@@ -430,6 +430,8 @@ def _extreme(which: str) -> dict:
     data["controller"]["max_step"] = min(data["controller"]["max_step"], 100.0)
     data["physics"]["substeps"] = min(data["physics"]["substeps"], 50)
     data["controller"]["stall_window"] = min(data["controller"]["stall_window"], 1000)
+    # the switch threshold beta/alpha must stay below 100 % (a cross-field rule)
+    data["field"]["beta"] = min(data["field"]["beta"], 50.0 * data["field"]["alpha"])
     return data
 
 

@@ -51,7 +51,7 @@ def test_field_view_is_the_field_the_robot_sees(paper_level, mode):
     pts = r.pixel_centres()
     for i in range(sim.n):
         view = FieldView(r, i)
-        got = view.values(sim.positions, *play_cli.robot_terms(sim, i))
+        got = view.values(sim.positions, *sim.attractor_terms(i))
         want = sim.potential(i, pts).reshape(r.world_h, r.width)
         np.testing.assert_allclose(got, want, atol=1e-4, rtol=0)
 
@@ -71,12 +71,12 @@ def test_field_view_caches_the_static_layer(paper_level, monkeypatch):
         raise AssertionError("static layer recomputed")
 
     monkeypatch.setattr(F, "gaussian_potential", forbidden)
-    a = view.values(sim.positions, *play_cli.robot_terms(sim, 0))
+    a = view.values(sim.positions, *sim.attractor_terms(0))
     for _ in range(40):
         sim.step()
-    b = view.values(sim.positions, *play_cli.robot_terms(sim, 0))
+    b = view.values(sim.positions, *sim.attractor_terms(0))
     assert np.abs(a - b).max() > 0.01  # other robots moved
-    img = view.frame(sim.snapshot(), *play_cli.robot_terms(sim, 0))
+    img = view.frame(sim.snapshot(), *sim.attractor_terms(0))
     assert img.size == (r.width, r.height)
 
 

@@ -151,6 +151,8 @@ def test_loader_and_schema_agree_on_every_parameter_range(param, value, ok, vali
     data.setdefault(param.section, {})[param.key] = value
     if param.section == "controller" and param.key == "stall_window":
         data["robots"] = data["robots"][:1]  # keep the history limit out of the way
+    if param.section == "field" and param.key in ("alpha", "beta"):
+        data["chargers"] = []  # keep the cross-field rule beta/alpha < 100 % out of the way
     schema_ok = not _schema_errors(validator, data)
     try:
         parse_level(copy.deepcopy(data))

@@ -176,6 +176,62 @@ def test_no_spurious_stall_when_rate_charging_ends(make_level):
     assert sim.metrics()["robots"]["r1"]["stalled_steps"] == 0
 
 
+def test_stall_is_not_declared_before_a_full_window_after_charging(make_level):
+    """A robot that leaves the charger slowly (sum mode: it sits in the charger's well) is only
+    called stalled once a whole stall_window has passed since it charged, and does not flap."""
+    lv = make_level({"field.alpha": 0.05, "field.beta": 2.75, "field.obstacle_amplitude": 0.0,
+                     "controller.mode": "sum", "battery.drain_per_unit": 0.0, "battery.drain_per_second": 1.0},
+                    robots=[robot(50.0, x=5.0, y=3.0)], homes=[{"id": "home", "x": 5.0, "y": 3.0}],
+                    goals=[{"id": "goal", "x": 15.0, "y": 15.0}], chargers=[{"id": "charger", "x": 3.0, "y": 17.0}])
+    window = lv.controller.stall_window
+    sim = Simulation(lv)
+    events = [e for s in sim.run(1000) for e in s.events]
+    charged = [e.step for e in events if e.kind == "charged"]
+    stalls = [e.step for e in events if e.kind == "stall"]
+    assert charged and stalls, "the scenario charges and then stalls"
+    for c in charged:
+        after = [st for st in stalls if st > c]
+        assert not after or after[0] >= c + window, (c, after[:3])
+    flips = [e.step for e in events if e.kind in ("stall", "unstall")]
+    assert all(b - a > 1 for a, b in zip(flips, flips[1:])), "stall/unstall flapping step to step"
+
+
+def test_min_battery_includes_the_low_point_of_an_instant_charge(make_level):
+    """Drain and an instant refill happen in one step; the battery a robot arrived with is in the
+    charge event and in min_battery, below every snapshot's battery."""
+    lv = make_level({**QUIET, "battery.drain_per_unit": 0.5, "battery.drain_per_second": 0.0},
+                    robots=[robot(31.0, x=10.0, y=8.0)])
+    sim = Simulation(lv)
+    seen = []
+    ev = None
+    for s in sim.run(200):
+        seen.append(float(s.batteries[0]))
+        ev = ev or next((e for e in s.events if e.kind == "charge"), None)
+    assert ev is not None
+    assert ev.value < 30.0 and ev.value < min(seen)
+    assert sim.metrics()["robots"]["r1"]["min_battery"] == pytest.approx(ev.value)
+
+
+def test_robot_robot_contact_counted_once_per_pair_and_once_per_robot(make_level):
+    """Two robots driven head-on at each other (no repulsion) touch once: one pair contact, and
+    one contact in each robot's own count."""
+    lv = make_level({**QUIET, **NO_DRAIN, "field.robot_amplitude_factor": 0.0},
+                    robots=[robot(100.0, x=6.0, y=10.0, rid="a"), robot(100.0, x=14.0, y=10.0, rid="b")],
+                    homes=[{"id": "home", "x": 2.0, "y": 10.0}, {"id": "home2", "x": 18.0, "y": 10.0}],
+                    goals=[{"id": "goal", "x": 17.0, "y": 10.0}, {"id": "goal2", "x": 3.0, "y": 10.0}])
+    d = lv.to_dict()
+    d["robots"][1]["goal"], d["robots"][1]["home"] = "goal2", "home2"
+    from pfarena.level import parse_level
+
+    sim = Simulation(parse_level(d))
+    for _ in sim.run(30):
+        pass
+    m = sim.metrics()
+    assert m["contacts"]["robot_robot"] == 1
+    assert m["robots"]["a"]["contacts"]["robot"] == 1 and m["robots"]["b"]["contacts"]["robot"] == 1
+    assert m["totals"]["contacts"] == 1
+
+
 # -- battery drain and depletion -----------------------------------------------------------------
 
 

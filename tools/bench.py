@@ -77,11 +77,9 @@ def time_steps(level, steps: int, warmup: int = 20) -> dict:
     for _ in range(steps):
         sim.step()
     t_pf = time.perf_counter() - t0
-    space, h, n_sub = sim.world.space, sim.world.h, sim.world.substeps
+    n_sub = sim.world.substeps
     t0 = time.perf_counter()
-    for _ in range(steps):
-        for _ in range(n_sub):
-            space.step(h)
+    sim.world.bare_steps(steps)  # the same bodies, in the state the simulation left them
     t_bare = time.perf_counter() - t0
     return {"robots": len(level.robots), "obstacles": len(level.obstacles), "substeps": n_sub,
             "steps": steps, "pfarena_steps_per_s": steps / t_pf, "bare_steps_per_s": steps / t_bare,

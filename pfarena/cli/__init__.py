@@ -16,7 +16,7 @@ import argparse
 import sys
 
 from ..level import LevelError
-from ..output import OutputError
+from ..errors import InputError
 from . import check, edit, figures, level_cmd, play, report, sweep, validate
 from .common import UsageError
 
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         where = getattr(e, "file", None)
         err(f"{where}: {e}" if where else str(e))
         return 2
-    except OutputError as e:
+    except InputError as e:  # an output path that cannot be used, a frame too large, ...
         err(str(e))
         return 2
     except KeyboardInterrupt:

@@ -120,7 +120,7 @@ def run(args) -> int:
 
         def frame(snap):
             nonlocal n_frames
-            img = view.frame(snap, *robot_terms(sim, view_of)) if view else renderer.render(snap)
+            img = view.frame(snap, *sim.attractor_terms(view_of)) if view else renderer.render(snap)
             writer.submit(save_png, img, frames_dir / f"frame_{n_frames:05d}.png")
             n_frames += 1
 
@@ -175,13 +175,6 @@ def _robot_index(level, robot_id: str) -> int:
     raise UsageError(f"--field-of: no robot {robot_id!r} in {level.name}{hint}")
 
 
-def robot_terms(sim, i: int):
-    """Robot i's attractor terms now (see :func:`pfarena.report.robot_terms`)."""
-    from ..report import robot_terms as terms
-
-    return terms(sim, i)
-
-
 def _read_frames(frames_dir: Path, n: int):
     from PIL import Image
 
@@ -225,7 +218,7 @@ def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
         view = FieldView(renderer, view_of)
 
     def draw(snap):
-        return view.frame(snap, *robot_terms(sim, view_of)) if view else renderer.render(snap)
+        return view.frame(snap, *sim.attractor_terms(view_of)) if view else renderer.render(snap)
 
     snap = sim.snapshot()
     renderer.observe(snap)

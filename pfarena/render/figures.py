@@ -28,6 +28,7 @@ import numpy as np
 
 from .. import field as F
 from ..level import Level
+from ..modes import CHARGING, DEPLETED, STALLED
 from . import style
 
 #: File stems of every figure, in order.
@@ -311,10 +312,10 @@ def _robots(ax, level: Level, pos: np.ndarray, modes: np.ndarray | None = None, 
     for i in range(n):
         r = level.robots[i].radius
         mode = int(modes[i]) if modes is not None else 0
-        face = _rgb(style.DEPLETED) if mode == 4 else _rgb(style.robot_color(i))
-        edge = {3: _rgb(style.CHARGING_RING), 5: _rgb(style.STALLED_RING)}.get(mode, _rgb(style.INK))
+        face = _rgb(style.DEPLETED) if mode == DEPLETED else _rgb(style.robot_color(i))
+        edge = {CHARGING: _rgb(style.CHARGING_RING), STALLED: _rgb(style.STALLED_RING)}.get(mode, _rgb(style.INK))
         ax.add_patch(Circle(pos[i], max(r, 0.004 * level.width), facecolor=face, edgecolor=edge,
-                            lw=2.0 if mode in (3, 5) else 0.8, zorder=7))
+                            lw=2.0 if mode in (CHARGING, STALLED) else 0.8, zorder=7))
         if labels and n <= 12:
             ax.annotate(level.robots[i].id, pos[i], xytext=(4, 4), textcoords="offset points", fontsize=7,
                         color=_rgb(style.INK), zorder=8)

@@ -18,7 +18,8 @@ from PIL import Image, ImageDraw, ImageFont
 
 from .. import field as F
 from ..level import Level
-from ..output import OutputError
+from ..modes import CHARGING, DEPLETED, STALLED
+from ..errors import InputError
 from . import style
 
 HEAT_LEVELS = 200
@@ -26,7 +27,7 @@ HUD_HEIGHT = 18
 MAX_FRAME_PIXELS = 16_000_000
 
 
-class FrameSizeError(OutputError):
+class FrameSizeError(InputError):
     """The requested frame would be larger than MAX_FRAME_PIXELS (bad input, exit 2: lower the scale)."""
 
 
@@ -192,9 +193,10 @@ class FrameRenderer:
             x, y = px[i]
             r = self.radii[i]
             mode = int(snap.modes[i])
-            fill = c["DEPLETED"] if mode == 4 else self.robot_idx[i % ncol]
-            ring = {3: c["CHARGING_RING"], 5: c["STALLED_RING"]}.get(mode, c["INK"])
-            d.ellipse([x - r, y - r, x + r, y + r], fill=fill, outline=ring, width=2 if mode in (3, 5) else 1)
+            fill = c["DEPLETED"] if mode == DEPLETED else self.robot_idx[i % ncol]
+            ring = {CHARGING: c["CHARGING_RING"], STALLED: c["STALLED_RING"]}.get(mode, c["INK"])
+            d.ellipse([x - r, y - r, x + r, y + r], fill=fill, outline=ring,
+                      width=2 if mode in (CHARGING, STALLED) else 1)
             # battery bar above the robot
             top = y - r - 6
             d.rectangle([x - bw / 2, top, x + bw / 2, top + 3], fill=c["PAPER"], outline=c["INK"])

@@ -1,0 +1,7 @@
+"""Robot modes: the names and integer codes shared by the simulation, metrics and renderers.
+
+``Snapshot.modes`` holds these codes (int8); ``MODES[code]`` is the name written to traces.
+"""
+
+MODES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled")
+TO_GOAL, TO_HOME, TO_CHARGER, CHARGING, DEPLETED, STALLED = range(len(MODES))
