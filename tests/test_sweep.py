@@ -263,8 +263,10 @@ def test_a_dying_worker_costs_only_its_runs_and_the_pool_is_restarted(tmp_path, 
     assert rows[3]["status"] == "error" and "worker process died" in rows[3]["error"]
     bad = [s for s, r in rows.items() if r["status"] != "ok"]
     assert 3 in bad and len(bad) <= 4  # the crashed run and at most the others then in flight (window 4)
-    ok = sw.run_task(tasks[0])
-    assert rows[0]["status"] != "ok" or rows[0]["trips"] == ok["trips"]
+    for seed, row in rows.items():  # every run that finished matches a direct run
+        if row["status"] == "ok":
+            direct = sw.run_task(tasks[seed])
+            assert (row["trips"], row["path_length"]) == (direct["trips"], direct["path_length"])
 
 
 def test_run_task_turns_an_exception_into_an_error_row(paper_level):
