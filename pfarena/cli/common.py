@@ -9,17 +9,18 @@ class UsageError(ValueError):
     """Bad command-line input detected after parsing (exit 2)."""
 
 
-def load(path: str):
-    """Load a level for a command; LevelError messages get the file name in front."""
+def load(path: str, reader=None, missing_hint: str = ""):
+    """Read a level for a command with ``reader(path)`` (default: ``load_level``). LevelError
+    messages get the file name in front; a missing file or a directory is a UsageError."""
     from ..level import LevelError, load_level
 
     try:
-        return load_level(path)
+        return (reader or load_level)(path)
     except LevelError as e:
         e.file = path
         raise
     except FileNotFoundError:
-        raise UsageError(f"{path}: no such level file") from None
+        raise UsageError(f"{path}: no such level file{missing_hint}") from None
     except IsADirectoryError:
         raise UsageError(f"{path}: is a directory, not a level file") from None
 

@@ -113,17 +113,8 @@ def _refuse_existing(path: str, overwrite: bool) -> None:
 
 def _open_draft(path: str) -> dict:
     from ..editing import load_draft
-    from ..level import LevelError
 
-    try:
-        return load_draft(path)
-    except LevelError as e:
-        e.file = path
-        raise
-    except FileNotFoundError:
-        raise UsageError(f"{path}: no such level file (create it with `pfarena level new {path}`)") from None
-    except IsADirectoryError:
-        raise UsageError(f"{path}: is a directory, not a level file") from None
+    return load(path, load_draft, f" (create it with `pfarena level new {path}`)")
 
 
 def _write(data: dict, path: str) -> str:
