@@ -714,19 +714,40 @@ class _DirLock:
         return False
 
 
-def prepare_out(out_dir: str | os.PathLike) -> Path:
-    """Create the output directory (refusing a path that is a file)."""
+def check_out(out_dir: str | os.PathLike) -> Path:
+    """Check, without writing anything, that ``out_dir`` can take a sweep's output.
+
+    Accepted: a path that does not exist yet (its first existing parent must be a directory), an
+    empty directory, or a directory holding ``journal.jsonl`` (an earlier sweep's, to resume).
+    Refused with :class:`pfarena.output.OutputError` (exit 2): a file, and a non-empty directory
+    without a journal, so that a sweep never mixes its tables and plots into unrelated files.
+    """
     from .output import OutputError
 
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a directory")
+    if out.is_dir():
+        if not (out / JOURNAL).is_file() and any(out.iterdir()):
+            raise OutputError(f"{out}: not empty and not a sweep output directory (no {JOURNAL}); "
+                              "choose another --out")
+        return out
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():
                 raise OutputError(f"{out}: cannot create it: {parent} is a file, not a directory")
             break
+    return out
+
+
+def prepare_out(out_dir: str | os.PathLike) -> Path:
+    """Create the output directory after :func:`check_out`, with an empty ``journal.jsonl`` when it
+    has none, so the directory is recognised as a sweep's (to resume) even if no run finished."""
+    out = check_out(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    journal = out / JOURNAL
+    if not journal.exists():
+        journal.touch()
     return out
 
 
@@ -870,6 +891,57 @@ def best_combination(rows: Sequence[dict], param_keys: Sequence[str], metric: st
     g = pick(table, key=lambda g: _stats(table[g].values())[0])
     mean, _, _, _, n = _stats(table[g].values())
     return dict(zip(param_keys, g)), mean, n
+
+
+@dataclass(frozen=True)
+class Best:
+    """The best mean of a metric over the combinations of the swept parameters.
+
+    ``combos``: every combination whose mean equals the best (plan order), as ``{key: value}``;
+    ``mean``: that mean; ``n``: the distinct replicate counts of those combinations (sorted);
+    ``n_combos``: combinations with at least one finished run; ``all_equal``: every one of those
+    (two or more) has the same mean, so none is better than another.
+    """
+
+    combos: tuple[dict, ...]
+    mean: float
+    n: tuple[int, ...]
+    n_combos: int
+    all_equal: bool
+
+
+def _same(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-12)
+
+
+def best_combinations(rows: Sequence[dict], param_keys: Sequence[str], metric: str,
+                      maximize: bool = True) -> Best | None:
+    """Like :func:`best_combination`, but keeps ties: every combination whose mean equals the best
+    (within 1e-12, relative), and whether all combinations have the same mean. None without ok rows."""
+    table = replicate_table(rows, param_keys, metric)
+    if not table:
+        return None
+    means = {g: _stats(reps.values())[0] for g, reps in table.items()}
+    top = (max if maximize else min)(means.values())
+    tied = [g for g in means if _same(means[g], top)]
+    return Best(tuple(dict(zip(param_keys, g)) for g in tied), top,
+                tuple(sorted({len(table[g]) for g in tied})), len(means),
+                len(means) > 1 and len(tied) == len(means))
+
+
+def seeds_are_identical(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]],
+                        seeds: Sequence[int] | None) -> bool:
+    """True when more than one seed is asked for but every run has ``controller.noise == 0``: the
+    seed only drives the controller noise, so the seeds of a combination give identical runs."""
+    if seeds is None or len(seeds) < 2:
+        return False
+    swept = dict(grid).get("controller.noise")
+    if swept is not None:
+        try:
+            return all(float(v) == 0 for v in swept)
+        except (TypeError, ValueError):
+            return False
+    return all(src.level.controller.noise == 0 for src in sources)
 
 
 def _label(v: Any) -> str:

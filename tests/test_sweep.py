@@ -198,6 +198,67 @@ def test_heatmap_holds_the_mean_over_seeds(tmp_path):
     assert {p.name for p in paths} == {"heatmap_trips.png", "lines_trips_a.png", "lines_trips_b.png"}
 
 
+def _rows(means: dict) -> list[dict]:
+    """Two seeds per combination of a, with the given mean trips."""
+    return [{"status": "ok", "level_hash": "h", "seed": s, "a": a, "trips": m + d}
+            for a, m in means.items() for s, d in ((0, -1), (1, 1))]
+
+
+def test_best_combinations_keep_ties_and_see_when_all_are_equal():
+    b = sw.best_combinations(_rows({1: 5, 2: 9, 3: 7}), ("a",), "trips")
+    assert ([c["a"] for c in b.combos], b.mean, b.n, b.all_equal) == ([2], 9.0, (2,), False)
+    b = sw.best_combinations(_rows({1: 9, 2: 5, 3: 9, 4: 9}), ("a",), "trips")
+    assert [c["a"] for c in b.combos] == [1, 3, 4] and not b.all_equal
+    b = sw.best_combinations(_rows({1: 10, 2: 10, 3: 10}), ("a",), "trips")
+    assert b.all_equal and b.mean == 10 and b.n_combos == 3
+    assert sw.best_combinations(_rows({1: 5, 2: 9, 2.5: 5}), ("a",), "trips", maximize=False).combos == (
+        {"a": 1}, {"a": 2.5})
+
+
+def test_the_summary_line_says_when_every_combination_has_the_same_mean(tmp_path, capsys):
+    # two steps: no robot gets anywhere, trips are 0 for every beta
+    assert main(["sweep", PAPER, "--set", "field.beta=1:3:3", "--set", "controller.noise=0.01", "--seeds", "0:2",
+                 "--steps", "2", "--out", str(tmp_path / "r"), "--workers", "1", "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "  mean trips is 0 for every combination (over 2 replicates each)\n" in out
+    assert "best mean" not in out
+
+
+def test_the_summary_line_lists_tied_combinations():
+    from pfarena.cli.sweep import _best_line
+
+    best = sw.best_combinations(_rows({1: 9, 2: 5, 3: 9}), ("a",), "trips")
+    assert _best_line(best, "trips", 3) == "best mean trips: 9, tied between 2 combinations: a=1; a=3 (over 2 replicates each)"
+    best = sw.best_combinations(_rows({1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 1}), ("a",), "trips")
+    assert _best_line(best, "trips", 6) == ("best mean trips: 9, tied between 5 combinations: a=1; a=2; a=3; +2 more "
+                                            "(over 2 replicates each)")
+    best = sw.best_combinations(_rows({1: 5, 2: 9}), ("a",), "trips")
+    assert _best_line(best, "trips", 2) == "best mean trips: 9 at a=2 (over 2 replicates)"
+    best = sw.best_combinations(_rows({1: 4, 2: 4}), ("a",), "trips")
+    assert _best_line(best, "trips", 3) == ("mean trips is 4 for every combination with a finished run (2 of 3) "
+                                            "(over 2 replicates each)")
+
+
+@pytest.mark.parametrize("extra, noted", [
+    (["--seeds", "0:3"], True),  # paper.json has controller.noise = 0
+    (["--seeds", "0:3", "--set", "controller.noise=0,0.0"], True),
+    (["--seeds", "0"], False),  # one seed: nothing to say
+    ([], False),  # the level's own run.seed
+    (["--seeds", "0:3", "--set", "controller.noise=0.01"], False),
+    (["--seeds", "0:3", "--set", "controller.noise=0,0.01"], False),  # some runs do use the seed
+])
+def test_a_note_says_seeds_only_matter_with_noise(tmp_path, capsys, paper_level, extra, noted):
+    assert paper_level.controller.noise == 0
+    assert main(["sweep", PAPER, "--set", "field.beta=1,2", *extra, "--out", str(tmp_path / "r"), "--dry-run"]) == 0
+    captured = capsys.readouterr()
+    assert "dry run" in captured.out and "note" not in captured.out
+    if noted:
+        assert captured.err.startswith("pfarena: note: controller.noise is 0, so the 3 seeds give identical runs")
+        assert "--set controller.noise=0.01" in captured.err and captured.err.count("\n") == 1
+    else:
+        assert captured.err == ""
+
+
 # --------------------------------------------------------------------------------------------
 # resuming, failures, interruption
 # --------------------------------------------------------------------------------------------
@@ -285,6 +346,41 @@ def test_output_dir_that_is_a_file_is_refused(tmp_path, capsys):
     assert "not a directory" in capsys.readouterr().err
 
 
+def test_a_non_empty_directory_that_is_not_a_sweeps_is_refused(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    for extra in ((), ("--dry-run",)):
+        assert sweep_cli(out, "--workers", "1", *extra) == 2
+        err = capsys.readouterr().err
+        assert err == (f"pfarena: error: {out}: not empty and not a sweep output directory (no journal.jsonl); "
+                       "choose another --out\n")
+        assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]  # nothing written
+    from pfarena.output import OutputError
+
+    with pytest.raises(OutputError, match="not empty"):
+        sw.run_sweep([], out)  # the library refuses it too
+
+
+def test_an_empty_directory_and_a_sweeps_directory_are_accepted(tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert sweep_cli(empty, "--workers", "1", "--no-plots", "--seeds", "0") == 0
+    assert (empty / "journal.jsonl").read_text().count("\n") == 4
+    capsys.readouterr()
+    assert sweep_cli(empty, "--workers", "1", "--no-plots", "--seeds", "0") == 0  # resume: not empty, has a journal
+    assert "4 already done, 0 ran" in capsys.readouterr().out
+
+
+def test_a_sweep_interrupted_before_its_first_run_can_be_resumed(tmp_path, paper_level):
+    # the journal exists from the start, so a directory a sweep wrote into is always recognised
+    out = sw.prepare_out(tmp_path / "res")
+    assert (out / "journal.jsonl").read_text() == ""
+    sw.write_spec(out, {"runs": 1})
+    tasks = sw.plan([sw.LevelSource(paper_level, PAPER)], [], [0], 5)
+    assert sw.run_sweep(tasks, out, workers=1).ran == 1
+
+
 @pytest.mark.skipif(os.name != "posix", reason="process groups and SIGINT")
 def test_ctrl_c_keeps_finished_runs_and_the_next_run_resumes(tmp_path):
     out = tmp_path / "res"
@@ -353,7 +449,8 @@ def test_dask_scheduler_address_runs_on_that_cluster(tmp_path, paper_level):
 
 def test_without_dask_the_message_names_the_extra(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
-    assert sweep_cli(tmp_path / "res", "--dask", "local") == 2
+    # a missing optional package is the runtime environment (exit 1), as for play --mp4, not bad input
+    assert sweep_cli(tmp_path / "res", "--dask", "local") == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pip install 'pfarena[dask]'" in err
     assert not (tmp_path / "res").exists()

@@ -79,6 +79,27 @@ def _bar(total: int, initial: int, enabled: bool | None):
                 dynamic_ncols=True, leave=False, smoothing=0.1)
 
 
+def _where(params: dict) -> str:
+    return ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
+
+
+def _best_line(best, metric: str, n_grid: int) -> str:
+    """The summary line: the best combination, the tied ones (up to 3, then "+N more"), or that
+    every combination has the same mean."""
+    n = best.n
+    reps = _n(n[0], "replicate") if len(n) == 1 else f"{n[0]}-{n[-1]} replicates"
+    if best.all_equal:
+        every = ("every combination" if best.n_combos == n_grid
+                 else f"every combination with a finished run ({best.n_combos} of {n_grid})")
+        return f"mean {metric} is {best.mean:.4g} for {every} (over {reps} each)"
+    if len(best.combos) == 1:
+        return f"best mean {metric}: {best.mean:.4g} at {_where(best.combos[0])} (over {reps})"
+    shown = "; ".join(_where(c) for c in best.combos[:3])
+    more = f"; +{len(best.combos) - 3} more" if len(best.combos) > 3 else ""
+    return (f"best mean {metric}: {best.mean:.4g}, tied between {len(best.combos)} combinations: "
+            f"{shown}{more} (over {reps} each)")
+
+
 def run(args) -> int:
     from .. import sweep as sw
 
@@ -91,8 +112,9 @@ def run(args) -> int:
         if len(heat) != 2 or heat[0] == heat[1] or any(h not in keys for h in heat):
             raise UsageError(f"--heatmap {args.heatmap}: name two different swept parameters "
                              f"({', '.join(keys) or 'none are swept'})")
-    if args.dask and not args.dry_run and not sw.dask_available():
-        raise UsageError("--dask needs dask.distributed: pip install 'pfarena[dask]'")
+    if args.dask and not args.dry_run and not sw.dask_available():  # the environment, not the input: exit 1
+        raise RuntimeError("--dask needs dask.distributed: pip install 'pfarena[dask]'")
+    sw.check_out(args.out)  # a file, or a non-empty directory that is not a sweep's: exit 2, nothing written
 
     base = load(args.level) if args.level else None
     sources = []
@@ -112,6 +134,9 @@ def run(args) -> int:
     n_levels = len(sources)
     desc = (f"{_n(len(tasks), 'run')} = {_n(n_levels, 'level')} x {_n(sw.grid_size(grid), 'combination')} x "
             f"{_n(len(seeds) if seeds is not None else 1, 'seed')}")
+    if sw.seeds_are_identical(sources, grid, seeds):
+        print(f"pfarena: note: controller.noise is 0, so the {len(seeds)} seeds give identical runs; seeds only "
+              "matter with controller.noise > 0 (e.g. --set controller.noise=0.01)", file=sys.stderr)
     if args.dry_run:
         print(f"sweep: {desc} (dry run, nothing ran)")
         return 0
@@ -145,8 +170,8 @@ def run(args) -> int:
     try:
         res = sw.run_sweep(tasks, out, workers=args.workers, dask=args.dask, retry_errors=args.retry_errors,
                            on_start=on_start, on_row=on_row)
-    except sw.DaskMissing as e:
-        raise UsageError(str(e)) from None
+    except sw.DaskMissing as e:  # a RuntimeError: exit 1, like play --mp4 without imageio-ffmpeg
+        raise RuntimeError(str(e)) from None
     except KeyboardInterrupt:  # outside the run loop (e.g. while writing the tables)
         print(f"pfarena: error: interrupted; finished runs are kept in {out / sw.JOURNAL} "
               "(run the same command again to resume)", file=sys.stderr)
@@ -172,9 +197,7 @@ def run(args) -> int:
         for path in sw.plot_summary(res.rows, keys, args.metric, out, heatmap=heat, title=title):
             print(f"  plot: {path}")
     swept = [k for k, v in grid if len(v) > 1]
-    best = sw.best_combination(res.rows, swept, args.metric, maximize=not args.minimize) if swept else None
+    best = sw.best_combinations(res.rows, swept, args.metric, maximize=not args.minimize) if swept else None
     if best:
-        params, mean, n = best
-        where = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
-        print(f"  best mean {args.metric}: {mean:.4g} at {where} (over {_n(n, 'replicate')})")
+        print(f"  {_best_line(best, args.metric, sw.grid_size([(k, v) for k, v in grid if k in swept]))}")
     return 1 if res.errors == res.total and res.total else 0
