@@ -102,7 +102,7 @@ PARAMS: tuple[Param, ...] = (
     Param("field", "well_strength", "float", 1.0, "Strength of the -1/(d^2+eps^2) well at each attractor (the paper uses 1).",
           "units^2", 0.0, False, 1e6, paper="eq. 2"),
     Param("field", "epsilon", "float", 0.5, "Softening of the -1/d^2 well: -1/(d^2 + eps^2). Keeps forces finite on the target.",
-          "world units", 1e-6, False, 1e3, paper="analysis 2"),
+          "world units", 1e-6, False, 1e3, paper="paper-notes 2"),
     Param("field", "robot_amplitude_factor", "float", 0.2, "Robot-robot Gaussian amplitude as a fraction of A (paper: 1/5).",
           "", 0.0, False, 1e3, paper="eq. 17"),
     Param("field", "robot_sigma_factor", "float", 0.0625, "Robot-robot Gaussian denominator as a fraction of sigma^2 (paper: 1/16).",

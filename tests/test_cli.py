@@ -81,7 +81,7 @@ def test_frame_count_is_ceil_steps_over_every(tmp_path, capsys, steps, every):
     names = sorted(p.name for p in out.iterdir())
     n = math.ceil(steps / every)
     assert names == [f"frame_{k:05d}.png" for k in range(n)]
-    assert f"{n} frames" in stdout
+    assert f"{n} frame{'' if n == 1 else 's'}" in stdout
 
 
 def test_frames_are_valid_pngs_of_one_size_showing_motion(tmp_path, capsys):

@@ -272,5 +272,5 @@ def test_tools_launcher_runs_the_same_command(tmp_path):
     env = dict(os.environ, MPLBACKEND="Agg")
     p = subprocess.run([sys.executable, str(script), str(tmp_path / "new.json")], capture_output=True, text=True,
                        env=env, timeout=60)
-    assert p.returncode == 2 and p.stderr.startswith("pfarena: error: no display") and p.stderr.count("\n") == 1
+    assert p.returncode == 1 and p.stderr.startswith("pfarena: error: no display") and p.stderr.count("\n") == 1
     assert not (tmp_path / "new.json").exists()

@@ -1,5 +1,5 @@
 """Field math (pfarena.field): every analytic gradient against central finite differences,
-the dense and KD-tree neighbour paths, the softened well, and the analysis.md §1/§3 numbers."""
+the dense and KD-tree neighbour paths, the softened well, and the docs/paper-notes.md (1)/§3 numbers."""
 
 from __future__ import annotations
 
@@ -220,7 +220,7 @@ def test_attractor_per_point_targets_and_strengths(rng):
 
 
 def test_analysis_table_correct_gradient():
-    """analysis.md §1: p=(5,7.5), g=(3,4), alpha=0.05, unsoftened."""
+    """docs/paper-notes.md (1): p=(5,7.5), g=(3,4), alpha=0.05, unsoftened."""
     p, g = np.array([[5.0, 7.5]]), np.array([3.0, 4.0])
     ana = F.attractor_gradient(p, g, 0.05, 1.0, eps=0.0)[0]
     assert ana == pytest.approx([0.215148, 0.376509], abs=5e-7)
@@ -387,11 +387,11 @@ def test_team_gradient_equals_each_robots_view(paper_level):
         np.testing.assert_allclose(team[i], sim.gradient(i, q)[0], rtol=1e-12, atol=1e-12)
 
 
-# -- analysis.md §3: the summed goal+charger field stalls (pure field, no physics) ---------------
+# -- docs/paper-notes.md (3): the summed goal+charger field stalls (pure field, no physics) ---------------
 
 GOAL, CHARGER, START, ALPHA = np.array([15.0, 15.0]), np.array([3.0, 17.0]), np.array([5.0, 3.0]), 0.05
 
-# gamma/alpha -> (distance to goal, distance to charger), analysis.md §3
+# gamma/alpha -> (distance to goal, distance to charger), docs/paper-notes.md (3)
 STALL_TABLE = {0.3: (0.15, 12.0), 0.5: (3.84, 8.32), 0.9: (5.75, 6.42), 1.1: (6.39, 5.78),
                2.0: (8.21, 3.96), 4.0: (12.46, 0.29)}
 

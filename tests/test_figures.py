@@ -154,7 +154,7 @@ def test_sum_mode_comparison_shows_the_literal_sum_stalling(figs):
 
 
 def test_stall_band_reproduces_the_analysis_table():
-    # analysis.md section 3: goal (15,15), charger (3,17), start (5,3), alpha 0.05, 2000 steps of <= 0.5
+    # docs/paper-notes.md (3): goal (15,15), charger (3,17), start (5,3), alpha 0.05, 2000 steps of <= 0.5
     d_goal = [0.15, 3.84, 5.75, 6.39, 8.21, 12.46]
     d_charger = [12.0, 8.32, 6.42, 5.78, 3.96, 0.29]
     dg, dc = FG.stall_band(FG.BAND_TABLE_RATIOS, alpha=0.05, eps=0.0)

@@ -129,7 +129,7 @@ def test_missing_and_malformed_files(tmp_path, capsys):
 
 def test_edit_without_display_is_a_clear_error(tmp_path, capsys):
     code, _, err = run(capsys, "edit", str(tmp_path / "x.json"))
-    assert code == 2 and "no display" in err and "pfarena level" in err
+    assert code == 1 and "no display" in err and "pfarena level" in err
     f = tmp_path / "y.json"
     f.write_text("{}")
     code, _, err = run(capsys, "edit", str(f), "--size", "5", "5")

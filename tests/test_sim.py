@@ -393,7 +393,7 @@ def _paper_sum():
 
 
 def test_sum_mode_stalls_on_the_paper_scene(paper_run):
-    """analysis.md §3 on the paper scene: with goal and charger summed (eq. 9), robots stall.
+    """docs/paper-notes.md (3) on the paper scene: with goal and charger summed (eq. 9), robots stall.
 
     Asserted: over the same 3000 steps, (a) sum mode spends over half of all robot-steps stalled
     and more than 20x the stalled steps of switch mode; (b) it completes fewer than a tenth of the
@@ -428,7 +428,7 @@ def test_sum_mode_stalls_on_the_paper_scene(paper_run):
 
 @pytest.mark.parametrize("ctrl_mode", ["sum", "switch"])
 def test_analysis_stall_through_the_simulator(make_level, ctrl_mode):
-    """analysis.md §3's case gamma/alpha = 1.1, now with physics: goal (15,15), charger (3,17),
+    """docs/paper-notes.md (3)'s case gamma/alpha = 1.1, now with physics: goal (15,15), charger (3,17),
     start (5,3). Battery 50 and beta = 2.75 give gamma/alpha = 2.75/50/0.05 = 1.1, and a switch
     threshold of 55 > 50. sum mode stalls at the table's distances (6.39 to the goal, 5.78 to the
     charger); switch mode goes to the charger, charges and then reaches the goal."""

@@ -40,8 +40,8 @@ def run(args) -> int:
                                      preview_steps=args.preview_steps)
     except FileNotFoundError:
         raise UsageError(f"{args.level}: no such file") from None
-    except editor_gui.NoDisplay as e:
-        raise UsageError(str(e)) from None
+    except editor_gui.NoDisplay:
+        raise  # a RuntimeError: exit 1, like `play --show` without a display
     try:
         app.show()
     finally:

@@ -36,6 +36,8 @@ def register(sub) -> None:
                    "updated every frame")
     p.add_argument("--show", action="store_true", help="play the run live in a window (space pauses); "
                    "not combined with file outputs")
+    p.add_argument("--trail", metavar="N", type=nonneg_int, default=40,
+                   help="each robot's trail spans its last N control steps (default 40; 0: no trail)")
     p.add_argument("--fps", type=float, default=20.0, help="frame rate of GIF/APNG/MP4 and of --show (default 20)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR / existing files")
     p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None,
@@ -106,7 +108,7 @@ def run(args) -> int:
             trace.writerow(TRACE_COLUMNS)
         metrics_out = outs.file(args.metrics, "w") if args.metrics else None
         # the heavy set-up comes after every output path was checked, so a bad path fails fast
-        renderer = FrameRenderer(level, scale=args.scale) if want_frames else None
+        renderer = FrameRenderer(level, scale=args.scale, trail=args.trail) if want_frames else None
         sim = Simulation(level, seed=args.seed)
         view = None
         if renderer and view_of is not None:
@@ -159,7 +161,7 @@ def run(args) -> int:
                 fh.write("\n")
     t = metrics["totals"]
     where = f" to {args.frames}" if args.frames else ""
-    print(f"{level.name}: {steps} steps, {n_frames} frames{where}; trips {t['trips']}, charges {t['charges']}, "
+    print(f"{level.name}: {steps} steps, {n_frames} frame{'' if n_frames == 1 else 's'}{where}; trips {t['trips']}, charges {t['charges']}, "
           f"depleted {t['depleted']}, contacts {t['contacts']}, min battery {t['min_battery']:.1f}%")
     return 0
 
@@ -209,7 +211,7 @@ def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
 
         raise RuntimeError(f"--show needs a window, but matplotlib's backend is {matplotlib.get_backend()!r} "
                            "(no display?); use --gif/--apng/--mp4 instead")
-    renderer = FrameRenderer(level, scale=args.scale)
+    renderer = FrameRenderer(level, scale=args.scale, trail=args.trail)
     sim = Simulation(level, seed=args.seed)
     view = None
     if view_of is not None:

@@ -25,6 +25,10 @@ from . import style
 HEAT_LEVELS = 200
 HUD_HEIGHT = 18
 MAX_FRAME_PIXELS = 16_000_000
+#: The world's shorter side must get at least this many pixels (smaller frames show nothing).
+MIN_WORLD_PIXELS = 64
+#: Robot ids are written next to the robots when there are at most this many (and room for them).
+MAX_LABELLED_ROBOTS = 20
 
 
 class FrameSizeError(InputError):
@@ -33,9 +37,15 @@ class FrameSizeError(InputError):
 
 def frame_size(level: Level, scale: float) -> tuple[int, int]:
     """Pixel size ``(width, height)`` of a frame of ``level`` at ``scale`` px/unit (HUD included);
-    raises FrameSizeError over MAX_FRAME_PIXELS, before any pixel is allocated."""
+    raises FrameSizeError over MAX_FRAME_PIXELS or under MIN_WORLD_PIXELS on the shorter side,
+    before any pixel is allocated."""
     width = max(1, round(level.width * scale))
     height = max(1, round(level.height * scale)) + HUD_HEIGHT
+    short = min(level.width, level.height)
+    if short * scale < MIN_WORLD_PIXELS:
+        raise FrameSizeError(f"--scale {scale:g}: a {level.width:g} x {level.height:g} world would be "
+                             f"{width}x{height - HUD_HEIGHT} pixels; use --scale {MIN_WORLD_PIXELS / short:.3g} "
+                             f"or more")
     if width * height > MAX_FRAME_PIXELS:
         raise FrameSizeError(f"--scale {scale:g}: a {level.width:g} x {level.height:g} world makes "
                              f"{width}x{height}-pixel frames, over the {MAX_FRAME_PIXELS:,}-pixel limit; lower --scale")
@@ -88,8 +98,10 @@ class FrameRenderer:
         self.c = c
         try:
             self.font = ImageFont.load_default(size=13)
+            self.small_font = ImageFont.load_default(size=10)
         except TypeError:  # Pillow without FreeType sizes
-            self.font = ImageFont.load_default()
+            self.font = self.small_font = ImageFont.load_default()
+        self.labels = len(level.robots) <= MAX_LABELLED_ROBOTS and self.scale >= 15
         self.trail: deque[np.ndarray] = deque(maxlen=max(1, trail))
         self.radii = np.array([r.radius for r in level.robots]) * self.scale
         self.threshold = level.switch_threshold
@@ -204,25 +216,30 @@ class FrameRenderer:
             col = c["BATTERY_OK"] if bat[i] >= self.threshold else (c["BATTERY_LOW"] if bat[i] > 10 else c["BATTERY_BAD"])
             if frac > 0:
                 d.rectangle([x - bw / 2, top, x - bw / 2 + bw * frac, top + 3], fill=col)
+        if self.labels:
+            for i in range(self.n):
+                x, y = px[i]
+                d.text((x + self.radii[i] + 2, y - 2), self.level.robots[i].id, fill=c["INK"], font=self.small_font)
         d.text((4, 3), self._hud(snap, bat), fill=c["INK"], font=self.font)
         return img
 
     def _hud(self, snap, bat) -> str:
-        """One HUD line that fits the frame: step, time, then as many robots' batteries as fit."""
+        """One HUD line that fits the frame: step, time, then as many robots' batteries as fit,
+        then ``(+k more, min b%)``; on narrow frames shorter forms, down to just the time."""
+        fits = lambda text: self.font.getlength(text) <= self.width - 8  # noqa: E731
         head = f"step {snap.step}  t={snap.time:.1f}s"
-        room = self.width - 8
-        parts = []
+        low = f"min {bat.min():.0f}%"
+        parts: list[str] = []
         for k, r in enumerate(self.level.robots[:12]):
             rest = self.n - k - 1
-            more = f"  (+{rest} more, min {bat.min():.0f}%)" if rest else ""
-            trial = "  ".join([head, *parts, f"{r.id} {bat[k]:.0f}%"]) + more
-            if self.font.getlength(trial) > room:
+            more = f"  (+{rest} more, {low})" if rest else ""
+            if not fits("  ".join([head, *parts, f"{r.id} {bat[k]:.0f}%"]) + more):
                 break
             parts.append(f"{r.id} {bat[k]:.0f}%")
-        line = "  ".join([head, *parts])
-        if len(parts) < self.n:
-            line += f"  (+{self.n - len(parts)} more, min {bat.min():.0f}%)"
-        return line
+        rest = self.n - len(parts)
+        candidates = ["  ".join([head, *parts]) + (f"  (+{rest} more, {low})" if rest else ""),
+                      f"{head}  {low}", head, f"t={snap.time:.1f}s"]
+        return next((c for c in candidates if fits(c)), candidates[-1])
 
 
 def save_png(img: Image.Image, path: str | os.PathLike) -> None:
