@@ -1083,7 +1083,7 @@ def json_schema() -> dict:
         "$schema": {"type": "string", "description": "Optional: where editors find this schema."},
         "format": {"const": FORMAT},
         "version": {"const": VERSION, "description": "Level format version."},
-        "name": {**line, "description": "Shown in frames and reports (default: untitled); one line."},
+        "name": {**line, "description": "Shown in reports, figures and command output (default: untitled); one line."},
         "description": {**text, "description": "Free text."},
         "world": {"type": "object", "description": "The world rectangle [0, width] x [0, height], world units.",
                   "additionalProperties": False, "required": ["width", "height"],
