@@ -188,8 +188,9 @@ def random_level(n_robots: int, n_obstacles: int, seed: int, size: float | tuple
 
     ``size``: a side (square world) or ``(width, height)`` in world units; ``None`` picks
     :func:`default_size`. Homes, goals and chargers default to :func:`default_places` each.
-    Robots get batteries uniform in [50, 100] percent and a random goal and home. The same
-    arguments always give the same level. Raises GenerateError if it does not fit.
+    Robots get batteries uniform in [50, 100] percent and a random goal and home. The field uses
+    ``robot_sigma_factor = 1`` as levels/paper.json does; every other parameter keeps its default.
+    The same arguments always give the same level. Raises GenerateError if it does not fit.
     """
     for label, v in (("n_robots", n_robots), ("n_obstacles", n_obstacles)):
         if isinstance(v, bool) or int(v) != v or v < 0:
@@ -249,5 +250,8 @@ def random_level(n_robots: int, n_obstacles: int, seed: int, size: float | tuple
         "homes": place_list("h", places[:n_h]),
         "goals": place_list("g", places[n_h:n_h + n_g]),
         "chargers": place_list("c", places[n_h + n_g:]),
+        # The robot repulsion of levels/paper.json: with the paper's 1/16 the robots' Gaussians
+        # reach less than one step of closing motion, and crowds collide (docs/paper-notes.md).
+        "field": {"robot_sigma_factor": 1.0},
     }
     return parse_level(data)
