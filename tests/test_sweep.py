@@ -228,7 +228,8 @@ def test_the_summary_line_lists_tied_combinations():
     from pfarena.cli.sweep import _best_line
 
     best = sw.best_combinations(_rows({1: 9, 2: 5, 3: 9}), ("a",), "trips")
-    assert _best_line(best, "trips", 3) == "best mean trips: 9, tied between 2 combinations: a=1; a=3 (over 2 replicates each)"
+    assert _best_line(best, "trips", 3) == ("best mean trips: 9, tied between 2 combinations: a=1; a=3 "
+                                            "(over 2 replicates each)")
     best = sw.best_combinations(_rows({1: 9, 2: 9, 3: 9, 4: 9, 5: 9, 6: 1}), ("a",), "trips")
     assert _best_line(best, "trips", 6) == ("best mean trips: 9, tied between 5 combinations: a=1; a=2; a=3; +2 more "
                                             "(over 2 replicates each)")

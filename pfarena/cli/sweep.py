@@ -28,7 +28,9 @@ def register(sub) -> None:
                         "(repeatable; keys as in docs/level-format.md)")
     p.add_argument("--seeds", metavar="SPEC", help="seeds, e.g. 0:8 (0..7) or 1,5,9 (default: each level's run.seed)")
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps per run (default: the level's run.steps)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output directory: new, empty, or an earlier sweep's (holding journal.jsonl), which is resumed")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output directory: new, empty, or an earlier sweep's (holding journal.jsonl), "
+                        "which is resumed")
     p.add_argument("--levels", metavar="GLOB", action="append", default=[],
                    help="also sweep every level file matching GLOB, e.g. 'levels/random/*.json' (repeatable)")
     p.add_argument("--random", metavar="N", type=positive_int,
