@@ -243,5 +243,6 @@ class FrameRenderer:
 
 
 def save_png(img: Image.Image, path: str | os.PathLike) -> None:
-    """Write a PNG with fast compression (frames are many; zlib level 1 is ~5x faster than 6)."""
-    img.save(path, format="PNG", compress_level=1)
+    """Write a PNG (zlib level 6: frames of paper.json are ~60 KB instead of ~97 KB at level 1; play
+    encodes on a thread pool, so this still runs at over 60 frames/s)."""
+    img.save(path, format="PNG", compress_level=6)
