@@ -165,26 +165,54 @@ ROBOT_COLUMNS = ("goal_arrivals", "home_arrivals", "trips", "charges", "min_batt
                  "depleted_at_step", "distance", "stalled_steps", "contacts.robot", "contacts.obstacle",
                  "contacts.wall")
 
+#: Units shown in the per-robot table's header (``min_battery (%)``); columns not listed are counts.
+ROBOT_UNITS = {"min_battery": "%", "final_battery": "%", "distance": "world units"}
+
+
+def robot_header() -> tuple[str, ...]:
+    """The per-robot table's header: ``robot`` and each of ``ROBOT_COLUMNS`` with its unit, if any."""
+    return ("robot",) + tuple(f"{c} ({ROBOT_UNITS[c]})" if c in ROBOT_UNITS else c for c in ROBOT_COLUMNS)
+
+#: Timeline text per event kind. ``{place}`` is the place's kind and quoted id (``goal 'g1'``),
+#: ``{other}`` the raw id of the other body, ``{value}`` the event's value (battery in percent for
+#: ``charge``, the battery on arrival, and ``charged``; contact impulse for ``contact``).
 EVENT_TEXT = {
-    "goal": "arrived at {other} (a goal)",
-    "home": "arrived at {other} (a home)",
-    "charge": "started charging at {other} (battery {value:.1f}% after)",
-    "charged": "fully charged at {other} ({value:.1f}%)",
+    "goal": "arrived at {place}",
+    "home": "arrived at {place}",
+    "charge": "arrived at {place} with {value:.1f} % and started charging",
+    "charged": "fully charged at {place} ({value:.1f} %)",
     "depleted": "battery ran flat",
-    "stall": "stalled (heading for {other})",
+    "stall": "stalled on the way to {place}",
     "unstall": "moving again",
     "contact": "contact with {other} ({detail}, impulse {value:.3g})",
 }
 
+#: Units of the run-level metrics (flattened keys); keys not listed are counts.
+METRIC_UNITS = {
+    "steps": "control steps",
+    "time": "s",
+    "totals.min_battery": "%",
+    "totals.stalled_steps": "robot-steps",
+    "totals.distance": "world units",
+}
 
-def _event_text(e) -> str:
-    return EVENT_TEXT.get(e.kind, e.kind).format(other=e.other, detail=e.detail, value=e.value)
+
+def _place_kinds(level: Level) -> dict[str, str]:
+    return {p.id: kind for kind, items in (("home", level.homes), ("goal", level.goals), ("charger", level.chargers))
+            for p in items}
+
+
+def _event_text(e, kinds: dict[str, str] | None = None) -> str:
+    """One timeline line; ``kinds`` maps place ids to ``home``/``goal``/``charger``."""
+    kind = (kinds or {}).get(e.other)
+    place = f"{kind} '{e.other}'" if kind else f"'{e.other}'"
+    return EVENT_TEXT.get(e.kind, e.kind).format(place=place, other=e.other, detail=e.detail, value=e.value)
 
 
 def _sections(level: Level, rec, manifest: dict, cmd: str):
     """The report's content as plain data, rendered by both writers."""
     m = rec.metrics
-    flat = flatten_metrics({k: v for k, v in m.items() if k != "robots"})
+    flat = [(k, v, METRIC_UNITS.get(k, "")) for k, v in flatten_metrics({k: v for k, v in m.items() if k != "robots"})]
     robots = []
     for rid, rm in m["robots"].items():
         fr = dict(flatten_metrics(rm))
@@ -201,7 +229,8 @@ def _sections(level: Level, rec, manifest: dict, cmd: str):
              ("seed used", str(rec.seed)), ("steps run", str(rec.steps)), ("dt", f"{rec.dt:g} s")]
     events = rec.events
     shown = events[:MAX_TIMELINE]
-    timeline = [(str(e.step), f"{e.step * rec.dt:.1f}", e.robot, e.kind, _event_text(e)) for e in shown]
+    kinds = _place_kinds(level)
+    timeline = [(str(e.step), f"{e.step * rec.dt:.1f}", e.robot, e.kind, _event_text(e, kinds)) for e in shown]
     counts: dict[str, int] = {}
     for e in events:
         counts[e.kind] = counts.get(e.kind, 0) + 1
@@ -266,9 +295,9 @@ def render_markdown(level: Level, rec, manifest: dict, cmd: str, fig_prefix: str
               f"{rec.steps} steps ({m['time']:g} s simulated), {level.controller.mode} mode, seed {rec.seed}: "
               f"{t['trips']} trips, {t['charges']} charges, {t['depleted']} depleted, {t['contacts']} contacts, "
               f"minimum battery {t['min_battery']:.1f} %.", "",
-              "## Metrics", "", _md_table(("metric", "value"), [(k, _fmt(v)) for k, v in s["flat"]]), "",
+              "## Metrics", "", _md_table(("metric", "value", "unit"), [(k, _fmt(v), u) for k, v, u in s["flat"]]), "",
               "### Per robot (`robots.<id>.<metric>`)", "",
-              _md_table(("robot",) + ROBOT_COLUMNS, s["robots"]), "",
+              _md_table(robot_header(), s["robots"]), "",
               "## Figures", ""]
     for stem, file, cap in _figure_list(manifest):
         lines += [f"![{cap}]({fig_prefix}{file})", "", f"*{cap}*", ""]
@@ -330,9 +359,9 @@ def render_html(level: Level, rec, manifest: dict, cmd: str, fig_dir: str | os.P
     parts.append(f"<p>{rec.steps} steps ({m['time']:g} s simulated), {esc(level.controller.mode)} mode, seed "
                  f"{rec.seed}: <b>{t['trips']} trips</b>, {t['charges']} charges, {t['depleted']} depleted, "
                  f"{t['contacts']} contacts, minimum battery {t['min_battery']:.1f} %.</p>")
-    parts += ["<h2>Metrics</h2>", _html_table(("metric", "value"), [(k, _fmt(v)) for k, v in s["flat"]]),
+    parts += ["<h2>Metrics</h2>", _html_table(("metric", "value", "unit"), [(k, _fmt(v), u) for k, v, u in s["flat"]]),
               "<h3>Per robot (<code>robots.&lt;id&gt;.&lt;metric&gt;</code>)</h3>",
-              _html_table(("robot",) + ROBOT_COLUMNS, s["robots"]), "<h2>Figures</h2>"]
+              _html_table(robot_header(), s["robots"]), "<h2>Figures</h2>"]
     for stem, file, cap in _figure_list(manifest):
         with open(os.path.join(os.fspath(fig_dir), file), "rb") as fh:
             data = base64.b64encode(fh.read()).decode("ascii")

@@ -6,7 +6,9 @@ are checked against an independent run's snapshots and against `pfarena play --t
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import math
 
@@ -27,9 +29,32 @@ def figs(tmp_path_factory):
 
     out = tmp_path_factory.mktemp("figs") / "out"
     level_path = str(LEVELS / "paper.json")
-    assert main(["figures", level_path, "--out", str(out), "--steps", str(STEPS), "--dpi", str(DPI)]) == 0
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        assert main(["figures", level_path, "--out", str(out), "--steps", str(STEPS), "--dpi", str(DPI)]) == 0
     manifest = json.loads((out / "figures.json").read_text())
+    (out.parent / "stdout.txt").write_text(stdout.getvalue())
     return out, manifest, level_path
+
+
+def test_summary_line_counts_every_png_written(figs):
+    out, manifest, _ = figs
+    pngs = sorted(p.name for p in out.iterdir() if p.suffix == ".png")
+    assert len(pngs) == len(FG.FIGURES) + 1 == 10
+    line = (out.parent / "stdout.txt").read_text().strip()
+    assert len(line.splitlines()) == 1
+    assert line.startswith(f"paper: 10 PNGs (9 figures and field_view.png) to {out} (fig3@0, "), line
+
+
+def test_summary_line_without_the_comparison_run(tmp_path, capsys):
+    from conftest import LEVELS
+
+    out = tmp_path / "o"
+    assert main(["figures", str(LEVELS / "paper.json"), "--out", str(out), "--steps", "20", "--dpi", "20",
+                 "--no-compare"]) == 0
+    pngs = [p for p in out.iterdir() if p.suffix == ".png"]
+    assert len(pngs) == 9 and not (out / "fig8_sum_vs_switch.png").exists()
+    assert "9 PNGs (8 figures and field_view.png)" in capsys.readouterr().out
 
 
 @pytest.fixture(scope="module")
@@ -140,6 +165,10 @@ def test_chosen_events_agree_with_the_trace(figs, trace, paper_level):
     ev = f["fig6_charging"]["event"]
     s, rid = ev["step"], ev["robot"]
     assert dist(trace[(s, rid)], ev["other"]) <= r_arr + 1e-9
+    # the event's value is the battery the robot arrived with (before charging), and the reason says so
+    assert ev["value"] < paper_level.switch_threshold < float(trace[(s, rid)]["battery"])
+    assert f"with {ev['value']:.0f} % and charges" in f["fig6_charging"]["reason"]
+    assert "after" not in f["fig6_charging"]["reason"]
     assert float(trace[(s - 1, rid)]["battery"]) < paper_level.switch_threshold
     assert float(trace[(s, rid)]["battery"]) > float(trace[(s - 1, rid)]["battery"])
     others = [trace[(s, r.id)]["mode"] for r in paper_level.robots if r.id != rid]
@@ -150,10 +179,69 @@ def test_sum_mode_comparison_shows_the_literal_sum_stalling(figs):
     _, manifest, _ = figs
     e = manifest["figures"]["fig8_sum_vs_switch"]
     assert e["sum_totals"]["stalled_steps"] > 10 * max(1, e["switch_totals"]["stalled_steps"])
+    assert e["sum_totals"]["stalled_steps"] > 0.1 * 5 * STEPS
     assert e["sum_totals"]["trips"] < e["switch_totals"]["trips"]
+    # the paper scene really traps: fig. 8's title says so, with the share of stalled robot-steps
+    assert e["sum_traps"] is True
+    share = 100 * e["sum_totals"]["stalled_steps"] / (5 * STEPS)
+    assert e["title"] == (f"Fig. 8  the same scene, {STEPS} steps: the literal sum traps robots between goal "
+                          f"and charger ({share:.0f} % of robot-steps stalled)")
 
 
-def test_stall_band_reproduces_the_analysis_table():
+@pytest.mark.parametrize("no_charger", [True, False], ids=["no-charger", "charger-no-stall"])
+def test_fig8_title_claims_no_trap_the_runs_do_not_show(make_level, no_charger):
+    """One robot, 200 steps: without a charger the sum run is the switch run (identical panels); with
+    a charger the sum run differs but never stalls. Neither may be titled a trap."""
+    from pfarena.report import record_run, sum_variant
+
+    level = make_level(chargers=[]) if no_charger else make_level()
+    sw = record_run(level, 200)
+    sm = record_run(sum_variant(level), 200)
+    assert sm.mode == "sum" and sw.mode == "switch"
+    if no_charger:
+        np.testing.assert_array_equal(sw.positions, sm.positions)
+    assert sm.metrics["totals"]["stalled_steps"] == 0
+    assert not FG.sum_traps(sw, sm)
+    neutral = "Fig. 8  sum (eq. 9) vs switch (eqs. 15/16) on the same scene, 200 steps"
+    assert FG.sum_vs_switch_title(sw, sm) == neutral
+    fig = FG.fig_sum_vs_switch(sw, sm, dpi=30)
+    assert fig._suptitle.get_text() == neutral
+
+
+def test_fig8_trap_needs_a_charger_and_both_stall_thresholds(make_level):
+    """The trap claim's three conditions, on recordings whose stalled-step totals are set by hand."""
+    import copy
+
+    from pfarena.report import record_run, sum_variant
+
+    level = make_level()
+    sw = record_run(level, 100)
+    sm = record_run(sum_variant(level), 100)
+
+    def with_stalls(rec, n, lv=None):
+        r = copy.copy(rec)
+        r.metrics = {**rec.metrics, "totals": {**rec.metrics["totals"], "stalled_steps": n}}
+        if lv is not None:
+            r.level = lv
+        return r
+
+    # 1 robot x 100 steps: the sum run must stall > 10 of them, and > 10x the switch run
+    assert FG.sum_traps(with_stalls(sw, 0), with_stalls(sm, 11))
+    assert not FG.sum_traps(with_stalls(sw, 0), with_stalls(sm, 10))
+    assert not FG.sum_traps(with_stalls(sw, 5), with_stalls(sm, 50))
+    assert FG.sum_traps(with_stalls(sw, 5), with_stalls(sm, 51))
+    assert not FG.sum_traps(with_stalls(sw, 0), with_stalls(sm, 90, make_level(chargers=[])))
+    assert "traps robots" in FG.sum_vs_switch_title(with_stalls(sw, 0), with_stalls(sm, 11))
+
+
+def test_gallery_fig8_title_matches_its_runs():
+    from conftest import REPO
+
+    e = json.loads((REPO / "docs" / "gallery" / "figures.json").read_text())["figures"]["fig8_sum_vs_switch"]
+    assert e["sum_traps"] is True and "traps robots between goal and charger" in e["title"]
+
+
+def test_stall_band_reproduces_the_pure_field_table():
     # docs/paper-notes.md (3): goal (15,15), charger (3,17), start (5,3), alpha 0.05, 2000 steps of <= 0.5
     d_goal = [0.15, 3.84, 5.75, 6.39, 8.21, 12.46]
     d_charger = [12.0, 8.32, 6.42, 5.78, 3.96, 0.29]

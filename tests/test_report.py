@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
 import io
 import json
@@ -14,7 +15,7 @@ from PIL import Image
 from pfarena.cli import main
 from pfarena.level import PARAMS
 from pfarena.render import figures as FG
-from pfarena.report import MAX_TIMELINE, ROBOT_COLUMNS, _fmt, flatten_metrics
+from pfarena.report import MAX_TIMELINE, ROBOT_COLUMNS, _fmt, flatten_metrics, robot_header
 
 STEPS = 900  # the first charge of paper.json happens near step 780
 DPI = 40
@@ -25,12 +26,51 @@ def report(tmp_path_factory):
     from conftest import LEVELS
 
     out = tmp_path_factory.mktemp("rep") / "report"
-    assert main(["report", str(LEVELS / "paper.json"), "--out", str(out), "--steps", str(STEPS),
-                 "--dpi", str(DPI)]) == 0
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        assert main(["report", str(LEVELS / "paper.json"), "--out", str(out), "--steps", str(STEPS),
+                     "--dpi", str(DPI)]) == 0
     md = (out / "report.md").read_text(encoding="utf-8")
     page = (out / "report.html").read_text(encoding="utf-8")
     metrics = json.loads((out / "metrics.json").read_text())
+    (out.parent / "stdout.txt").write_text(stdout.getvalue())
     return out, md, page, metrics
+
+
+def test_summary_line_counts_every_png(report):
+    out, _, _, _ = report
+    pngs = list((out / "figures").glob("*.png"))
+    assert len(pngs) == 10
+    line = (out.parent / "stdout.txt").read_text().strip()
+    assert "with 10 PNGs (9 figures and field_view.png); trips " in line, line
+    assert line.count("(") == line.count(")") == 1
+
+
+def test_metric_units(report):
+    _, md, page, metrics = report
+    assert f"| time | {_fmt(metrics['time'])} | s |" in md
+    assert f"<td>time</td><td>{_fmt(metrics['time'])}</td><td>s</td>" in page
+    assert f"| totals.min_battery | {_fmt(metrics['totals']['min_battery'])} | % |" in md
+    assert "| totals.trips | " in md and f"| totals.trips | {metrics['totals']['trips']} |  |" in md
+    assert "| min_battery (%) |" in md and "<th>distance (world units)</th>" in page
+
+
+def test_timeline_wording(report, paper_level):
+    from pfarena.sim import Simulation
+
+    _, md, _, _ = report
+    assert "(a goal)" not in md and "(a home)" not in md and "% after" not in md
+    goal, home, charger = paper_level.goals[0].id, paper_level.homes[0].id, paper_level.chargers[0].id
+    events = [e for snap in Simulation(paper_level).run(STEPS) for e in snap.events]
+    g = next(e for e in events if e.kind == "goal")
+    assert f"| {g.step} | {g.step * paper_level.run.dt:.1f} | {g.robot} | goal | arrived at goal '{goal}' |" in md
+    h = next(e for e in events if e.kind == "home")
+    assert f"| {h.robot} | home | arrived at home '{home}' |" in md
+    c = next(e for e in events if e.kind == "charge")
+    # the charge event carries the battery on arrival, below the threshold, before charging
+    assert c.value < paper_level.switch_threshold
+    assert (f"| {c.step} | {c.step * paper_level.run.dt:.1f} | {c.robot} | charge | arrived at charger "
+            f"'{charger}' with {c.value:.1f} % and started charging |") in md
 
 
 def test_outputs(report):
@@ -66,8 +106,9 @@ def test_every_metric_appears_with_its_value(report):
         assert row in md, rid
         assert "<tr><td>" + "</td><td>".join(html.escape(x) for x in [rid] + [_fmt(fr[c]) for c in ROBOT_COLUMNS]) \
             + "</td></tr>" in page, rid
-    for col in ROBOT_COLUMNS:
-        assert f"<th>{col}</th>" in page
+    assert robot_header()[1:] != ROBOT_COLUMNS
+    for col in robot_header():
+        assert f"<th>{html.escape(col)}</th>" in page
 
 
 def test_every_parameter_appears(report, paper_level):

@@ -1,7 +1,8 @@
 """``pfarena figures LEVEL --out DIR``: the paper's figures (and fig. 8/9 comparisons) from a real run.
 
-Writes ``fig1_goal_potential.png`` ... ``fig9_stall_band.png`` and ``figures.json`` (the chosen
-steps of figs. 3-6 with the events that justify them) into DIR, atomically.
+Writes ``fig1_goal_potential.png`` ... ``fig9_stall_band.png`` (fig. 8 only with the comparison run),
+``field_view.png`` (the field one robot sees) and ``figures.json`` (the chosen steps of figs. 3-6
+with the events that justify them) into DIR, atomically.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from .common import UsageError, load, nonneg_int, positive_int, progress
 def register(sub) -> None:
     p = sub.add_parser("figures", help="regenerate the paper's figures (PNG) from a run of LEVEL",
                        description="Run LEVEL (and the same scene in the other controller mode) and draw "
-                                   "figs. 1-9 into DIR with a figures.json manifest.")
+                                   "figs. 1-9 and field_view.png into DIR with a figures.json manifest.")
     add_run_args(p)
     p.set_defaults(func=run)
 
@@ -69,8 +70,19 @@ def run(args) -> int:
         tmp = outs.dir(args.out, overwrite=args.overwrite)
         manifest, _ = make_figures(level, tmp, steps, args.seed, args.dpi, on_step=bar.update,
                                    compare=args.compare)
-    figs = manifest["figures"]
-    m = {k: v for k, v in figs.items() if "step" in v}
-    chosen = ", ".join(f"{k.split('_')[0]}@{v['step']}" for k, v in m.items())
-    print(f"{level.name}: {len(figs)} figures to {args.out} ({chosen}); see figures.json")
+    print(f"{level.name}: {png_summary(manifest)} to {args.out} ({chosen_steps(manifest)}); see figures.json")
     return 0
+
+
+def png_summary(manifest: dict) -> str:
+    """``"10 PNGs (9 figures and field_view.png)"``: every PNG written, counted exactly."""
+    n = len(manifest["figures"])
+    fv = manifest.get("field_view")
+    total = n + (1 if fv else 0)
+    what = f"{n} figure{'s' if n != 1 else ''}" + (f" and {fv['file']}" if fv else "")
+    return f"{total} PNG{'s' if total != 1 else ''} ({what})"
+
+
+def chosen_steps(manifest: dict) -> str:
+    """``"fig3@0, fig4@66, ..."``: the step shown in each snapshot figure."""
+    return ", ".join(f"{k.split('_')[0]}@{v['step']}" for k, v in manifest["figures"].items() if "step" in v)

@@ -7,7 +7,7 @@ base64 data URIs: one file to mail or upload), ``metrics.json`` and ``figures/``
 from __future__ import annotations
 
 from .common import load, progress
-from .figures import add_run_args, check_run_args, command_line
+from .figures import add_run_args, check_run_args, command_line, png_summary
 
 
 def register(sub) -> None:
@@ -32,6 +32,6 @@ def run(args) -> int:
         manifest = write_report(level, tmp, steps, args.seed, args.dpi, cmd=cmd, on_step=bar.update,
                                 compare=args.compare)
     t = manifest["metrics"]["totals"]
-    print(f"{level.name}: report to {args.out}/report.html and report.md ({len(manifest['figures'])} figures; "
-          f"trips {t['trips']}, charges {t['charges']}, depleted {t['depleted']}, contacts {t['contacts']})")
+    print(f"{level.name}: report to {args.out}/report.html and report.md with {png_summary(manifest)}; "
+          f"trips {t['trips']}, charges {t['charges']}, depleted {t['depleted']}, contacts {t['contacts']}")
     return 0

@@ -11,7 +11,8 @@ Figures (``FIGURES`` lists the file stems):
 * figs. 3-6: snapshots at moments chosen from the run's events (:func:`choose_moments`);
 * fig. 7: each robot's battery over time with the beta/alpha threshold and charge events;
 * fig. 8: ``sum`` versus ``switch`` trajectories on the same scene, with the stalls marked;
-* fig. 9: the stall band of the literal sum (pure field, no physics; analysis section 3).
+* fig. 9: the stall band of the literal sum (pure field, no physics; the scene of
+  docs/paper-notes.md, "The stall of the literal sum").
 
 Every figure has a fixed size in pixels (``figsize * dpi``; no tight bounding box), so a caller
 can check the files it gets.
@@ -63,7 +64,8 @@ SIZE = {
 #: Robot modes, as in ``pfarena.sim.MODES`` (index = code); repeated so render needs no sim import.
 MODE_NAMES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled")
 
-#: The scene of analysis section 3 (pure field, no physics).
+#: The pure-field scene of fig. 9 (no physics): goal, charger and start in world units, and the tabulated
+#: gamma/alpha ratios (docs/figures.md lists their final distances).
 BAND_GOAL = (15.0, 15.0)
 BAND_CHARGER = (3.0, 17.0)
 BAND_START = (5.0, 3.0)
@@ -191,7 +193,7 @@ def choose_moments(rec: Recording) -> dict[str, dict]:
                   "no other robot heading for a charger at any charge")
         out["fig6_charging"] = {"step": e.step, "event": event_dict(e), "trail_from": max(0, e.step - 80),
                                 "diverting": k,
-                                "reason": f"{e.robot} reaches {e.other} and charges (battery {e.value:.0f}% after); "
+                                "reason": f"{e.robot} reaches {e.other} with {e.value:.0f} % and charges; "
                                           f"{others}"}
     else:
         out["fig6_charging"] = {"step": last, "event": None, "trail_from": max(0, last - 80), "diverting": 0,
@@ -524,8 +526,38 @@ def _stall_points(rec: Recording):
     return np.array(pts).reshape(-1, 2)
 
 
+#: Fig. 8 claims a trap only when the sum run stalls more than this many times the switch run ...
+TRAP_RATIO = 10.0
+#: ... and for more than this fraction of its robot-steps (robots x steps).
+TRAP_FRACTION = 0.10
+
+
+def sum_traps(switch: Recording, summ: Recording) -> bool:
+    """Whether the runs show the literal sum trapping robots between goal and charger: the level has a
+    charger, and the ``sum`` run's stalled robot-steps exceed both ``TRAP_RATIO`` times the ``switch``
+    run's and ``TRAP_FRACTION`` of its robot-steps (``N * steps``)."""
+    if not summ.level.chargers:
+        return False
+    s = int(summ.metrics.get("totals", {}).get("stalled_steps", 0))
+    w = int(switch.metrics.get("totals", {}).get("stalled_steps", 0))
+    robot_steps = len(summ.robot_ids) * summ.steps
+    return s > TRAP_RATIO * w and s > TRAP_FRACTION * robot_steps
+
+
+def sum_vs_switch_title(switch: Recording, summ: Recording) -> str:
+    """Fig. 8's title: it says the sum traps robots only when :func:`sum_traps` holds for these runs."""
+    if sum_traps(switch, summ):
+        s = int(summ.metrics["totals"]["stalled_steps"])
+        share = 100.0 * s / (len(summ.robot_ids) * summ.steps)
+        return (f"Fig. 8  the same scene, {switch.steps} steps: the literal sum traps robots between goal and "
+                f"charger ({share:.0f} % of robot-steps stalled)")
+    return f"Fig. 8  sum (eq. 9) vs switch (eqs. 15/16) on the same scene, {switch.steps} steps"
+
+
 def fig_sum_vs_switch(switch: Recording, summ: Recording, dpi: float = 100, cache: dict | None = None):
-    """Fig. 8: the same scene run in ``switch`` and ``sum`` mode; trajectories and stall points."""
+    """Fig. 8: the same scene run in ``switch`` and ``sum`` mode; trajectories and stall points.
+
+    The title claims a trap only when the runs show one (:func:`sum_vs_switch_title`)."""
     fig = _figure("fig8_sum_vs_switch", dpi)
     for k, rec in enumerate((switch, summ)):
         ax = fig.add_subplot(1, 2, k + 1)
@@ -543,8 +575,7 @@ def fig_sum_vs_switch(switch: Recording, summ: Recording, dpi: float = 100, cach
         ax.legend(loc="upper left", framealpha=0.85, markerscale=0.6, fontsize=7)
         if k:
             ax.set_ylabel("")
-    fig.suptitle(f"Fig. 8  the same scene, {switch.steps} steps: the literal sum traps robots between goal and charger",
-                 fontsize=10)
+    fig.suptitle(sum_vs_switch_title(switch, summ), fontsize=10)
     fig.subplots_adjust(left=0.06, right=0.98, bottom=0.1, top=0.84, wspace=0.15)
     return fig
 
@@ -577,7 +608,7 @@ def stall_band(ratios: Sequence[float], alpha: float = 0.05, eps: float = 0.0, w
 
 
 def fig_stall_band(level: Level | None = None, dpi: float = 100, steps: int = 2000, reach: float = 0.6):
-    """Fig. 9: where the literal sum stalls, as a function of gamma/alpha (analysis section 3).
+    """Fig. 9: where the literal sum stalls, as a function of gamma/alpha (pure field, no physics).
 
     Left: paths from the start for the table's ratios. Right: final distances to goal and charger
     over gamma/alpha in [0.1, 10] for the paper's unsoftened well (eps = 0, solid) and for the
@@ -634,7 +665,7 @@ def fig_stall_band(level: Level | None = None, dpi: float = 100, steps: int = 20
     labels.append("stalled (eps=0): far from both")
     ax.set_ylim(-0.5, max(float(dg0.max()), float(dc0.max())) * 1.45)
     ax.legend(handles, labels, fontsize=7, loc="upper center", ncol=2, framealpha=0.9)
-    ax.set_title("final distances; dots: the analysis table")
+    ax.set_title(f"final distances; dots: gamma/alpha = {', '.join(f'{r:g}' for r in BAND_TABLE_RATIOS)}")
     fig.suptitle("Fig. 9  the literal sum's dead band: goal (15,15), charger (3,17), start (5,3), no physics",
                  fontsize=10)
     fig.subplots_adjust(left=0.05, right=0.98, bottom=0.12, top=0.86, wspace=0.2)
@@ -688,7 +719,8 @@ def write_all(rec: Recording, other: Recording | None, out_dir: str | os.PathLik
         if other is not None:
             sw, sm = (other, rec) if rec.mode == "sum" else (rec, other)
             emit("fig8_sum_vs_switch", fig_sum_vs_switch(sw, sm, dpi, cache),
-                 {"switch_totals": sw.metrics.get("totals", {}), "sum_totals": sm.metrics.get("totals", {})})
+                 {"switch_totals": sw.metrics.get("totals", {}), "sum_totals": sm.metrics.get("totals", {}),
+                  "sum_traps": sum_traps(sw, sm), "title": sum_vs_switch_title(sw, sm)})
         dg, dc = stall_band(BAND_TABLE_RATIOS, 0.05, 0.0)
         emit("fig9_stall_band", fig_stall_band(level, dpi), {"table": [
             {"gamma_over_alpha": r, "d_goal": round(float(a), 2), "d_charger": round(float(b), 2)}
@@ -696,4 +728,5 @@ def write_all(rec: Recording, other: Recording | None, out_dir: str | os.PathLik
     return manifest
 
 
-__all__ = ["FIGURES", "Recording", "choose_moments", "write_all", "stall_band", "pixel_size"]
+__all__ = ["FIGURES", "Recording", "choose_moments", "write_all", "stall_band", "pixel_size", "sum_traps",
+           "sum_vs_switch_title"]
