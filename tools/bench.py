@@ -128,7 +128,8 @@ def main(argv=None) -> int:
             from bench_sweep import bench_sweep
 
             s = bench_sweep()
-            print("sweep:", s)
+            print(f"sweep: {s['runs']} runs of {s['steps']} steps (paper.json): 1 worker {s['runs_per_s_1']:.1f} runs/s, "
+                  f"2 workers {s['runs_per_s_2']:.1f} runs/s, speed-up {s['speedup']:.2f}x")
         except ImportError as e:
             print(f"sweep benchmark unavailable: {e}")
     return 0
