@@ -177,9 +177,12 @@ def attractor_gradient(points, targets, strength, well: float = 1.0, eps: float 
     """
     p = _as_points(points)
     diff = p - np.asarray(targets, dtype=np.float64)
-    d2 = np.einsum("kj,kj->k", diff, diff)
-    s = d2 + eps * eps
-    coef = 2.0 * np.asarray(strength) + 2.0 * well / (s * s)
+    s = (diff * diff).sum(1)
+    s += eps * eps
+    s *= s
+    coef = np.divide(well, s)
+    coef += strength
+    coef *= 2.0
     return diff * coef[:, None]
 
 
