@@ -6,7 +6,8 @@
 For each scene it times ``Simulation.step()`` (field, controller, physics with substeps, battery,
 tasks, events, snapshot) and then bare ``pymunk.Space.step`` on the *same* space, with the same
 bodies in the state the simulation left them, for the same number of substeps: the floor no
-controller can beat. The ratio ``bare / pfarena`` says how much of a step is pfarena's own work.
+controller can beat. The ratio ``pfarena time / bare time`` says how much a pfarena step costs over the physics alone.
+Every figure is the fastest of three runs (``timeit``'s rule: the minimum is the least disturbed).
 
 Timings never appear in tests: the machines are shared and noisy. Numbers go in README.md.
 """
@@ -68,41 +69,48 @@ def lattice_level(n_robots: int, n_obstacles: int, seed: int = 0):
     return parse_level(base)
 
 
-def time_steps(level, steps: int, warmup: int = 20) -> dict:
-    """Time pfarena's control steps, then bare pymunk on the same space for as many substeps."""
-    sim = Simulation(level)
-    for _ in range(warmup):
-        sim.step()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        sim.step()
-    t_pf = time.perf_counter() - t0
+def time_steps(level, steps: int, warmup: int = 20, repeat: int = 3) -> dict:
+    """Time pfarena's control steps, then bare pymunk on the same space for as many substeps.
+
+    Each is measured ``repeat`` times on a fresh simulation and the fastest run is kept (as
+    ``timeit`` does): on a shared machine the minimum is the least disturbed measurement."""
+    t_pf = t_bare = math.inf
+    for _ in range(repeat):
+        sim = Simulation(level)
+        for _ in range(warmup):
+            sim.step()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        t_pf = min(t_pf, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        sim.world.bare_steps(steps)  # the same bodies, in the state the simulation left them
+        t_bare = min(t_bare, time.perf_counter() - t0)
     n_sub = sim.world.substeps
-    t0 = time.perf_counter()
-    sim.world.bare_steps(steps)  # the same bodies, in the state the simulation left them
-    t_bare = time.perf_counter() - t0
     return {"robots": len(level.robots), "obstacles": len(level.obstacles), "substeps": n_sub,
             "steps": steps, "pfarena_steps_per_s": steps / t_pf, "bare_steps_per_s": steps / t_bare,
             "ratio": t_pf / t_bare}
 
 
-def time_frames(level, frames: int, scale: float = 40.0) -> dict:
-    """PNG frames/s at the given scale (render + encode + write, with play's writer pool), and the
-    same sim steps without frames, in the same run."""
+def time_frames(level, frames: int, scale: float = 40.0, repeat: int = 3) -> dict:
+    """PNG frames/s at the given scale: a sim step, render, encode and write per frame, with play's
+    writer pool. Fastest of ``repeat`` runs."""
     from pfarena.cli.play import _FrameWriter
     from pfarena.render.frames import FrameRenderer, save_png
 
-    sim = Simulation(level)
-    fr = FrameRenderer(level, scale=scale)
-    with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        with _FrameWriter() as w:
-            for k in range(frames):
-                snap = sim.step()
-                fr.observe(snap)
-                w.submit(save_png, fr.render(snap), os.path.join(d, f"frame_{k:05d}.png"))
-            w.drain()
-        t = time.perf_counter() - t0
+    t = math.inf
+    for _ in range(repeat):
+        sim = Simulation(level)
+        fr = FrameRenderer(level, scale=scale)
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            with _FrameWriter() as w:
+                for k in range(frames):
+                    snap = sim.step()
+                    fr.observe(snap)
+                    w.submit(save_png, fr.render(snap), os.path.join(d, f"frame_{k:05d}.png"))
+                w.drain()
+            t = min(t, time.perf_counter() - t0)
     return {"frames": frames, "size": f"{fr.width}x{fr.height}", "frames_per_s": frames / t}
 
 
