@@ -163,6 +163,14 @@ class _Staged:
 
     kind = "output"
 
+    def _fail(self, exc: BaseException | None = None) -> None:
+        """Undo after a failure: name the user's path in ``exc``, then remove the temporaries
+        (with Ctrl-C held off until the cleanup is done)."""
+        if exc is not None:
+            self.retarget(exc)
+        with _signals_deferred():
+            self.abort()
+
     def __init__(self, target: str | os.PathLike):
         self.given = os.fspath(target)
         self.target = _abspath(target)
@@ -292,9 +300,7 @@ class AtomicFile(_Staged):
                     with _signals_deferred():
                         _commit_all([self])
         except BaseException as e:
-            self.retarget(e)
-            with _signals_deferred():
-                self.abort()
+            self._fail(e)
             raise
         finally:
             if not fh.closed:
@@ -302,10 +308,7 @@ class AtomicFile(_Staged):
                     fh.close()
             self.fh = None
         if exc_type is not None:
-            if exc is not None:
-                self.retarget(exc)
-            with _signals_deferred():
-                self.abort()
+            self._fail(exc)
         return False
 
 
@@ -350,10 +353,7 @@ class AtomicDir(_Staged):
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is not None:
-            if exc is not None:
-                self.retarget(exc)
-            with _signals_deferred():
-                self.abort()
+            self._fail(exc)
             return False
         self.ready = True
         if not self._deferred:
@@ -361,8 +361,7 @@ class AtomicDir(_Staged):
                 with _signals_deferred():
                     _commit_all([self])
             except BaseException:
-                with _signals_deferred():
-                    self.abort()
+                self._fail()
                 raise
         return False
 
