@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 from pathlib import Path
 
 import matplotlib
@@ -13,6 +14,11 @@ import pytest  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 LEVELS = REPO / "levels"
+#: The bad-level corpus: tests/levels/bad_*.json, with the expected loader message of each.
+BAD = REPO / "tests" / "levels"
+EXPECTED = json.loads((BAD / "expected.json").read_text(encoding="utf-8"))["files"]
+GOOD_LEVELS = sorted(LEVELS.rglob("*.json"))
+BAD_LEVELS = sorted(BAD.glob("bad_*.json"))
 
 
 def _base_level() -> dict:

@@ -18,12 +18,7 @@ import pfarena.level as L
 from pfarena.cli import main
 from pfarena.level import LevelError, load_level, parse_json_text, parse_level
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-BAD = HERE / "levels"
-EXPECTED = json.loads((BAD / "expected.json").read_text(encoding="utf-8"))["files"]
-GOOD_LEVELS = sorted((REPO / "levels").rglob("*.json"))
-BAD_LEVELS = sorted(BAD.glob("bad_*.json"))
+from conftest import BAD, BAD_LEVELS, EXPECTED, GOOD_LEVELS, REPO  # noqa: E402  (shared with test_schema/test_level)
 
 
 def _base() -> dict:

@@ -25,12 +25,7 @@ from pfarena.level import (  # noqa: E402
     schema_text,
 )
 
-HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-BAD = HERE / "levels"
-EXPECTED = json.loads((BAD / "expected.json").read_text(encoding="utf-8"))["files"]
-GOOD_LEVELS = sorted((REPO / "levels").rglob("*.json"))
-BAD_LEVELS = sorted(BAD.glob("bad_*.json"))
+from conftest import BAD, BAD_LEVELS, EXPECTED, GOOD_LEVELS, REPO  # noqa: E402  (shared with test_schema/test_level)
 
 
 @pytest.fixture(scope="module")
