@@ -23,9 +23,8 @@ import numpy as np
 
 from .controller import Controller
 from .level import Level
-from .physics import World
-
 from .modes import CHARGING, DEPLETED, MODES, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
+from .physics import World
 
 
 @dataclass(frozen=True)

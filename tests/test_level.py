@@ -10,15 +10,13 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
+from conftest import BAD, BAD_LEVELS, EXPECTED, GOOD_LEVELS, REPO  # noqa: E402  (shared with test_schema/test_level)
 
 import pfarena.level as L
 from pfarena.cli import main
 from pfarena.level import LevelError, load_level, parse_json_text, parse_level
-
-from conftest import BAD, BAD_LEVELS, EXPECTED, GOOD_LEVELS, REPO  # noqa: E402  (shared with test_schema/test_level)
 
 
 def _base() -> dict:

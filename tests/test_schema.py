@@ -13,6 +13,8 @@ import pytest
 
 jsonschema = pytest.importorskip("jsonschema")
 
+from conftest import BAD_LEVELS, EXPECTED, GOOD_LEVELS, REPO  # noqa: E402  (shared with test_schema/test_level)
+
 from pfarena.level import (  # noqa: E402
     PARAMS,
     SCHEMA_DIALECT,
@@ -24,8 +26,6 @@ from pfarena.level import (  # noqa: E402
     parse_level,
     schema_text,
 )
-
-from conftest import BAD, BAD_LEVELS, EXPECTED, GOOD_LEVELS, REPO  # noqa: E402  (shared with test_schema/test_level)
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..level import LevelError
 from ..errors import InputError
+from ..level import LevelError
 from . import check, edit, figures, level_cmd, play, report, sweep, validate
 from .common import UsageError
 

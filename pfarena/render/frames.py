@@ -17,9 +17,9 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from .. import field as F
+from ..errors import InputError
 from ..level import Level
 from ..modes import CHARGING, DEPLETED, STALLED
-from ..errors import InputError
 from . import style
 
 HEAT_LEVELS = 200
