@@ -192,8 +192,6 @@ class FrameRenderer:
         d = ImageDraw.Draw(img)
         c = self.c
         px = self.to_px(snap.positions)
-        if not self.trail or self.trail[-1] is not None and not np.array_equal(self.trail[-1], px):
-            self.trail.append(px)
         ncol = len(self.robot_idx)
         if len(self.trail) > 1:
             tr = np.stack(self.trail, axis=1)  # (N, T, 2)
