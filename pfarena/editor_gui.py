@@ -207,27 +207,24 @@ class LevelEditorApp:
         self.sel_hint = fig.text(px, 0.848, "", fontsize=8, color="#555")
         self.boxes: dict[str, TextBox] = {}
         fields = ("id", "x", "y", "radius", "battery", "goal", "home")
-        for k, name in enumerate(fields):
-            bax = fig.add_axes([px + 0.075, 0.79 - k * 0.046, 0.2, 0.036])
-            tb = TextBox(bax, f"{name} ", initial="", color="#fafafa", hovercolor="#f0f0f0", label_pad=0.02)
+        def textbox(y: float, label: str, initial: str = "") -> TextBox:
+            tb = TextBox(fig.add_axes([px + 0.075, y, 0.2, 0.036]), f"{label} ", initial=initial,
+                         color="#fafafa", hovercolor="#f0f0f0", label_pad=0.02)
             tb.label.set_fontsize(9)
             tb.text_disp.set_fontsize(9)
+            return tb
+
+        for k, name in enumerate(fields):
+            tb = textbox(0.79 - k * 0.046, name)
             tb.on_submit(lambda text, n=name: self._field_submit(n, text))
             self.boxes[name] = tb
         fig.text(px, 0.445, "World", fontsize=11, weight="bold")
         self.world_boxes: dict[str, TextBox] = {}
         for k, name in enumerate(("width", "height", "name")):
-            bax = fig.add_axes([px + 0.075, 0.395 - k * 0.046, 0.2, 0.036])
-            tb = TextBox(bax, f"{name} ", initial="", color="#fafafa", hovercolor="#f0f0f0", label_pad=0.02)
-            tb.label.set_fontsize(9)
-            tb.text_disp.set_fontsize(9)
+            tb = textbox(0.395 - k * 0.046, name)
             tb.on_submit(lambda text, n=name: self._world_submit(n, text))
             self.world_boxes[name] = tb
-        bax = fig.add_axes([px + 0.075, 0.395 - 3 * 0.046, 0.2, 0.036])
-        self.steps_box = TextBox(bax, "preview steps ", initial=str(self.preview_steps), color="#fafafa",
-                                 hovercolor="#f0f0f0", label_pad=0.02)
-        self.steps_box.label.set_fontsize(9)
-        self.steps_box.text_disp.set_fontsize(9)
+        self.steps_box = textbox(0.395 - 3 * 0.046, "preview steps", str(self.preview_steps))
         self.steps_box.on_submit(self._steps_submit)
         help_text = ("click: place / select   drag: move   right click: delete\n"
                      "scroll: resize   arrows: nudge (shift ×10)   Del: remove\n"

@@ -139,6 +139,18 @@ def _cases():
             yield p, p.default + 0.5, False
 
 
+def _assert_agree(validator, data: dict, path: str, ok: bool) -> None:
+    """The schema and the loader both accept ``data`` (ok) or both reject it, the loader at ``path``."""
+    schema_ok = not _schema_errors(validator, data)
+    try:
+        parse_level(copy.deepcopy(data))
+        loader_ok = True
+    except LevelError as e:
+        loader_ok = False
+        assert e.path == path, str(e)
+    assert (schema_ok, loader_ok) == (ok, ok)
+
+
 @pytest.mark.parametrize("param,value,ok", list(_cases()),
                          ids=lambda v: f"{v.section}.{v.key}" if hasattr(v, "section") else repr(v))
 def test_loader_and_schema_agree_on_every_parameter_range(param, value, ok, validator):
@@ -148,14 +160,7 @@ def test_loader_and_schema_agree_on_every_parameter_range(param, value, ok, vali
         data["robots"] = data["robots"][:1]  # keep the history limit out of the way
     if param.section == "field" and param.key in ("alpha", "beta"):
         data["chargers"] = []  # keep the cross-field rule beta/alpha < 100 % out of the way
-    schema_ok = not _schema_errors(validator, data)
-    try:
-        parse_level(copy.deepcopy(data))
-        loader_ok = True
-    except LevelError as e:
-        loader_ok = False
-        assert e.path == f"{param.section}.{param.key}", str(e)
-    assert (schema_ok, loader_ok) == (ok, ok)
+    _assert_agree(validator, data, f"{param.section}.{param.key}", ok)
 
 
 @pytest.mark.parametrize("key,value,ok", [("description", "two\r\nlines\tand a tab", True), ("name", "two\nlines", False),
@@ -163,11 +168,4 @@ def test_loader_and_schema_agree_on_every_parameter_range(param, value, ok, vali
 def test_loader_and_schema_agree_on_text(key, value, ok, validator):
     data = _paper()
     data[key] = value
-    schema_ok = not _schema_errors(validator, data)
-    try:
-        parse_level(copy.deepcopy(data))
-        loader_ok = True
-    except LevelError as e:
-        loader_ok = False
-        assert e.path == key
-    assert (schema_ok, loader_ok) == (ok, ok)
+    _assert_agree(validator, data, key, ok)
