@@ -1,11 +1,11 @@
 """The potential-field controller: which terms each robot sees, their gradient, and the
-commanded step (gradient descent, at most ``max_step`` long).
+commanded velocity (gradient descent, at most ``max_step`` per step, made safe).
 
 Every robot i sees
 
-    U_i(p) = O(p) + sum_t [ k_t |p - a_t|^2 - w_t / (|p - a_t|^2 + eps^2) ] + R_i(p)
+    U_i(p) = O_i(p) + W_i(p) + sum_t [ k_t |p - a_t|^2 - w_t / (|p - a_t|^2 + eps^2) ] + R_i(p)
 
-with O the obstacle Gaussians (eq. 1), R_i the other robots' Gaussians (eq. 17) and up to two
+with O_i the obstacles, W_i the walls, R_i the other robots' Gaussians (eq. 17) and up to two
 attractor terms ``(a_t, k_t, w_t)`` chosen by the mode:
 
 * ``sum`` (eq. 9, literal): the task target (goal or home) with ``k = alpha``, plus the nearest
@@ -14,10 +14,30 @@ attractor terms ``(a_t, k_t, w_t)`` chosen by the mode:
   it is the task target with ``k = alpha``; once the battery falls below, the nearest charger with
   ``k = gamma_i``, held (the sim latches it) until the robot is charged.
 
-Arrays are ``(N, ...)`` over robots; there is no Python loop over robots.
+Obstacles repel by ``field.obstacle_form``: ``clearance`` (a function of the distance c from the
+robot's surface to the obstacle's, :func:`pfarena.field.clearance_profile`, so every size repels
+alike at its surface) or ``centre`` (eq. 1, a Gaussian of the centre distance). Walls repel with the
+clearance form at ``wall_factor * A``. Within ``field.target_zone`` of its active target, a robot's
+obstacle and wall terms fade to zero at the target (:func:`pfarena.field.target_fade`), so a target
+next to an obstacle or a wall is still the bottom of the robot's field.
+
+The command, in stages (:meth:`Controller.command`; all numpy over robots, no Python loop):
+
+1. the step ``-grad U`` (plus seeded noise), clipped to ``max_step``; the robot-robot part of the
+   gradient is turned by ``keep_right`` degrees, so robots meeting head-on both pass on the right;
+2. arrival: at most ``arrival_gain`` times the distance to the active target, so a robot settles;
+3. (the sim's escape, :mod:`pfarena.escape`, replaces the step of a stalled robot);
+4. ``safety = brake``: the velocity component toward each obstacle, wall or robot within reach is
+   limited to ``min(sqrt(2 a c'), BRAKE_FRACTION c' / dt)`` (shared half-and-half between two
+   robots), with ``c' = c - margin`` the clearance left and ``a`` the drive's acceleration: a
+   robot can always stop before contact, and never closes more than half the gap in one step.
+
+Arrays are ``(N, ...)`` over robots.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -25,38 +45,69 @@ from . import field as F
 from .level import Level
 
 MODES = ("sum", "switch")
+#: The brake lets a robot close at most this fraction of a clearance in one control step.
+BRAKE_FRACTION = 0.5
+#: Clearance the brake keeps, as a fraction of the robot's radius.
+BRAKE_MARGIN = 0.25
+#: The brake looks no further than this (world units), however weak the drive.
+BRAKE_REACH_MAX = 50.0
 
 
 class Controller:
-    """Field evaluation and gradient-descent commands for one level."""
+    """Field evaluation and commands for one level. ``accel`` is the drive's largest acceleration
+    (force limit over mass, units/s^2), which the brake needs; the simulation passes it."""
 
-    def __init__(self, level: Level):
-        fp = level.field
-        self.mode = level.controller.mode
-        self.max_step = level.controller.max_step
-        self.noise = level.controller.noise
+    def __init__(self, level: Level, accel: float | None = None):
+        fp, c = level.field, level.controller
+        self.mode = c.mode
+        self.max_step = c.max_step
+        self.noise = c.noise
+        self.dt = level.run.dt
         self.alpha = fp.alpha
         self.beta = fp.beta
         self.well = fp.well_strength
         self.eps = fp.epsilon
         self.tol = fp.cutoff_tolerance
+        self.form = fp.obstacle_form
+        self.sigma = fp.obstacle_sigma
         self.obs_amp = fp.obstacle_amplitude
         self.obs_denom = 2.0 * fp.obstacle_sigma**2
+        self.wall_amp = fp.wall_factor * fp.obstacle_amplitude
+        self.width, self.height = level.width, level.height
         self.rob_amp = fp.robot_amplitude_factor * fp.obstacle_amplitude
         self.rob_denom = fp.robot_sigma_factor * fp.obstacle_sigma**2
+        self.keep_right = c.keep_right
+        self.zone = fp.target_zone
+        self.arrival_gain = c.arrival_gain
+        self.brake = c.safety == "brake"
         self.obstacles = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
+        self.obs_r = np.array([o.radius for o in level.obstacles], dtype=np.float64)
+        self.robot_r = np.array([r.radius for r in level.robots], dtype=np.float64)
         self.rob_cut = F.gaussian_cutoff(self.rob_denom, self.tol)
-        self.obs_cut = F.gaussian_cutoff(self.obs_denom, self.tol)
+        self.obs_cut = F.gaussian_cutoff(self.obs_denom, self.tol)  # centre form: centre distance
+        self.clear_cut = F.clearance_cutoff(self.sigma, self.tol)  # clearance form: clearance
+        v_top = self.max_step / self.dt
+        self.accel = math.inf if accel is None else float(accel)
+        self.margin = BRAKE_MARGIN * (float(self.robot_r.min()) if len(self.robot_r) else 0.0)
+
+        def reach(share: float) -> float:
+            stop = v_top * v_top / (2.0 * self.accel * share) if math.isfinite(self.accel) else 0.0
+            return min(BRAKE_REACH_MAX, self.margin + max(self.max_step / (BRAKE_FRACTION * share), stop))
+
+        self.brake_reach = reach(1.0)  # clearance to a static shape within which the brake may act
+        self.brake_reach_rr = reach(0.5)  # ... to another robot
         n, m = len(level.robots), len(self.obstacles)
-        # Small teams: obstacles and robots in one dense pass with per-centre parameters.
-        self.dense = n * (n + m) <= F.DENSE_PAIR_LIMIT
-        self._coef = np.concatenate([np.full(m, -2.0 * self.obs_amp / self.obs_denom),
-                                     np.full(n, -2.0 * self.rob_amp / self.rob_denom)])
-        self._inv_denom = np.concatenate([np.full(m, 1.0 / self.obs_denom), np.full(n, 1.0 / self.rob_denom)])
-        self._cut2 = np.concatenate([np.full(m, self.obs_cut**2), np.full(n, self.rob_cut**2)])
+        r_max = float(self.robot_r.max()) if n else 0.0
+        o_max = float(self.obs_r.max()) if m else 0.0
+        obs_field = (o_max + r_max + self.clear_cut) if self.form == "clearance" else self.obs_cut
+        self.obs_search = max(obs_field, (o_max + r_max + self.brake_reach) if self.brake else 0.0)
+        self.rob_search = max(self.rob_cut, (2 * r_max + self.brake_reach_rr) if self.brake else 0.0)
+        self.dense_obs = n * m <= F.DENSE_PAIR_LIMIT
+        self.dense_rob = n * n <= F.DENSE_PAIR_LIMIT
         self._obs_tree = None
         self._alpha_col = None
         self._well_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._pairs = None
 
     # -- the terms -----------------------------------------------------------------------------
 
@@ -70,6 +121,7 @@ class Controller:
 
         ``task_pos`` (N, 2): each robot's goal or home. ``charger_pos`` (N, 2): its charger (nearest,
         or latched), or None when the level has none. ``to_charger`` (N,) bool: switch-mode latch.
+        The first term is the active target (the one arrival and the brake's settling refer to).
         """
         n = len(task_pos)
         if charger_pos is not None and self.mode == "sum":
@@ -93,66 +145,211 @@ class Controller:
             self._well_cache[key] = np.full((n, t), self.well)
         return self._well_cache[key]
 
-    # -- field of the whole team, at the robots ----------------------------------------------
+    # -- neighbours ------------------------------------------------------------------------------
 
-    def team_gradient(self, positions: np.ndarray, att_pos, att_k, att_w) -> np.ndarray:
-        """grad U_i at p_i for every robot, ``(N, 2)``. A robot's own Gaussian has zero gradient
-        at its centre, so including it changes nothing and needs no mask."""
-        if self.dense:
-            centres = np.concatenate([self.obstacles, positions])
-            g = F.gaussian_mix_gradient(positions, centres, self._coef, self._inv_denom, self._cut2)
-        else:
-            g = self._sparse_gaussians(positions)
-        for t in range(att_pos.shape[1]):
-            g += F.attractor_gradient(positions, att_pos[:, t], att_k[:, t], att_w[:, t], self.eps)
-        return g
-
-    def _sparse_gaussians(self, positions: np.ndarray) -> np.ndarray:
-        """Obstacle and robot Gaussians for large teams: neighbours within the cutoffs from KD-trees
-        (the obstacles' tree is built once), so the cost grows with close pairs, not N*(N+M)."""
+    def _obstacle_pairs(self, positions: np.ndarray):
+        """Robot-obstacle pairs within ``obs_search`` of each other's centres: ``(i, j, diff, d)``."""
+        m = len(self.obstacles)
+        if m == 0:
+            e = np.empty(0, np.intp)
+            return e, e, np.empty((0, 2)), np.empty(0)
+        if self.dense_obs:
+            diff = positions[:, None, :] - self.obstacles[None, :, :]
+            d2 = np.einsum("kmj,kmj->km", diff, diff)
+            i, j = np.nonzero(d2 <= self.obs_search * self.obs_search)
+            diff = diff[i, j]
+            return i, j, diff, np.sqrt(d2[i, j])
         from scipy.spatial import cKDTree
 
-        n = len(positions)
-        g = np.zeros((n, 2))
+        if self._obs_tree is None:
+            self._obs_tree = cKDTree(self.obstacles)
         tree = cKDTree(positions)
-        if len(self.obstacles):
-            if self._obs_tree is None:
-                self._obs_tree = cKDTree(self.obstacles)
-            sdm = tree.sparse_distance_matrix(self._obs_tree, self.obs_cut, output_type="ndarray")
-            self._accumulate(g, positions, self.obstacles, sdm["i"], sdm["j"], self.obs_amp, self.obs_denom)
-        if n > 1:
-            i, j = F.neighbour_pairs(positions, self.rob_cut, tree)
-            self._accumulate(g, positions, positions, i, j, self.rob_amp, self.rob_denom)
-        return g
+        sdm = tree.sparse_distance_matrix(self._obs_tree, self.obs_search, output_type="ndarray")
+        i = sdm["i"].astype(np.intp)
+        j = sdm["j"].astype(np.intp)
+        diff = np.take(positions, i, axis=0) - np.take(self.obstacles, j, axis=0)
+        return i, j, diff, sdm["v"]
+
+    def _robot_pairs(self, positions: np.ndarray):
+        """Ordered robot pairs (both orders, i != j) within ``rob_search``: ``(i, j, diff, d)``,
+        ``diff = p_i - p_j``."""
+        n = len(positions)
+        if n < 2:
+            e = np.empty(0, np.intp)
+            return e, e, np.empty((0, 2)), np.empty(0)
+        if self.dense_rob:
+            diff = positions[:, None, :] - positions[None, :, :]
+            d2 = np.einsum("kmj,kmj->km", diff, diff)
+            mask = d2 <= self.rob_search * self.rob_search
+            np.fill_diagonal(mask, False)
+            i, j = np.nonzero(mask)
+            return i, j, diff[i, j], np.sqrt(d2[i, j])
+        i, j = F.neighbour_pairs(positions, self.rob_search)
+        diff = np.take(positions, i, axis=0) - np.take(positions, j, axis=0)
+        return i, j, diff, np.sqrt(np.einsum("pj,pj->p", diff, diff))
+
+    # -- field of the whole team, at the robots ----------------------------------------------
+
+    def gradients(self, positions: np.ndarray, att_pos, att_k, att_w):
+        """``(grad, repulsion)``: grad U_i at p_i for every robot ``(N, 2)`` (the robot-robot part
+        turned by ``keep_right``), and its repulsive part alone (obstacles, walls, robots), which the
+        escape and the brake use. Also keeps this step's neighbour pairs for :meth:`command`."""
+        n = len(positions)
+        stat = np.zeros((n, 2))  # obstacles and walls: gradient ...
+        stat_u = np.zeros(n)  # ... and potential (for the fade near the target)
+        oi, oj, odiff, od = self._obstacle_pairs(positions)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            onorm = np.where(od[:, None] > 0, odiff / od[:, None], 0.0)
+        oclear = od - self.obs_r[oj] - self.robot_r[oi]
+        if len(oi) and self.obs_amp != 0.0:
+            if self.form == "clearance":
+                near = oclear <= self.clear_cut
+                u, slope = F.clearance_profile(oclear[near], self.obs_amp, self.sigma)
+                ii, nn = oi[near], onorm[near]
+                stat[:, 0] += np.bincount(ii, weights=slope * nn[:, 0], minlength=n)
+                stat[:, 1] += np.bincount(ii, weights=slope * nn[:, 1], minlength=n)
+            else:
+                near = od <= self.obs_cut
+                ii = oi[near]
+                u = self.obs_amp * np.exp(-od[near] ** 2 / self.obs_denom)
+                self._accumulate(stat, ii, odiff[near], self.obs_amp, self.obs_denom)
+            stat_u += np.bincount(ii, weights=u, minlength=n)
+        wclear = None
+        if self.wall_amp != 0.0 or self.brake:
+            wclear = F.wall_clearance(positions, self.width, self.height, self.robot_r)
+        if self.wall_amp != 0.0:
+            u, slope = F.clearance_profile(wclear, self.wall_amp, self.sigma)
+            far = wclear > self.clear_cut
+            slope[far] = 0.0
+            u[far] = 0.0
+            stat += slope @ F.WALL_NORMALS
+            stat_u += u.sum(1)
+        if self.zone > 0:
+            fade, dfade = F.target_fade(positions, att_pos[:, 0], self.zone)
+            rep = stat * fade[:, None] + stat_u[:, None] * dfade
+        else:
+            rep = stat
+        ri, rj, rdiff, rd = self._robot_pairs(positions)
+        if len(ri) and self.rob_amp != 0.0:
+            near = rd <= self.rob_cut
+            g_rr = np.zeros((n, 2))
+            self._accumulate(g_rr, ri[near], rdiff[near], self.rob_amp, self.rob_denom)
+            rep += F.rotate(g_rr, self.keep_right)
+        grad = rep.copy()
+        for t in range(att_pos.shape[1]):
+            grad += F.attractor_gradient(positions, att_pos[:, t], att_k[:, t], att_w[:, t], self.eps)
+        self._pairs = (oi, onorm, oclear, wclear, ri, rj, rdiff, rd)
+        return grad, rep
+
+    def team_gradient(self, positions: np.ndarray, att_pos, att_k, att_w) -> np.ndarray:
+        """grad U_i at p_i for every robot, ``(N, 2)`` (see :meth:`gradients`)."""
+        return self.gradients(positions, att_pos, att_k, att_w)[0]
 
     @staticmethod
-    def _accumulate(g, points, centres, i, j, amp, denom) -> None:
-        i = i.astype(np.intp)
-        diff = points[i] - centres[j.astype(np.intp)]
+    def _accumulate(g, i, diff, amp, denom) -> None:
+        """Add the Gaussians' gradient ``-(2A/denom) diff exp(-|diff|^2/denom)`` over pairs to ``g``."""
         w = (-2.0 * amp / denom) * np.exp(-np.einsum("pj,pj->p", diff, diff) / denom)
         g[:, 0] += np.bincount(i, weights=w * diff[:, 0], minlength=len(g))
         g[:, 1] += np.bincount(i, weights=w * diff[:, 1], minlength=len(g))
 
-    def command(self, grad: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Gradient-descent step ``-grad U`` clipped to ``max_step`` (plus optional seeded noise,
-        after which it is clipped again). ``(N, 2)`` world units per control step."""
+    # -- the command -----------------------------------------------------------------------------
+
+    def step(self, grad: np.ndarray, rng: np.random.Generator | None = None, positions=None,
+             targets=None) -> np.ndarray:
+        """Stages 1-2: the step ``-grad U`` (plus seeded noise), clipped to ``max_step``, and, given
+        ``positions`` and active ``targets`` ``(N, 2)``, to ``arrival_gain`` times the distance left.
+        ``(N, 2)`` world units per control step."""
         step = -grad
         if self.noise > 0 and rng is not None:
             step = step + rng.normal(0.0, self.noise, size=step.shape)
         norm = np.hypot(step[:, 0], step[:, 1])
-        scale = np.minimum(1.0, self.max_step / np.maximum(norm, 1e-300))
+        limit = self.max_step
+        if positions is not None and targets is not None:
+            left = targets - positions
+            limit = np.minimum(limit, self.arrival_gain * np.hypot(left[:, 0], left[:, 1]))
+        scale = np.minimum(1.0, limit / np.maximum(norm, 1e-300))
         return step * scale[:, None]
+
+    def command(self, grad: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Stage 1 alone: the clipped gradient step (``(N, 2)`` world units per step)."""
+        return self.step(grad, rng)
+
+    def safe_velocity(self, velocity: np.ndarray) -> np.ndarray:
+        """Stage 4: ``velocity`` ``(N, 2)`` units/s with every approach component limited (module
+        docstring), using the neighbour pairs of the last :meth:`gradients` call. A no-op with
+        ``safety = none``."""
+        if not self.brake or self._pairs is None:
+            return velocity
+        oi, onorm, oclear, wclear, ri, rj, rdiff, rd = self._pairs
+        n = len(velocity)
+        # Constraints: robot index, unit normal toward the thing, clearance left, share of it.
+        idx, nrm, clr, share = [], [], [], []
+        if len(oi):
+            near = oclear <= self.brake_reach
+            idx.append(oi[near])
+            nrm.append(-onorm[near])
+            clr.append(oclear[near])
+            share.append(np.ones(np.count_nonzero(near)))
+        if wclear is not None:
+            wi, wk = np.nonzero(wclear <= self.brake_reach)
+            idx.append(wi)
+            nrm.append(-F.WALL_NORMALS[wk])
+            clr.append(wclear[wi, wk])
+            share.append(np.ones(len(wi)))
+        if len(ri):
+            rclear = rd - self.robot_r[ri] - self.robot_r[rj]
+            near = rclear <= self.brake_reach_rr
+            with np.errstate(invalid="ignore", divide="ignore"):
+                toward = np.where(rd[near, None] > 0, -rdiff[near] / rd[near, None], 0.0)
+            idx.append(ri[near])
+            nrm.append(toward)
+            clr.append(rclear[near])
+            share.append(np.full(np.count_nonzero(near), 0.5))
+        if not idx:
+            return velocity
+        i = np.concatenate(idx)
+        if not len(i):
+            return velocity
+        nv = np.concatenate(nrm)
+        c = np.maximum(np.concatenate(clr) - self.margin, 0.0)
+        s = np.concatenate(share)
+        allowed = s * np.minimum(BRAKE_FRACTION * c / self.dt, np.sqrt(2.0 * self.accel * s * c))
+        v = velocity.copy()
+        # Remove the excess approach along each normal (exact for one constraint or orthogonal ones) ...
+        approach = np.einsum("pj,pj->p", np.take(v, i, axis=0), nv)
+        excess = np.maximum(approach - allowed, 0.0)
+        if np.count_nonzero(excess):
+            v[:, 0] -= np.bincount(i, weights=excess * nv[:, 0], minlength=n)
+            v[:, 1] -= np.bincount(i, weights=excess * nv[:, 1], minlength=n)
+            # ... then, where several constraints interact, scale down until every one holds.
+            approach = np.einsum("pj,pj->p", np.take(v, i, axis=0), nv)
+            over = approach > allowed * (1.0 + 1e-9)
+            if np.count_nonzero(over):
+                ratio = np.ones(n)
+                np.minimum.at(ratio, i[over], allowed[over] / approach[over])
+                v *= ratio[:, None]
+        return v
 
     # -- the field one robot sees, anywhere --------------------------------------------------
 
+    def static_view(self, pts: np.ndarray, robot_radius: float):
+        """Potential ``(K,)`` and gradient ``(K, 2)`` of the obstacles and walls for a robot of
+        ``robot_radius`` at ``pts`` ``(K, 2)``."""
+        return F.static_field(pts, self.obstacles, self.obs_r, self.form, self.obs_amp, self.sigma, self.tol,
+                              self.wall_amp, self.width, self.height, robot_radius)
+
     def view(self, i: int, points, others: np.ndarray, att_pos, att_k, att_w):
-        """Potential ``(K,)`` and gradient ``(K, 2)`` of U_i at ``points`` ``(K, 2)``.
+        """Potential ``(K,)`` and gradient ``(K, 2)`` of U_i at ``points`` ``(K, 2)`` (the robot-robot
+        part unturned: ``keep_right`` turns the force, which then is not a gradient).
 
         ``others``: positions of the robots other than i ``(N-1, 2)``; ``att_*``: robot i's rows.
         """
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        pot = F.gaussian_potential(pts, self.obstacles, self.obs_amp, self.obs_denom, self.tol)
-        grad = F.gaussian_gradient(pts, self.obstacles, self.obs_amp, self.obs_denom, self.tol)
+        pot, grad = self.static_view(pts, float(self.robot_r[i]))
+        if self.zone > 0 and len(att_k):
+            fade, dfade = F.target_fade(pts, np.asarray(att_pos[0], dtype=np.float64), self.zone)
+            grad = grad * fade[:, None] + pot[:, None] * dfade
+            pot = pot * fade
         for t in range(len(att_k)):
             pot += F.attractor_potential(pts, att_pos[t], att_k[t], att_w[t], self.eps)
             grad += F.attractor_gradient(pts, att_pos[t], att_k[t], att_w[t], self.eps)
@@ -160,6 +357,8 @@ class Controller:
         grad += F.gaussian_gradient(pts, others, self.rob_amp, self.rob_denom, self.tol)
         return pot, grad
 
-    def static_potential(self, points) -> np.ndarray:
-        """Obstacle potential only (eq. 1) at ``points`` ``(K, 2)`` -- the renderer's cached layer."""
-        return F.gaussian_potential(points, self.obstacles, self.obs_amp, self.obs_denom, self.tol)
+    def static_potential(self, points, robot_radius: float | None = None) -> np.ndarray:
+        """Obstacle and wall potential at ``points`` ``(K, 2)`` -- the renderer's cached layer
+        (for the smallest robot unless ``robot_radius`` is given)."""
+        r = float(self.robot_r.min()) if robot_radius is None else robot_radius
+        return self.static_view(np.asarray(points, dtype=np.float64).reshape(-1, 2), r)[0]

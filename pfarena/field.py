@@ -210,3 +210,180 @@ def nearest(points, centres) -> np.ndarray:
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     diff = p[:, None, :] - c[None, :, :]
     return np.argmin(np.einsum("kmj,kmj->km", diff, diff), axis=1)
+
+
+# --------------------------------------------------------------------------------------------
+# Clearance-based repulsion (obstacles and walls as functions of the distance to their surface)
+# --------------------------------------------------------------------------------------------
+
+
+def clearance_profile(c, amplitude: float, sigma: float):
+    """Value and slope ``dU/dc`` of the clearance repulsion at clearance ``c`` (any shape).
+
+    For ``c >= 0``: ``U = A * exp(-(c + sigma)^2 / (2 sigma^2))``, a Gaussian whose inflection
+    point (its steepest place, slope ``-A e^(-1/2) / sigma``) sits on the surface, whatever the
+    shape's size. For ``c < 0`` (overlap, which contact physics keeps small) the value continues
+    linearly with that steepest slope, so the push out never weakens. ``U`` is C1 everywhere.
+
+    >>> [round(float(x), 6) for x in clearance_profile(np.array([0.0]), 10.0, 1.0)[0]]
+    [6.065307]
+    """
+    c = np.asarray(c, dtype=np.float64)
+    u = np.maximum(c, 0.0) + sigma
+    e = amplitude * np.exp(u * u * (-0.5 / (sigma * sigma)))
+    slope = e * (-u / (sigma * sigma))
+    inside = c < 0.0
+    if np.any(inside):
+        u0 = amplitude * math.exp(-0.5)
+        s0 = -u0 / sigma
+        e = np.where(inside, u0 + s0 * c, e)
+        slope = np.where(inside, s0, slope)
+    return e, slope
+
+
+def clearance_cutoff(sigma: float, tol: float) -> float:
+    """Clearance beyond which :func:`clearance_profile` is below ``tol`` of its amplitude."""
+    return max(0.0, sigma * math.sqrt(2.0 * math.log(1.0 / tol)) - sigma)
+
+
+def circle_clearance(points, centres, radii, point_radii=0.0):
+    """Clearance of discs of radius ``point_radii`` at ``points`` ``(K, 2)`` from circles
+    ``(M, 2)`` of ``radii`` ``(M,)``: ``(K, M)`` surface-to-surface distances (negative when they
+    overlap) and the unit outward normals ``(K, M, 2)`` (zero at a circle's exact centre)."""
+    p = _as_points(points)
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    diff = p[:, None, :] - c[None, :, :]
+    d = np.sqrt(np.einsum("kmj,kmj->km", diff, diff))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.where(d[..., None] > 0, diff / d[..., None], 0.0)
+    pr = np.asarray(point_radii, dtype=np.float64)
+    clear = d - np.asarray(radii, dtype=np.float64)[None, :] - (pr[:, None] if pr.ndim else pr)
+    return clear, n
+
+
+#: Unit normals of the world's four walls, pointing into the world: left, right, bottom, top.
+WALL_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+
+
+def wall_clearance(points, width: float, height: float, point_radii=0.0):
+    """Clearance ``(K, 4)`` of discs at ``points`` from the left, right, bottom and top walls of a
+    ``width`` x ``height`` world (negative outside it); the normals are :data:`WALL_NORMALS`."""
+    p = _as_points(points)
+    pr = np.asarray(point_radii, dtype=np.float64)
+    pr = pr[:, None] if pr.ndim else pr
+    return np.column_stack([p[:, 0], width - p[:, 0], p[:, 1], height - p[:, 1]]) - pr
+
+
+def circle_repulsion(points, centres, radii, amplitude: float, sigma: float, point_radii=0.0,
+                     tol: float = 0.0):
+    """Potential ``(K,)`` and gradient ``(K, 2)`` of the clearance repulsion of circles (dense).
+
+    Each circle adds :func:`clearance_profile` of the clearance between it and a disc of radius
+    ``point_radii`` at each point; terms beyond :func:`clearance_cutoff` are dropped."""
+    p = _as_points(points)
+    if len(np.asarray(radii).reshape(-1)) == 0:
+        return np.zeros(len(p)), np.zeros((len(p), 2))
+    clear, n = circle_clearance(p, centres, radii, point_radii)
+    u, slope = clearance_profile(clear, amplitude, sigma)
+    if tol > 0:
+        far = clear > clearance_cutoff(sigma, tol)
+        u = np.where(far, 0.0, u)
+        slope = np.where(far, 0.0, slope)
+    return u.sum(1), np.einsum("km,kmj->kj", slope, n)
+
+
+def wall_repulsion(points, width: float, height: float, amplitude: float, sigma: float, point_radii=0.0,
+                   tol: float = 0.0):
+    """Potential ``(K,)`` and gradient ``(K, 2)`` of the four walls' clearance repulsion."""
+    p = _as_points(points)
+    if amplitude == 0:
+        return np.zeros(len(p)), np.zeros((len(p), 2))
+    clear = wall_clearance(p, width, height, point_radii)
+    u, slope = clearance_profile(clear, amplitude, sigma)
+    if tol > 0:
+        far = clear > clearance_cutoff(sigma, tol)
+        u = np.where(far, 0.0, u)
+        slope = np.where(far, 0.0, slope)
+    return u.sum(1), slope @ WALL_NORMALS
+
+
+def pair_repulsion_gradient(n_points: int, i, normals, clear, amplitude: float, sigma: float) -> np.ndarray:
+    """Gradient ``(n_points, 2)`` of the clearance repulsion summed over a pair list: point ``i[p]``
+    at clearance ``clear[p]`` along outward normal ``normals[p]`` (the sparse path for large teams)."""
+    _, slope = clearance_profile(clear, amplitude, sigma)
+    g = np.empty((n_points, 2))
+    g[:, 0] = np.bincount(i, weights=slope * normals[:, 0], minlength=n_points)
+    g[:, 1] = np.bincount(i, weights=slope * normals[:, 1], minlength=n_points)
+    return g
+
+
+def rotate(vectors: np.ndarray, degrees: float) -> np.ndarray:
+    """Vectors ``(K, 2)`` rotated counter-clockwise by ``degrees``."""
+    if degrees == 0:
+        return vectors
+    a = math.radians(degrees)
+    c, s = math.cos(a), math.sin(a)
+    out = np.empty_like(vectors)
+    out[:, 0] = c * vectors[:, 0] - s * vectors[:, 1]
+    out[:, 1] = s * vectors[:, 0] + c * vectors[:, 1]
+    return out
+
+
+def static_field(points, centres, radii, form: str, amplitude: float, sigma: float, tol: float,
+                 wall_amplitude: float, width: float, height: float, robot_radius: float = 0.0):
+    """Potential ``(K,)`` and gradient ``(K, 2)`` of the obstacles and walls, as a robot of
+    ``robot_radius`` centred at each point feels them. ``form``: ``clearance`` or ``centre``
+    (eq. 1). Dense over points x obstacles, in chunks of points (renderers pass every pixel)."""
+    p = _as_points(points)
+    c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+    pot = np.zeros(len(p))
+    grad = np.zeros((len(p), 2))
+    chunk = max(1, (1 << 20) // max(1, len(c)))
+    for a in range(0, len(p), chunk):
+        q = p[a:a + chunk]
+        if len(c) and amplitude != 0.0:
+            if form == "centre":
+                denom = 2.0 * sigma * sigma
+                pot[a:a + chunk] += gaussian_potential(q, c, amplitude, denom, tol)
+                grad[a:a + chunk] += gaussian_gradient(q, c, amplitude, denom, tol)
+            else:
+                u, g = circle_repulsion(q, c, radii, amplitude, sigma, robot_radius, tol)
+                pot[a:a + chunk] += u
+                grad[a:a + chunk] += g
+        if wall_amplitude != 0.0:
+            u, g = wall_repulsion(q, width, height, wall_amplitude, sigma, robot_radius, tol)
+            pot[a:a + chunk] += u
+            grad[a:a + chunk] += g
+    return pot, grad
+
+
+def level_static_potential(level, points, robot_radius: float | None = None) -> np.ndarray:
+    """The obstacles' and walls' potential ``(K,)`` of a level at ``points`` ``(K, 2)``, for a robot
+    of ``robot_radius`` (default: the level's smallest robot, 0 if it has none). Renderers draw it."""
+    fp = level.field
+    obs = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
+    radii = np.array([o.radius for o in level.obstacles], dtype=np.float64)
+    if robot_radius is None:
+        robot_radius = min((r.radius for r in level.robots), default=0.0)
+    return static_field(points, obs, radii, fp.obstacle_form, fp.obstacle_amplitude, fp.obstacle_sigma,
+                        fp.cutoff_tolerance, fp.wall_factor * fp.obstacle_amplitude, level.width, level.height,
+                        robot_radius)[0]
+
+
+def target_fade(points, targets, zone: float):
+    """The fade ``s = min(1, (d/zone)^2)`` of the static repulsion near the active target
+    (``d = |p - t|``), ``(K,)``, and its gradient ``(K, 2)``. A robot feels ``s * (O + W)``: the
+    target stays the minimum of its field even right next to an obstacle or a wall (the
+    "goal non-reachable with obstacles nearby" problem of potential fields).
+
+    >>> [float(x) for x in target_fade([[1.0, 0.0], [3.0, 0.0]], [0.0, 0.0], 2.0)[0]]
+    [0.25, 1.0]
+    """
+    p = _as_points(points)
+    diff = p - np.asarray(targets, dtype=np.float64)
+    d2 = np.einsum("kj,kj->k", diff, diff)
+    z2 = zone * zone
+    inside = d2 < z2
+    fade = np.where(inside, d2 / z2, 1.0)
+    dfade = np.where(inside[:, None], diff * (2.0 / z2), 0.0)
+    return fade, dfade

@@ -105,8 +105,14 @@ PARAMS: tuple[Param, ...] = (
           "world units", 1e-6, False, 1e3, paper="paper-notes 2"),
     Param("field", "robot_amplitude_factor", "float", 0.2, "Robot-robot Gaussian amplitude as a fraction of A (paper: 1/5).",
           "", 0.0, False, 1e3, paper="eq. 17"),
-    Param("field", "robot_sigma_factor", "float", 0.0625, "Robot-robot Gaussian denominator as a fraction of sigma^2 (paper: 1/16).",
+    Param("field", "robot_sigma_factor", "float", 1.0, "Robot-robot Gaussian denominator as a fraction of sigma^2 (paper: 1/16, which lets crowds collide).",
           "", 1e-3, False, 1e3, paper="eq. 17"),
+    Param("field", "obstacle_form", "choice", "clearance", "clearance: each obstacle repels as a function of the distance to its surface, A exp(-(c+sigma)^2/(2 sigma^2)), the same at every size; centre: eq. 1, A exp(-d^2/(2 sigma^2)) of the centre distance.",
+          choices=("clearance", "centre"), paper="eq. 1 (centre)"),
+    Param("field", "target_zone", "float", 2.0, "Within this distance of its active target a robot's obstacle and wall repulsion fades as (d/zone)^2, so targets next to obstacles or walls stay reachable (0: off, as in the paper).",
+          "world units", 0.0, False, 1e4),
+    Param("field", "wall_factor", "float", 1.0, "The world's walls repel with the clearance form at amplitude wall_factor * A (0: walls have no field, as in the paper).",
+          "", 0.0, False, 1e3),
     Param("field", "cutoff_tolerance", "float", 1e-6, "Gaussians are cut off where they fall below this fraction of their peak.",
           "", 1e-12, False, 0.5),
     # --- controller ---------------------------------------------------------------------------
@@ -122,6 +128,16 @@ PARAMS: tuple[Param, ...] = (
           "world units", 0.0, False, 1e4),
     Param("controller", "noise", "float", 0.0, "Std. dev. of Gaussian noise added to each commanded step (seeded).",
           "world units", 0.0, False, 1e3),
+    Param("controller", "arrival_gain", "float", 0.5, "Near its target a robot's step is at most arrival_gain * (distance to the target), so it settles instead of hopping (1: only never past it).",
+          "", 0.01, False, 1.0),
+    Param("controller", "safety", "choice", "brake", "brake: a robot never approaches an obstacle, wall or robot faster than it can stop, sqrt(2 a c), nor closes more than half the clearance c in a step; none: the field's step as it is (the paper).",
+          choices=("brake", "none")),
+    Param("controller", "keep_right", "float", 30.0, "The robot-robot repulsion is turned this far counter-clockwise, so two robots meeting head-on both pass on the right (0: straight repulsion, the paper).",
+          "degrees", 0.0, False, 90.0),
+    Param("controller", "escape", "choice", "path", "What a stalled robot does: path (follow the shortest path on the free-space grid toward its target), vortex (circle the strongest repulsor, alternating sides), random (a seeded random heading), virtual (a repulsor left at the trap), none (nothing, the paper).",
+          choices=("path", "vortex", "random", "virtual", "none")),
+    Param("controller", "escape_steps", "int", 20, "Control steps an escape lasts once the stall detector fires (virtual repulsors last 10x as long).",
+          "steps", 1, False, 100_000),
     # --- battery ------------------------------------------------------------------------------
     Param("battery", "drain_per_unit", "float", 0.25, "Battery used per world unit travelled.", "percent/unit",
           0.0, False, 1e6),
@@ -150,6 +166,16 @@ PARAMS: tuple[Param, ...] = (
 )
 
 SECTIONS = ("field", "controller", "battery", "physics", "run")
+
+#: The paper's controller as printed, without what pfarena adds (no wall field, centre-distance
+#: obstacles, no fade near the target, no arrival settling, no brake, no head-on rule, no escape).
+#: ``levels/paper-sum.json`` uses it to show eq. 9's stall; ``Level.with_overrides(PAPER_LITERAL)``
+#: gives any level the literal controller.
+PAPER_LITERAL: dict[str, Any] = {
+    "field.obstacle_form": "centre", "field.wall_factor": 0.0, "field.target_zone": 0.0,
+    "controller.arrival_gain": 1.0, "controller.safety": "none", "controller.keep_right": 0.0,
+    "controller.escape": "none",
+}
 PARAM_INDEX: dict[str, Param] = {f"{p.section}.{p.key}": p for p in PARAMS}
 
 

@@ -8,18 +8,30 @@ and the world is closed by four thick static walls whose inner faces lie on the 
 border. Every obstacle and wall has its own static body, so the body ids of a pymunk arbiter name
 exactly what touched what.
 
-Driving model. A robot's command is a desired velocity ``v* = step / dt`` for the control step.
-Its drive applies, during the first substep, the force ``F = m (v* - v) / h`` (clipped to
-``physics.max_force``), i.e. a dead-beat velocity controller; pymunk resets forces after each
-substep, so the robot then coasts and only contacts change its velocity. This keeps the per-step
-cost at one bulk write. pymunk moves positions before it applies forces, so from velocity ``v``
-an unclipped drive displaces a free robot by ``h v + (dt - h) v*`` over the control step: never
-more than ``controller.max_step`` when both speeds are within ``max_step / dt``.
+Driving model: a bounded velocity servo, solved with the contacts. Each robot has a kinematic
+*control body* joined to it by a ``PivotJoint`` with ``max_bias = 0`` and ``max_force =
+physics.max_force`` (pymunk's control-body idiom). A control step sets the control body's velocity
+to the commanded ``v* = step / dt``; in every substep pymunk's solver then applies, together with
+the contact impulses, the impulse that brings the robot's velocity to ``v*``, never more than
+``max_force * h`` (see :func:`drive_force` for the one further cap). So the drive is a force in
+every substep, bounded by ``max_force``: a free robot
+accelerates at most at ``max_force / mass``, momentum carries over between steps, and a robot
+resists a push up to its ``max_force`` (the joint and the contacts are one linear system).
+
+Stability: the servo acts on velocity, not position (``max_bias = 0``), and the solver's impulse
+is the one that zeroes the velocity error, clamped to ``max_force * h``. An unclamped substep is
+dead-beat (the error is gone after one substep, for any ``h``); a clamped one removes
+``max_force * h / mass`` of it. The error never changes sign through the servo alone, so the
+drive cannot oscillate or overshoot, whatever the substep count.
 
 Substeps. With speeds bounded by ``v_max = max_step / dt``, ``n = ceil(max_step / (f * r_min))``
 substeps (``f = TUNNEL_FRACTION``; ``r_min`` the smallest robot, obstacle or wall radius) keep
 every body's travel per substep under ``f * r_min``, so a contact is always detected before two
 shapes could pass through each other. ``physics.substeps`` may raise ``n`` but never lower it.
+Contacts (an elastic bounce, a crowd squeezed against an obstacle) can push a robot faster than
+``v_max``; each step therefore takes at least ``ceil(v_peak * dt / (f * r_min))`` substeps, with
+``v_peak`` the fastest robot's speed or command at the start of the step, so the rule bounds the
+speeds that actually occur.
 """
 
 from __future__ import annotations
@@ -34,13 +46,15 @@ import pymunk.batch as pb
 from .level import Level
 
 TUNNEL_FRACTION = 0.5
+#: The drive may change a robot's velocity by at most this many top speeds in one substep.
+DRIVE_HEADROOM = 2.0
 WALL_RADIUS = 1.0
 
 ROBOT, OBSTACLE, WALL = 1, 2, 3
 CONTACT_KINDS = {(ROBOT, ROBOT): "robot-robot", (ROBOT, OBSTACLE): "robot-obstacle", (ROBOT, WALL): "robot-wall"}
 
 _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
-_FORCE_FIELD = pb.BodyFields.FORCE
+_SET_FIELDS = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 _ARB_FIELDS = (pb.ArbiterFields.BODY_A_ID | pb.ArbiterFields.BODY_B_ID | pb.ArbiterFields.TOTAL_IMPULSE
                | pb.ArbiterFields.IS_FIRST_CONTACT)
 
@@ -60,12 +74,29 @@ class Contact:
     substep: int
 
 
-def safe_substeps(level: Level) -> int:
-    """Smallest substep count for which no body moves more than TUNNEL_FRACTION * r_min."""
+def tunnel_substeps(level: Level) -> int:
+    """Smallest substep count for which no body moving at up to ``max_step / dt`` travels more
+    than TUNNEL_FRACTION * r_min in one substep (the level's geometry alone)."""
     radii = [r.radius for r in level.robots] + [o.radius for o in level.obstacles] + [WALL_RADIUS]
     r_min = min(radii)
-    need = math.ceil(level.controller.max_step / (TUNNEL_FRACTION * r_min) - 1e-12)
-    return max(1, need, level.physics.substeps)
+    return max(1, math.ceil(level.controller.max_step / (TUNNEL_FRACTION * r_min) - 1e-12))
+
+
+def safe_substeps(level: Level) -> int:
+    """Substeps per control step: :func:`tunnel_substeps`, raised to ``physics.substeps``."""
+    return max(tunnel_substeps(level), level.physics.substeps)
+
+
+def drive_force(level: Level) -> float:
+    """The drive's force limit: ``physics.max_force``, but never more than the force that changes
+    a robot's velocity by DRIVE_HEADROOM top speeds within one substep at the level's own
+    (:func:`tunnel_substeps`) count. Any more only makes pymunk's iterative solver trade impulses
+    between the drive's joint and a contact it pushes into (with 10 iterations a 1e9 actuator
+    pushes a robot through a thin post); it would not change a free robot's motion, which is
+    dead-beat either way. It depends on the level, not on ``physics.substeps``."""
+    v_top = level.controller.max_step / level.run.dt
+    h0 = level.run.dt / tunnel_substeps(level)
+    return min(level.physics.max_force, DRIVE_HEADROOM * level.physics.robot_mass * v_top / h0)
 
 
 class World:
@@ -104,6 +135,19 @@ class World:
             space.add(body, shape)
             self._who[body.id] = (ROBOT, i)
             self.bodies.append(body)
+        self.drive_force = drive_force(level)
+        # The drive: one kinematic control body per robot, joined by a velocity-only servo
+        # (module docstring). Control bodies have no shape, so nothing collides with them.
+        self.controls = []
+        for body in self.bodies:
+            ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            ctrl.position = body.position
+            joint = pymunk.PivotJoint(ctrl, body, (0.0, 0.0), (0.0, 0.0))
+            joint.max_bias = 0.0
+            joint.max_force = self.drive_force
+            joint.collide_bodies = False
+            space.add(ctrl, joint)
+            self.controls.append(ctrl)
         for j, o in enumerate(level.obstacles):
             body = pymunk.Body(body_type=pymunk.Body.STATIC)
             body.position = (o.x, o.y)
@@ -134,7 +178,6 @@ class World:
         self._pos_slice = slice(layout[pb.BodyFields.POSITION][0], layout[pb.BodyFields.POSITION][0] + 2)
         self._vel_slice = slice(layout[pb.BodyFields.VELOCITY][0], layout[pb.BodyFields.VELOCITY][0] + 2)
         self._stride = layout.float_stride
-        self._force_buf = pb.Buffer()
         # pymunk.batch iterates bodies in its own order, static bodies included. Map it once to
         # level order (bodies are never added or removed afterwards, so it stays valid).
         self._buf.clear()
@@ -143,7 +186,19 @@ class World:
         where = {int(bid): k for k, bid in enumerate(native)}
         rows = np.array([where[int(b.id)] for b in self.bodies], dtype=np.intp)
         self._rows = slice(0, self.n) if np.array_equal(rows, np.arange(self.n)) else rows
-        self._force_rec = np.zeros((len(native), 2))
+        crows = np.array([where[int(b.id)] for b in self.controls], dtype=np.intp)
+        self._crows = slice(self.n, 2 * self.n) if np.array_equal(crows, np.arange(self.n, 2 * self.n)) else crows
+        # The control bodies' records (position, velocity) for the one bulk write per step; the
+        # other bodies' records are written back unchanged.
+        self._ctrl_rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, self._stride).copy()
+        wlay = pb.get_body_layout(_SET_FIELDS)
+        assert (wlay.float_stride, wlay[pb.BodyFields.POSITION][0], wlay[pb.BodyFields.VELOCITY][0]) == (
+            self._stride, self._pos_slice.start, self._vel_slice.start), "pymunk.batch layouts differ"
+        self._ctrl_buf = pb.Buffer()
+        radii = [r.radius for r in level.robots] + [o.radius for o in level.obstacles] + [WALL_RADIUS]
+        #: Longest travel of any body in one substep (TUNNEL_FRACTION of the smallest radius).
+        self.max_travel = TUNNEL_FRACTION * min(radii)
+        self.last_substeps = self.substeps
         self._read()
 
     def _static(self, body, shape, kind: int, index: int, ph) -> None:
@@ -207,22 +262,37 @@ class World:
         for _ in range(steps * self.substeps):
             space.step(h)
 
+    def substeps_for(self, velocity_command: np.ndarray) -> int:
+        """Substeps for the next control step: the level's count, or more when a robot is (or is
+        commanded to be) faster than ``max_step / dt`` (module docstring)."""
+        v = self._vel
+        peak2 = max(float(np.max(np.einsum("ij,ij->i", v, v), initial=0.0)),
+                    float(np.max(np.einsum("ij,ij->i", velocity_command, velocity_command), initial=0.0)))
+        need = math.ceil(math.sqrt(peak2) * self.dt / self.max_travel - 1e-9)
+        if need <= self.substeps:
+            return self.substeps
+        from .level import MAX_SUBSTEPS
+
+        return min(need, MAX_SUBSTEPS)
+
     def step(self, velocity_command: np.ndarray) -> list[Contact]:
-        """Advance one control step (``dt``) driving each robot toward ``velocity_command`` ``(N, 2)``.
+        """Advance one control step (``dt``) with each robot's drive servoing toward
+        ``velocity_command`` ``(N, 2)`` units/s (finite; the caller checks it).
 
         Returns the contacts that began during the step.
         """
-        force = (velocity_command - self._vel) * (self.mass / self.h)
-        mag = np.hypot(force[:, 0], force[:, 1])
-        over = mag > self.max_force
-        if np.count_nonzero(over):
-            force[over] *= (self.max_force / mag[over])[:, None]
-        self._force_rec[self._rows] = force
-        self._force_buf.set_float_buf(self._force_rec.tobytes())
-        pb.set_space_bodies(self.space, _FORCE_FIELD, self._force_buf)
+        rec = self._ctrl_rec  # every body's record: robots' as last read, so the write keeps them
+        rec[self._rows, self._pos_slice] = self._pos
+        rec[self._rows, self._vel_slice] = self._vel
+        rec[self._crows, self._pos_slice] = self._pos
+        rec[self._crows, self._vel_slice] = velocity_command
+        self._ctrl_buf.set_float_buf(rec.tobytes())
+        pb.set_space_bodies(self.space, _SET_FIELDS, self._ctrl_buf)
+        n = self.substeps_for(velocity_command)
+        self.last_substeps = n
+        h = self.dt / n
         step = self.space.step
-        h = self.h
-        for _ in range(self.substeps):
+        for _ in range(n):
             step(h)
             self._substep += 1
             if self._dirty:

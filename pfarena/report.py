@@ -97,8 +97,11 @@ def write_field_view(level: Level, rec, path: str | os.PathLike, scale: float = 
 
 
 def sum_variant(level: Level) -> Level:
-    """The same scene with the literal eq. 9 controller (``controller.mode = "sum"``)."""
-    return level.with_overrides({"controller.mode": "sum"})
+    """The same scene with the literal eq. 9 controller: ``controller.mode = "sum"`` and the paper's
+    controller as printed (:data:`pfarena.level.PAPER_LITERAL`: no brake, no escape, ...)."""
+    from .level import PAPER_LITERAL
+
+    return level.with_overrides({**PAPER_LITERAL, "controller.mode": "sum"})
 
 
 def switch_variant(level: Level) -> Level:

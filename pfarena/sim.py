@@ -4,11 +4,14 @@ A control step, for all robots at once (numpy masks, no Python loop over robots)
 
 1. switch mode: latch ``to_charger`` for robots whose battery fell below ``beta/alpha``;
 2. pick each robot's attractor terms and the gradient of its field at its position;
-3. command ``-grad U`` clipped to ``max_step`` (zero while charging or depleted) and hand the
-   velocity ``step/dt`` to the physics, which turns it into forces and steps with substeps;
+3. command ``-grad U`` clipped to ``max_step`` and to ``arrival_gain`` times the distance to the
+   target; an escaping robot's step is bent or replaced (:mod:`pfarena.escape`); zero while
+   charging or depleted; the velocity ``step/dt`` goes through the safety brake and to the physics,
+   whose drive servos each robot toward it with a bounded force in every substep;
 4. drain batteries by the distance actually travelled and the time spent; flat -> depleted;
 5. arrivals: at a charger with ``B < beta/alpha`` -> charge; at the task target -> swap goal/home;
-6. stall detection: net motion below ``stall_distance`` over ``stall_window`` steps.
+6. stall detection: net motion below ``stall_distance`` over ``stall_window`` steps; a stalled
+   robot starts an escape (``controller.escape``).
 
 Time is an integer tick ``step``; ``time = step * dt``. Randomness comes from one
 ``np.random.default_rng(seed)`` per simulation.
@@ -22,9 +25,10 @@ from typing import Iterator
 import numpy as np
 
 from .controller import Controller
+from .escape import Escape
 from .level import Level
 from .modes import CHARGING, DEPLETED, MODES, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
-from .physics import World
+from .physics import World, drive_force
 
 
 @dataclass(frozen=True)
@@ -73,8 +77,9 @@ class Simulation:
         self.level = level
         self.seed = level.run.seed if seed is None else int(seed)
         self.rng = np.random.default_rng(self.seed)
-        self.ctrl = Controller(level)
+        self.ctrl = Controller(level, accel=drive_force(level) / level.physics.robot_mass)
         self.world = World(level)
+        self.escape = Escape(level, self.rng)
         self.dt = level.run.dt
         n = self.n = len(level.robots)
         self.robot_ids = tuple(r.id for r in level.robots)
@@ -274,11 +279,17 @@ class Simulation:
             self._update_chargers()
 
         pos, k, w = self._terms()
-        grad = self.ctrl.team_gradient(self._pos, pos, k, w)
-        cmd = self.ctrl.command(grad, self.rng)
+        grad, rep = self.ctrl.gradients(self._pos, pos, k, w)
+        virtual = self.escape.gradient(self._pos)
+        if virtual is not None:
+            grad += virtual
+            rep += virtual
+        cmd = self.ctrl.step(grad, self.rng, self._pos, pos[:, 0])
+        cmd = self.escape.steer(cmd, rep, self._pos, pos[:, 0])
         if any_busy:
             cmd[busy] = 0.0
         cmd *= self.inv_dt
+        cmd = self.ctrl.safe_velocity(cmd)
         contacts = self.world.step(cmd)
 
         new_pos = self.world.positions
@@ -357,6 +368,10 @@ class Simulation:
             stalled &= ~idle
         changed = stalled ^ self.stalled
         self.stalled = stalled
+        # escape: a stalled robot that is not escaping already starts (again)
+        self.escape.tick()
+        if np.count_nonzero(stalled):
+            self.escape.start(stalled & ~self.escape.active, self._pos)
 
         events = ()
         if contacts or any_flat or np.count_nonzero(arrived | start | done | changed):

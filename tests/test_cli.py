@@ -407,7 +407,9 @@ def test_check_fails_on_contact(tmp_path, capsys):
         "homes": [{"id": "west", "x": 1.0, "y": 2.0}],
         "goals": [{"id": "east", "x": 9.0, "y": 2.0}],
         "chargers": [{"id": "plug", "x": 5.0, "y": 0.5}],
-        "field": {"robot_amplitude_factor": 0.0},
+        "field": {"robot_amplitude_factor": 0.0, "obstacle_form": "centre", "wall_factor": 0.0, "target_zone": 0.0},
+        # the paper's literal controller: no brake, no head-on rule, no escape
+        "controller": {"safety": "none", "keep_right": 0.0, "escape": "none", "arrival_gain": 1.0},
     }
     # "goal" must name a goal and "home" a home: give b the west home as a goal via a second goal entry
     d["goals"].append({"id": "west_goal", "x": 1.0, "y": 2.0})

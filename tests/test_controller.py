@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pfarena.controller import Controller
+from pfarena.level import PAPER_LITERAL
 
 
 @pytest.fixture
@@ -125,7 +126,7 @@ def test_no_charger_means_task_only(make_level):
 
 
 def test_team_gradient_excludes_self_and_includes_other_robots(make_level):
-    lv = make_level({"field.obstacle_amplitude": 10.0, "field.obstacle_sigma": 1.0,
+    lv = make_level({**PAPER_LITERAL, "field.obstacle_amplitude": 10.0, "field.obstacle_sigma": 1.0,
                      "field.robot_amplitude_factor": 0.2, "field.robot_sigma_factor": 1.0})
     c = Controller(lv)
     task = np.array([[17.0, 10.0]] * 2)
@@ -139,7 +140,8 @@ def test_team_gradient_excludes_self_and_includes_other_robots(make_level):
     np.testing.assert_allclose(push, expect, rtol=1e-9)
 
 
-def test_team_gradient_dense_and_sparse_paths_agree(make_level):
+@pytest.mark.parametrize("form", ["centre", "clearance"])
+def test_team_gradient_dense_and_sparse_paths_agree(make_level, form):
     """Small teams take one dense pass, large ones KD-trees: the same field either way."""
     rng = np.random.default_rng(11)
     pts = rng.uniform(1, 19, size=(300, 2))
@@ -154,16 +156,25 @@ def test_team_gradient_dense_and_sparse_paths_agree(make_level):
               for i, (x, y) in enumerate(pos)]
     obstacles = [{"id": f"o{j}", "x": float(x), "y": float(y), "radius": 0.005}
                  for j, (x, y) in enumerate(rng.uniform(6, 14, size=(6, 2)))]
-    lv = make_level({"field.robot_sigma_factor": 1.0}, robots=robots, obstacles=obstacles)
+    lv = make_level({**PAPER_LITERAL, "field.obstacle_form": form, "field.wall_factor": 1.0,
+                     "field.target_zone": 2.0, "field.robot_sigma_factor": 1.0},
+                    robots=robots, obstacles=obstacles)
     c = Controller(lv)
     n = len(pos)
-    assert not c.dense  # this team is large enough for the KD-tree path
+    assert not c.dense_rob  # this team is large enough for the KD-tree path
     task = np.tile([17.0, 10.0], (n, 1))
     a_pos, k, w = c.attractors(task, None, np.full(n, 100.0), np.zeros(n, bool))
     sparse = c.team_gradient(pos, a_pos, k, w)
-    c.dense = True
+    c.dense_rob = c.dense_obs = True
     dense = c.team_gradient(pos, a_pos, k, w)
     np.testing.assert_allclose(sparse, dense, rtol=1e-10, atol=1e-12)
+    # ... and both are each robot's own field, as Simulation.gradient / view computes it.
+    for i in (0, n // 2, n - 1):
+        others = np.delete(pos, i, axis=0)
+        _, g = c.view(i, pos[i:i + 1], others, a_pos[i], k[i], w[i])
+        np.testing.assert_allclose(sparse[i], g[0], rtol=1e-6, atol=1e-4)
+    if form == "clearance":
+        return
     # ... and both are each robot's own field (others' Gaussians, obstacles, attractor).
     from pfarena import field as F
     for i in (0, n // 2, n - 1):

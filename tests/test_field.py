@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from pfarena import field as F
+from pfarena.level import PAPER_LITERAL
 from pfarena.sim import Simulation
 
 H = 1e-6  # finite-difference step (world units)
@@ -331,7 +332,7 @@ def test_simulation_gradient_matches_potential(paper_level, rng, mode):
 def test_simulation_potential_is_the_documented_sum(paper_level):
     """U_i = obstacles + other robots (not itself) + alpha*|p-task|^2 well + gamma_i*|p-charger|^2 well
     with gamma_i = beta/B_i (sum mode, so both attractors are on)."""
-    level = paper_level.with_overrides({"controller.mode": "sum"})
+    level = paper_level.with_overrides({**PAPER_LITERAL, "controller.mode": "sum"})
     fp = level.field
     sim = Simulation(level)
     for _ in sim.run(60):
@@ -375,7 +376,7 @@ def test_gaussian_potential_dtype_without_pairs(paper_level):
 
 def test_team_gradient_equals_each_robots_view(paper_level):
     """The controller's (N,2) gradient at the robots is each robot's own field (self excluded)."""
-    level = paper_level.with_overrides({"controller.mode": "sum"})
+    level = paper_level.with_overrides({"controller.mode": "sum", "controller.keep_right": 0.0})
     sim = Simulation(level)
     for _ in sim.run(40):
         pass

@@ -192,10 +192,12 @@ def test_sum_mode_comparison_shows_the_literal_sum_stalling(figs):
 def test_fig8_title_claims_no_trap_the_runs_do_not_show(make_level, no_charger):
     """One robot, 200 steps: without a charger the sum run is the switch run (identical panels); with
     a charger the sum run differs but never stalls. Neither may be titled a trap."""
+    from pfarena.level import PAPER_LITERAL
     from pfarena.report import record_run, sum_variant
 
     level = make_level(chargers=[]) if no_charger else make_level()
-    sw = record_run(level, 200)
+    # the sum variant is the paper's literal controller; compare it with the literal switch run
+    sw = record_run(level.with_overrides(PAPER_LITERAL), 200)
     sm = record_run(sum_variant(level), 200)
     assert sm.mode == "sum" and sw.mode == "switch"
     if no_charger:

@@ -10,6 +10,7 @@ import pymunk.batch as pb
 import pytest
 
 from pfarena import physics as P
+from pfarena.level import PAPER_LITERAL
 from pfarena.sim import Simulation
 
 THIN = {"id": "thin", "x": 10.0, "y": 10.0, "radius": 0.05}
@@ -75,15 +76,17 @@ def test_no_tunnelling_through_thin_obstacle(make_level, max_step, r_obs, x0):
         assert x <= touch + sink + 1e-9  # never past, nor deep inside, the obstacle
         assert y == 10.0
     assert x >= touch - 1e-6  # ... and it did get there: it is held against it
-    # Exactly one contact began, robot 0 against obstacle 0, and it absorbed the robot's momentum
-    # (elasticity 0, mass 1): the impulse is m*v.
+    # Exactly one contact began, robot 0 against obstacle 0. In that substep it absorbed the robot's
+    # momentum (elasticity 0, mass 1) plus the drive's full push: m*v + drive_force*h.
     assert [(c.kind, c.a, c.b) for c in contacts] == [("robot-obstacle", 0, 0)]
-    assert contacts[0].impulse == pytest.approx(lv.physics.robot_mass * max_step / lv.run.dt, rel=1e-6)
+    push = w.drive_force * lv.run.dt / w.substeps
+    assert contacts[0].impulse == pytest.approx(lv.physics.robot_mass * max_step / lv.run.dt + push, rel=1e-6)
 
 
 def test_without_substeps_the_same_drive_tunnels(make_level, monkeypatch):
     """Control for the test above: with one substep pymunk lets the robot jump through."""
     monkeypatch.setattr(P, "safe_substeps", lambda level: 1)
+    monkeypatch.setattr(P.World, "substeps_for", lambda self, v: 1)
     w = P.World(hard(make_level, 20.0))
     for _ in range(3):
         w.step(np.array([[200.0, 0.0]]))
@@ -132,7 +135,7 @@ def test_robot_robot_contact_is_recorded(make_level):
 def test_sim_records_contacts_as_events_and_metrics(make_level):
     """Through the Simulation: a robot pulled hard (alpha large, no obstacle repulsion) at a thin
     obstacle between it and its goal is stopped by it; the contact is an event and in metrics."""
-    lv = hard(make_level, 20.0, **{"field.alpha": 10.0, "field.obstacle_amplitude": 0.0})
+    lv = hard(make_level, 20.0, **{**PAPER_LITERAL, "field.alpha": 10.0, "field.obstacle_amplitude": 0.0})
     sim = Simulation(lv)
     events = [e for s in sim.run(10) for e in s.events if e.kind == "contact"]
     assert sim.positions[0, 0] < 10.0
@@ -145,7 +148,7 @@ def test_sim_records_contacts_as_events_and_metrics(make_level):
 def test_sim_wall_contact_event(make_level):
     # The robot is pulled at 20 units/step toward a goal 0.05 from the right wall: it overshoots.
     lv = hard(make_level, 20.0, obstacles=(), top={"goals": [{"id": "goal", "x": 19.95, "y": 10.0}]},
-              **{"field.alpha": 10.0})
+              **{**PAPER_LITERAL, "field.alpha": 10.0})
     sim = Simulation(lv)
     events = [e for s in sim.run(5) for e in s.events if e.kind == "contact"]
     assert ("r1", "wall-right", "robot-wall") in [(e.robot, e.other, e.detail) for e in events]
@@ -175,23 +178,75 @@ def test_unclipped_drive_obeys_the_commanded_velocity(make_level):
 
 
 def test_clipped_drive_accelerates_by_force_over_mass(make_level):
-    """With a weak actuator the velocity changes by at most max_force*h/m per control step (the
-    force acts for one substep): the robot accelerates, it is not teleported."""
+    """With a weak actuator the drive pushes with max_force in every substep: the velocity grows
+    by max_force*dt/m per control step, for any substep count (the robot accelerates, it is not
+    teleported)."""
     fmax, mass = 4.0, 2.0
-    lv = make_level({"physics.max_force": fmax, "physics.robot_mass": mass}, obstacles=[],
-                    robots=[{"id": "r1", "x": 5.0, "y": 5.0, "radius": 0.2, "battery": 100}])
+    for substeps in (0, 10, 37):
+        lv = make_level({"physics.max_force": fmax, "physics.robot_mass": mass, "physics.substeps": substeps},
+                        obstacles=[], robots=[{"id": "r1", "x": 5.0, "y": 5.0, "radius": 0.2, "battery": 100}])
+        w = P.World(lv)
+        target = np.array([[5.0, 0.0]])
+        speeds = []
+        for _ in range(4):
+            w.step(target)
+            speeds.append(w.velocities[0, 0])
+            assert w.velocities[0, 1] == 0.0
+        np.testing.assert_allclose(np.diff([0.0, *speeds]), fmax * lv.run.dt / mass, rtol=1e-9)
+
+
+def test_free_robot_speed_is_force_over_mass_times_time(make_level):
+    """From rest, mass 2 and max_force 1: after 2 s the speed is (max_force/mass) * t = 1."""
+    lv = make_level({"physics.max_force": 1.0, "physics.robot_mass": 2.0}, obstacles=[],
+                    robots=[{"id": "r1", "x": 2.0, "y": 10.0, "radius": 0.2, "battery": 100}])
     w = P.World(lv)
-    dv = fmax * w.h / mass
-    target = np.array([[5.0, 0.0]])
-    speeds = []
-    for _ in range(4):
-        w.step(target)
-        speeds.append(w.velocities[0, 0])
-        assert w.velocities[0, 1] == 0.0
-    np.testing.assert_allclose(np.diff([0.0, *speeds]), dv, rtol=1e-9)
+    steps = round(2.0 / lv.run.dt)
+    for _ in range(steps):
+        w.step(np.array([[5.0, 0.0]]))
+    speed = float(np.hypot(*w.velocities[0]))
+    assert 0.8 * 1.0 <= speed <= 1.15 * 1.0
 
 
-def test_positions_and_velocities_are_never_written_after_creation(make_level, monkeypatch):
+def test_momentum_carries_over_and_the_drive_brakes_at_max_force(make_level):
+    """A coasting robot commanded to stop slows by max_force*dt/m per step: momentum is kept."""
+    lv = make_level({"physics.max_force": 2.0, "physics.robot_mass": 1.0}, obstacles=[],
+                    robots=[{"id": "r1", "x": 2.0, "y": 10.0, "radius": 0.2, "battery": 100}])
+    w = P.World(lv)
+    for _ in range(10):
+        w.step(np.array([[5.0, 0.0]]))
+    v0 = w.velocities[0, 0]
+    assert v0 == pytest.approx(2.0, rel=1e-9)
+    w.step(np.zeros((1, 2)))
+    assert w.velocities[0, 0] == pytest.approx(v0 - 2.0 * lv.run.dt, rel=1e-9)
+
+
+def test_a_robot_resists_a_push_up_to_its_max_force(make_level):
+    """Robot b is told to stand still; robot a, touching it, is told to drive into it. With equal
+    actuators the forces balance: after the first touch the pair does not accelerate at all (it
+    keeps only the momentum of a's first substep). With a's actuator 4x stronger, b is shoved
+    along at a's commanded speed."""
+    def push(f_a_over_f_b):
+        robots = [{"id": "a", "x": 9.6, "y": 10.0, "radius": 0.2, "battery": 100},
+                  {"id": "b", "x": 10.0, "y": 10.0, "radius": 0.2, "battery": 100}]
+        lv = make_level({"physics.max_force": 5.0}, robots=robots, obstacles=[])
+        w = P.World(lv)
+        joints = sorted(w.space.constraints, key=lambda j: j.b.position.x)
+        joints[0].max_force = 5.0 * f_a_over_f_b
+        speeds = []
+        for _ in range(20):
+            w.step(np.array([[5.0, 0.0], [0.0, 0.0]]))
+            speeds.append(w.velocities[1, 0])
+        return speeds
+    balanced = push(1.0)
+    assert balanced[0] < 0.1
+    np.testing.assert_allclose(balanced, balanced[0], rtol=0, atol=1e-9)
+    assert push(4.0)[-1] == pytest.approx(5.0, rel=1e-6)
+
+
+def test_robot_states_are_never_written_after_creation(make_level, monkeypatch):
+    """The drive writes only the control bodies: the one bulk write per step hands the robots back
+    exactly the positions and velocities pymunk gave (no teleport), and nothing sets a body's
+    position or velocity one by one."""
     lv = make_level({"physics.max_force": 1e9},
                     robots=[{"id": "r1", "x": 5.0, "y": 5.0, "radius": 0.2, "battery": 100},
                             {"id": "r2", "x": 8.0, "y": 5.0, "radius": 0.2, "battery": 100}])
@@ -205,18 +260,17 @@ def test_positions_and_velocities_are_never_written_after_creation(make_level, m
             _prop.fset(body, value)
 
         monkeypatch.setattr(pymunk.Body, name, property(prop.fget, setter))
-    fields = []
     real_set = pb.set_space_bodies
 
     def spy(space, flags, buf):
-        fields.append(flags)
-        return real_set(space, flags, buf)
+        before = [(tuple(b.position), tuple(b.velocity)) for b in w.bodies]
+        real_set(space, flags, buf)
+        assert [(tuple(b.position), tuple(b.velocity)) for b in w.bodies] == before
 
     monkeypatch.setattr(P.pb, "set_space_bodies", spy)
     for _ in range(5):
         w.step(np.array([[1.0, 2.0], [-1.0, 0.5]]))
     assert writes == []
-    assert fields and all(f == pb.BodyFields.FORCE for f in fields)
 
 
 # -- displacement per control step ----------------------------------------------------------------

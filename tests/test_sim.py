@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pfarena import field as F
-from pfarena.level import load_level
+from pfarena.level import PAPER_LITERAL, load_level
 from pfarena.metrics import story_ok
 from pfarena.sim import MODES, Simulation
 
@@ -18,6 +18,8 @@ LEVELS = Path(__file__).resolve().parent.parent / "levels"
 
 # The base level (conftest): robot r1 at (5, 10), home (3, 10), goal (17, 10), charger (10, 3).
 QUIET = {"field.obstacle_amplitude": 0.0, "field.alpha": 0.05, "field.beta": 1.5}  # threshold 30
+#: The paper's literal controller (pfarena.level.PAPER_LITERAL), for tests of the paper's own dynamics.
+LITERAL = PAPER_LITERAL
 NO_DRAIN = {"battery.drain_per_unit": 0.0, "battery.drain_per_second": 0.0}
 
 
@@ -179,7 +181,7 @@ def test_no_spurious_stall_when_rate_charging_ends(make_level):
 def test_stall_is_not_declared_before_a_full_window_after_charging(make_level):
     """A robot that leaves the charger slowly (sum mode: it sits in the charger's well) is only
     called stalled once a whole stall_window has passed since it charged, and does not flap."""
-    lv = make_level({"field.alpha": 0.05, "field.beta": 2.75, "field.obstacle_amplitude": 0.0,
+    lv = make_level({**LITERAL, "field.alpha": 0.05, "field.beta": 2.75, "field.obstacle_amplitude": 0.0,
                      "controller.mode": "sum", "battery.drain_per_unit": 0.0, "battery.drain_per_second": 1.0},
                     robots=[robot(50.0, x=5.0, y=3.0)], homes=[{"id": "home", "x": 5.0, "y": 3.0}],
                     goals=[{"id": "goal", "x": 15.0, "y": 15.0}], chargers=[{"id": "charger", "x": 3.0, "y": 17.0}])
@@ -215,7 +217,7 @@ def test_min_battery_includes_the_low_point_of_an_instant_charge(make_level):
 def test_robot_robot_contact_counted_once_per_pair_and_once_per_robot(make_level):
     """Two robots driven head-on at each other (no repulsion) touch once: one pair contact, and
     one contact in each robot's own count."""
-    lv = make_level({**QUIET, **NO_DRAIN, "field.robot_amplitude_factor": 0.0},
+    lv = make_level({**LITERAL, **QUIET, **NO_DRAIN, "field.robot_amplitude_factor": 0.0},
                     robots=[robot(100.0, x=6.0, y=10.0, rid="a"), robot(100.0, x=14.0, y=10.0, rid="b")],
                     homes=[{"id": "home", "x": 2.0, "y": 10.0}, {"id": "home2", "x": 18.0, "y": 10.0}],
                     goals=[{"id": "goal", "x": 17.0, "y": 10.0}, {"id": "goal2", "x": 3.0, "y": 10.0}])
@@ -374,10 +376,11 @@ def test_paper_robots_divert_when_below_threshold(paper_run):
 
 
 def test_paper_sum_is_the_same_scene_in_sum_mode():
+    """paper-sum.json is paper.json with eq. 9 summed and the paper's literal controller."""
     path = LEVELS / "paper-sum.json"
     if not path.exists():
         pytest.skip("levels/paper-sum.json not present")
-    a = load_level(LEVELS / "paper.json").to_dict()
+    a = load_level(LEVELS / "paper.json").with_overrides(PAPER_LITERAL).to_dict()
     b = load_level(path).to_dict()
     assert b["controller"]["mode"] == "sum" and a["controller"]["mode"] == "switch"
     for d in (a, b):
@@ -432,7 +435,7 @@ def test_analysis_stall_through_the_simulator(make_level, ctrl_mode):
     start (5,3). Battery 50 and beta = 2.75 give gamma/alpha = 2.75/50/0.05 = 1.1, and a switch
     threshold of 55 > 50. sum mode stalls at the table's distances (6.39 to the goal, 5.78 to the
     charger); switch mode goes to the charger, charges and then reaches the goal."""
-    lv = make_level({**NO_DRAIN, "field.obstacle_amplitude": 0.0, "field.alpha": 0.05, "field.beta": 2.75,
+    lv = make_level({**LITERAL, **NO_DRAIN, "field.obstacle_amplitude": 0.0, "field.alpha": 0.05, "field.beta": 2.75,
                      "field.epsilon": 1e-3, "controller.mode": ctrl_mode},
                     robots=[robot(50.0, 5.0, 3.0)], homes=[{"id": "home", "x": 1.0, "y": 1.0}],
                     goals=[{"id": "goal", "x": 15.0, "y": 15.0}], chargers=[{"id": "charger", "x": 3.0, "y": 17.0}])

@@ -1,9 +1,9 @@
 """The field one robot sees, as a heatmap under the scene (``pfarena play --field-of ROBOT``).
 
-Robot i sees ``U_i = O + sum_t [k_t d_t^2 - w_t/(d_t^2 + eps^2)] + R_i`` (see
-:mod:`pfarena.controller`). Over a frame's pixel grid:
+Robot i sees ``U_i = s (O + W) + sum_t [k_t d_t^2 - w_t/(d_t^2 + eps^2)] + R_i`` (see
+:mod:`pfarena.controller`; ``s`` the fade near the active target). Over a frame's pixel grid:
 
-* ``O`` (obstacles) never changes: it is computed once per view and cached;
+* ``O + W`` (obstacles and walls, for robot i's radius) never changes: computed once per view;
 * the attractor terms are evaluated on the grid by broadcasting ``(H, 1) + (1, W)`` squared offsets;
 * ``R_i``, the other robots' Gaussians, is separable, ``exp(-(dx^2 + dy^2)/s) = exp(-dx^2/s) exp(-dy^2/s)``,
   so the sum over M robots is one matrix product ``(H, M) @ (M, W)``: no loop over robots, and no
@@ -66,10 +66,9 @@ class FieldView:
         self.shape = (h, w)
         self.xs = pts[:w, 0].copy()  # (W,) world x of each pixel column
         self.ys = pts[::w, 1].copy()  # (H,) world y of each pixel row (top row first)
-        obs = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
-        # The static layer: obstacle Gaussians, once.
-        self.static = F.gaussian_potential(pts, obs, fp.obstacle_amplitude, 2.0 * fp.obstacle_sigma**2,
-                                           fp.cutoff_tolerance).reshape(h, w)
+        # The static layer: obstacles and walls as this robot (its radius) feels them, once.
+        self.static = F.level_static_potential(level, pts, level.robots[robot].radius).reshape(h, w)
+        self.zone = fp.target_zone
         self.eps2 = fp.epsilon**2
         self.rob_amp = fp.robot_amplitude_factor * fp.obstacle_amplitude
         self.rob_denom = fp.robot_sigma_factor * fp.obstacle_sigma**2
@@ -82,9 +81,13 @@ class FieldView:
         ``positions`` (N, 2): every robot (robot i's own row is skipped). ``att_pos`` (T, 2),
         ``att_k`` (T,), ``att_w`` (T,): robot i's attractor terms (positions, strengths, wells).
         """
-        pot = self.static.copy()
         xs, ys = self.xs, self.ys
         ap = np.asarray(att_pos, dtype=np.float64).reshape(-1, 2)
+        if self.zone > 0 and len(ap):  # the static part fades near the active target
+            d2 = (ys - ap[0, 1])[:, None] ** 2 + ((xs - ap[0, 0]) ** 2)[None, :]
+            pot = self.static * np.minimum(1.0, d2 / (self.zone * self.zone))
+        else:
+            pot = self.static.copy()
         for (ax, ay), k, w in zip(ap, np.ravel(att_k), np.ravel(att_w)):
             d2 = (ys - ay)[:, None] ** 2 + ((xs - ax) ** 2)[None, :]
             pot += k * d2 - w / (d2 + self.eps2)

@@ -242,10 +242,9 @@ def _grid(level: Level, res: int = 160):
 
 
 def obstacle_potential(level: Level, points) -> np.ndarray:
-    """Eq. 1 at ``points`` (K, 2) -> (K,)."""
-    fp = level.field
-    obs = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
-    return F.gaussian_potential(points, obs, fp.obstacle_amplitude, 2.0 * fp.obstacle_sigma**2, fp.cutoff_tolerance)
+    """The obstacles' (and walls') potential at ``points`` (K, 2) -> (K,): eq. 1 with
+    ``obstacle_form = centre``, the clearance form otherwise (:func:`pfarena.field.level_static_potential`)."""
+    return F.level_static_potential(level, points)
 
 
 def goal_potential(level: Level, points) -> np.ndarray:

@@ -140,10 +140,8 @@ class FrameRenderer:
         lv, fp = self.level, self.level.field
         img = Image.new("P", (self.width, self.height), 0)
         img.putpalette(self.pal.flat())
-        if field_layer and lv.obstacles:
-            obs = np.array([[o.x, o.y] for o in lv.obstacles])
-            pot = F.gaussian_potential(self.pixel_centres(), obs, fp.obstacle_amplitude,
-                                       2.0 * fp.obstacle_sigma**2, fp.cutoff_tolerance)
+        if field_layer and (lv.obstacles or fp.wall_factor > 0):
+            pot = F.level_static_potential(lv, self.pixel_centres())
             heat = self.heat_indices(pot, 0.0, max(fp.obstacle_amplitude, 1e-12))
             img.paste(Image.fromarray(heat, "P"), (0, HUD_HEIGHT))
         self._draw_static(ImageDraw.Draw(img))
