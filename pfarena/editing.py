@@ -29,9 +29,11 @@ from typing import Any, Callable
 
 from .level import (
     FORMAT,
+    PARAM_INDEX,
     VERSION,
     Level,
     LevelError,
+    check_param,
     parse_json_text,
     parse_level,
     save_level,
@@ -374,6 +376,69 @@ def set_world(data: dict, width: float, height: float) -> dict:
 
 def set_name(data: dict, name: str) -> dict:
     return dict(data, name=str(name))
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters (the sections field, controller, battery, physics, run)
+# --------------------------------------------------------------------------------------------
+
+
+def param_value(data: dict, dotted: str) -> Any:
+    """The draft's value of ``section.key``, or the parameter's default where the draft has none."""
+    p = PARAM_INDEX[dotted]
+    sec = data.get(p.section)
+    if isinstance(sec, dict) and p.key in sec:
+        return sec[p.key]
+    return p.default
+
+
+def param_is_set(data: dict, dotted: str) -> bool:
+    """True when the draft states ``section.key`` itself (rather than leaving the default)."""
+    p = PARAM_INDEX[dotted]
+    sec = data.get(p.section)
+    return isinstance(sec, dict) and p.key in sec
+
+
+def param_from_text(dotted: str, text: str) -> Any:
+    """A typed value for ``section.key`` (``"3"`` -> 3, ``"0.5"`` -> 0.5, a choice as typed),
+    checked by the loader: LevelError with its message (``field.beta: must be > 1e-09, got -1``)."""
+    p = PARAM_INDEX.get(dotted)
+    t = str(text).strip()
+    value: Any = t
+    if p is not None and p.kind != "choice":
+        for conv in (int, float):
+            try:
+                value = conv(t)
+                break
+            except ValueError:
+                continue
+    return check_param(dotted, value)
+
+
+def set_param(data: dict, dotted: str, value: Any) -> dict:
+    """Set ``section.key`` (checked by the loader first; LevelError names the key). ``None``
+    removes the key, so the default applies again. Returns the new draft (the same object if
+    nothing changed)."""
+    if dotted not in PARAM_INDEX:
+        check_param(dotted, value)  # raises: unknown parameter (did you mean ...?)
+    p = PARAM_INDEX[dotted]
+    sec = data.get(p.section)
+    sec = dict(sec) if isinstance(sec, dict) else {}
+    if value is None:
+        if p.key not in sec:
+            return data
+        del sec[p.key]
+    else:
+        value = check_param(dotted, value)
+        if p.key in sec and type(sec[p.key]) is type(value) and sec[p.key] == value:
+            return data
+        sec[p.key] = value
+    out = dict(data)
+    if sec:
+        out[p.section] = sec
+    else:
+        out.pop(p.section, None)
+    return out
 
 
 # --------------------------------------------------------------------------------------------

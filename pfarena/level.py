@@ -970,6 +970,19 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any]) -> dict:
     return out
 
 
+def check_param(dotted: str, value: Any) -> Any:
+    """Check one ``section.key`` value as the loader would; returns the value as the loader keeps
+    it (an ``int`` for integer parameters). Raises LevelError with the loader's message (an
+    unknown key gets "did you mean ...?")."""
+    if dotted not in PARAM_INDEX:
+        close = difflib.get_close_matches(dotted, list(PARAM_INDEX), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise LevelError(dotted, f"unknown parameter{hint}")
+    p = PARAM_INDEX[dotted]
+    section = _parse_section({p.section: {p.key: value}}, p.section)
+    return getattr(section, p.key)
+
+
 def dumps_level(level: Level) -> str:
     """Level as pretty JSON text (ends with a newline)."""
     return json.dumps(level.to_dict(), indent=2, allow_nan=False) + "\n"

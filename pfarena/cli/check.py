@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from .common import load, nonneg_int, positive_int, progress
+from .common import add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
 
 
 def register(sub) -> None:
@@ -18,6 +18,7 @@ def register(sub) -> None:
     p.add_argument("level", help="level JSON file")
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
+    add_set_arg(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
     p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None,
                    help="progress bar (default: on when stderr is a terminal)")
@@ -50,7 +51,7 @@ def run(args) -> int:
     from ..metrics import story_ok
     from ..sim import Simulation
 
-    level = load(args.level)
+    level = apply_sets(load(args.level), args.sets)
     steps = args.steps or level.run.steps
     sim = Simulation(level, seed=args.seed)
     with progress(steps, "check", args.progress) as bar:

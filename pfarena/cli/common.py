@@ -55,3 +55,48 @@ def progress(total: int, desc: str, enabled: bool | None = None):
         enabled = sys.stderr.isatty()
     return tqdm(total=total, desc=desc, unit="step", disable=not enabled, file=sys.stderr,
                 dynamic_ncols=True, leave=False)
+
+
+SET_HELP = ("set a parameter for this run, e.g. field.beta=3 or controller.mode=sum (repeatable; keys "
+            "as in docs/level-format.md; the level file is not changed)")
+
+
+def add_set_arg(p) -> None:
+    """``--set SECTION.KEY=VALUE`` (repeatable), as ``pfarena sweep`` reads it, but one value each."""
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE", help=SET_HELP)
+
+
+def parse_sets(sets: list[str]) -> dict:
+    """``["field.beta=3", ...]`` -> ``{"field.beta": 3}`` with the sweep's parser and messages;
+    a list or a range (``10:60:6``) is refused here: one run takes one value."""
+    from ..sweep import SweepSpecError, parse_set
+
+    out: dict = {}
+    for text in sets:
+        if text.partition("=")[0].strip() == "run.seed":
+            raise UsageError("--set run.seed: use --seed to choose the seed")
+        try:
+            key, values = parse_set(text)
+        except SweepSpecError as e:
+            raise UsageError(str(e)) from None
+        if len(values) != 1:
+            raise UsageError(f"--set {text}: one value per run (lists and ranges are for `pfarena sweep`)")
+        if key in out:
+            raise UsageError(f"--set {key}: given more than once")
+        out[key] = values[0]
+    return out
+
+
+def apply_sets(level, sets: list[str]):
+    """The level with ``--set`` values applied and re-validated by the loader; a bad key or value
+    is a LevelError whose file is ``--set`` (exit 2, ``--set: field.beta: must be ...``)."""
+    from ..level import LevelError
+
+    overrides = parse_sets(sets)
+    if not overrides:
+        return level
+    try:
+        return level.with_overrides(overrides)
+    except LevelError as e:
+        e.file = "--set" if e.path in overrides else getattr(e, "file", None)
+        raise

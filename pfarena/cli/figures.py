@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import UsageError, load, nonneg_int, positive_int, progress
+from .common import UsageError, add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
 
 
 def register(sub) -> None:
@@ -26,6 +26,7 @@ def add_run_args(p) -> None:
     p.add_argument("--out", metavar="DIR", required=True, help="output directory (created; must be empty)")
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
+    add_set_arg(p)
     p.add_argument("--dpi", type=float, default=100.0, help="figure resolution (default 100)")
     p.add_argument("--no-compare", dest="compare", action="store_false",
                    help="skip the second run in the other controller mode (and fig. 8)")
@@ -51,6 +52,8 @@ def command_line(args, name: str) -> str:
         parts += ["--steps", str(args.steps)]
     if args.seed is not None:
         parts += ["--seed", str(args.seed)]
+    for s in args.sets:
+        parts += ["--set", s]
     if args.dpi != 100.0:
         parts += ["--dpi", f"{args.dpi:g}"]
     if not args.compare:
@@ -62,7 +65,7 @@ def run(args) -> int:
     from ..output import Outputs
     from ..report import make_figures
 
-    level = load(args.level)
+    level = apply_sets(load(args.level), args.sets)
     steps = check_run_args(args, level)
     runs = 2 if args.compare else 1
     with Outputs() as outs, progress(steps * runs, "figures", args.progress) as bar:

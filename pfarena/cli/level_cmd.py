@@ -4,7 +4,8 @@
 * ``add FILE KIND --at X Y [--radius R] [--id ID] [--battery B] [--goal G] [--home H]`` adds an
   obstacle, robot, home, goal or charger;
 * ``set FILE ID [--at X Y] [--radius R] [--battery B] [--goal G] [--home H] [--id NEW]`` moves an
-  item or changes its fields;
+  item or changes its fields; ``set FILE SECTION.KEY VALUE`` sets a parameter (``field.beta 3``),
+  checked by the loader;
 * ``rm FILE ID`` removes an item;
 * ``render FILE --png OUT.png`` draws the level's first frame with the renderer of ``play``;
 * ``random FILE --robots N --obstacles M --seed S [--size W H]`` writes a valid random level
@@ -22,6 +23,7 @@ import argparse
 import math
 from pathlib import Path
 
+from ..level import PARAM_INDEX
 from .common import UsageError, load, nonneg_int
 
 
@@ -68,9 +70,13 @@ def register(sub) -> None:
     q.add_argument("--home", help="id of the home this robot returns to (default: the first home)")
     q.set_defaults(func=run_add)
 
-    q = lsub.add_parser("set", help="move an item or change its fields")
+    q = lsub.add_parser("set", help="set a parameter (field.beta 3), or move an item / change its fields",
+                        description="Set a parameter: `pfarena level set FILE SECTION.KEY VALUE`, e.g. "
+                        "`field.beta 3` (keys and ranges as in docs/level-format.md; `default` puts back the "
+                        "default value). Or change an item: `pfarena level set FILE ID --at X Y ...`.")
     q.add_argument("file", help="level JSON file to edit")
-    q.add_argument("item_id", metavar="ID", help="id of the item to change")
+    q.add_argument("item_id", metavar="ID|SECTION.KEY", help="id of the item to change, or a parameter key")
+    q.add_argument("value", nargs="?", metavar="VALUE", help="the parameter's new value (with SECTION.KEY)")
     q.add_argument("--at", nargs=2, type=_float, metavar=("X", "Y"), help="new position, world units")
     q.add_argument("--radius", type=_positive, help="new radius (obstacles and robots)")
     q.add_argument("--battery", type=_positive, help="new battery, percent (robots)")
@@ -94,9 +100,10 @@ def register(sub) -> None:
 
     q = lsub.add_parser("random", help="write a valid random level (no overlaps, reachable targets)")
     q.add_argument("file", help="level JSON file to create")
-    q.add_argument("--robots", type=nonneg_int, required=True, metavar="N")
-    q.add_argument("--obstacles", type=nonneg_int, default=0, metavar="M")
-    q.add_argument("--seed", type=nonneg_int, default=0, metavar="S")
+    q.add_argument("--robots", type=nonneg_int, required=True, metavar="N", help="number of robots (required)")
+    q.add_argument("--obstacles", type=nonneg_int, default=0, metavar="M", help="number of circular obstacles (default 0)")
+    q.add_argument("--seed", type=nonneg_int, default=0, metavar="S",
+                   help="seed of the layout generator: the same seed gives the same level (default 0)")
     q.add_argument("--size", nargs=2, type=_positive, metavar=("W", "H"),
                    help="world size (default: chosen from the counts, at least 20 x 20)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing file")
@@ -170,6 +177,8 @@ def run_set(args) -> int:
     from ..editing import EditError, move_item, set_field
 
     data = _open_draft(args.file)
+    if args.value is not None or args.item_id in PARAM_INDEX:
+        return _set_param(args, data)
     changes = []
     try:
         item_id = args.item_id
@@ -190,6 +199,32 @@ def run_set(args) -> int:
         raise UsageError("level set: nothing to change (give --at, --radius, --battery, --goal, --home or --id)")
     note = _write(data, args.file)
     print(f"{args.file}: {args.item_id}: {', '.join(changes)}{note}")
+    return 0
+
+
+def _set_param(args, data: dict) -> int:
+    from ..editing import param_from_text, param_value, set_param
+    from ..level import LevelError
+
+    key = args.item_id
+    if args.value is None:
+        raise UsageError(f"level set {key}: give the new value, e.g. `pfarena level set {args.file} {key} "
+                         f"{param_value(data, key)}`")
+    given = [f for f in ("at", "radius", "battery", "goal", "home", "new_id") if getattr(args, f) is not None]
+    if given:
+        raise UsageError(f"level set {key} VALUE sets a parameter; --{given[0].replace('new_', '')} is for items")
+    try:
+        default = args.value.strip() == "default" and key in PARAM_INDEX
+        value = PARAM_INDEX[key].default if default else param_from_text(key, args.value)
+        new = set_param(data, key, value)
+    except LevelError as e:  # unknown key or bad value: the loader's words, nothing written
+        raise UsageError(f"{args.file}: {e}") from None
+    old = param_value(data, key)
+    if new is data:
+        print(f"{args.file}: {key} is already {old} (unchanged)")
+        return 0
+    note = _write(new, args.file)
+    print(f"{args.file}: {key} {old} -> {param_value(new, key)}{' (default)' if default else ''}{note}")
     return 0
 
 

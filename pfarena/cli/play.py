@@ -13,7 +13,7 @@ import json
 import os
 from pathlib import Path
 
-from .common import UsageError, load, nonneg_int, positive_int, progress
+from .common import UsageError, add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
 
 
 def register(sub) -> None:
@@ -25,6 +25,7 @@ def register(sub) -> None:
                    "(default: the level's run.frame_every)")
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
+    add_set_arg(p)
     p.add_argument("--metrics", metavar="FILE", help="write run metrics as JSON")
     p.add_argument("--trace", metavar="FILE", help="write a CSV row per robot per control step")
     p.add_argument("--gif", metavar="FILE", help="write an animated GIF of the frames")
@@ -56,7 +57,7 @@ def _check_file_target(path: str | None, overwrite: bool) -> None:
 def run(args) -> int:
     from ..output import Outputs
 
-    level = load(args.level)
+    level = apply_sets(load(args.level), args.sets)
     steps = args.steps or level.run.steps
     every = args.every or level.run.frame_every
     if not (args.scale > 0 and args.scale <= 200):

@@ -6,7 +6,7 @@ base64 data URIs: one file to mail or upload), ``metrics.json`` and ``figures/``
 
 from __future__ import annotations
 
-from .common import load, progress
+from .common import apply_sets, load, progress
 from .figures import add_run_args, check_run_args, command_line, png_summary
 
 
@@ -22,7 +22,7 @@ def run(args) -> int:
     from ..output import Outputs
     from ..report import write_report
 
-    level = load(args.level)
+    level = apply_sets(load(args.level), args.sets)
     steps = check_run_args(args, level)
     cmd = command_line(args, "report")
     runs = 2 if args.compare else 1
