@@ -72,7 +72,7 @@ def write_preview(level, out_dir: str | os.PathLike, steps: int, every: int | No
                   scale: float | None = None) -> int:
     """Run ``steps`` control steps of a valid Level and write ``frame_00000.png``, ... into
     ``out_dir`` exactly as ``pfarena play --frames`` does (same renderer and frame schedule: the
-    state at steps 0, K, 2K, ... below ``steps``). Atomic: the directory appears, or is replaced,
+    state at steps 0, K, 2K, ... below ``steps``, and the final state). Atomic: the directory appears, or is replaced,
     only when every frame was written. ``scale`` (pixels per world unit) defaults to ~600 px wide.
     Returns the number of frames."""
     from .output import AtomicDir
@@ -94,6 +94,8 @@ def write_preview(level, out_dir: str | os.PathLike, steps: int, every: int | No
                 n += 1
             snap = sim.step()
             renderer.observe(snap)
+        save_png(renderer.render(snap), Path(tmp) / f"frame_{n:05d}.png")
+        n += 1
     return n
 
 

@@ -57,9 +57,11 @@ METRICS: tuple[str, ...] = (
     "contacts_robot_wall",
     "stalled_steps",  # robot-steps spent stalled
     "time_stalled",  # stalled_steps * dt, robot-seconds
-    "path_length",  # distance travelled, summed over robots, world units
+    "distance",  # distance travelled, summed over robots, world units (as in `play --metrics`)
     "sim_time",  # simulated seconds
 )
+#: Metric columns renamed since a journal may have been written: new name -> old name.
+RENAMED_FROM = {"distance": "path_length"}
 #: Columns before the parameter columns.
 ID_COLUMNS = ("key", "level", "level_file", "level_hash", "n_robots", "seed", "steps")
 STATUS_COLUMNS = ("status", "error")
@@ -360,7 +362,7 @@ def run_task(task: Task) -> dict:
                "contacts_robot_obstacle": con["robot_obstacle"], "contacts_robot_wall": con["robot_wall"],
                "stalled_steps": tot["stalled_steps"],
                "time_stalled": round(tot["stalled_steps"] * level.run.dt, 9),
-               "path_length": tot["distance"], "sim_time": m["time"]}
+               "distance": tot["distance"], "sim_time": m["time"]}
     except Exception as e:  # a failed run is recorded, the sweep goes on
         row = {"key": task.key, "status": "error", "error": _one_line(e), **{k: None for k in METRICS}}
     row["wall_s"] = round(time.perf_counter() - t0, 4)
@@ -612,7 +614,7 @@ def table_rows(tasks: Sequence[Task], done: Mapping[str, dict]) -> list[dict]:
         row["status"] = r.get("status", "error")
         row["error"] = r.get("error", "")
         for k in METRICS:
-            row[k] = r.get(k)
+            row[k] = r.get(k, r.get(RENAMED_FROM.get(k, "")))  # journals of older versions
         out.append(row)
     return out
 

@@ -73,13 +73,13 @@ def strict_json(text: str):
 # --------------------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("steps,every", [(40, 10), (41, 10), (7, 3), (5, 1), (3, 50)])
-def test_frame_count_is_ceil_steps_over_every(tmp_path, capsys, steps, every):
+def test_frame_count_is_ceil_steps_over_every_plus_the_final_state(tmp_path, capsys, steps, every):
     out = tmp_path / "frames"
     rc, stdout, err = run_cli(capsys, "play", PAPER, "--frames", out, "--every", every, "--steps", steps,
                               "--scale", 10)
     assert rc == 0, err
     names = sorted(p.name for p in out.iterdir())
-    n = math.ceil(steps / every)
+    n = math.ceil(steps / every) + 1  # steps 0, K, 2K, ... below N, and the final state N
     assert names == [f"frame_{k:05d}.png" for k in range(n)]
     assert f"{n} frame{'' if n == 1 else 's'}" in stdout
 
@@ -89,7 +89,7 @@ def test_frames_are_valid_pngs_of_one_size_showing_motion(tmp_path, capsys):
     rc, _, err = run_cli(capsys, "play", PAPER, "--frames", out, "--every", 20, "--steps", 100, "--scale", 10)
     assert rc == 0, err
     files = sorted(out.iterdir())
-    assert len(files) == 5
+    assert len(files) == 6
     sizes = set()
     for f in files:
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -169,7 +169,7 @@ def test_metrics_json_has_the_documented_keys(full_run):
         assert all(isinstance(v, int) and v >= 0 for v in r["contacts"].values())
     assert set(m["contacts"]) >= {"robot_robot", "robot_obstacle", "robot_wall"}
     assert all(isinstance(m["contacts"][k], int) for k in ("robot_robot", "robot_obstacle", "robot_wall"))
-    assert m["frames"] == 12
+    assert m["frames"] == 13
 
 
 def test_metrics_match_the_trace(full_run):
@@ -228,7 +228,7 @@ def test_gif_is_animated_with_one_image_per_frame(full_run):
     with Image.open(p) as im:
         assert im.format == "GIF"
         assert im.is_animated
-        assert im.n_frames == len(list((full_run / "frames").iterdir())) == 12
+        assert im.n_frames == len(list((full_run / "frames").iterdir())) == 13
         with Image.open(full_run / "frames" / "frame_00000.png") as png:
             assert im.size == png.size
 
@@ -239,7 +239,7 @@ def test_gif_without_frames_dir(tmp_path, capsys):
     assert rc == 0, err
     assert [p.name for p in tmp_path.iterdir()] == ["a.gif"]
     with Image.open(tmp_path / "a.gif") as im:
-        assert im.n_frames == 3
+        assert im.n_frames == 4
 
 
 def test_existing_output_file_needs_overwrite(tmp_path, capsys):
@@ -277,7 +277,7 @@ def test_overwrite_replaces_old_content(tmp_path, capsys):
     rc, _, err = run_cli(capsys, "play", PAPER, "--frames", out, "--steps", 20, "--every", 10, "--scale", 10,
                          "--overwrite")
     assert rc == 0, err
-    assert sorted(p.name for p in out.iterdir()) == ["frame_00000.png", "frame_00001.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["frame_00000.png", "frame_00001.png", "frame_00002.png"]
     # no temporary or backup siblings remain
     assert [p.name for p in tmp_path.iterdir()] == ["frames"]
 
@@ -287,7 +287,7 @@ def test_empty_existing_dir_is_used(tmp_path, capsys):
     out.mkdir()
     rc, _, err = run_cli(capsys, "play", PAPER, "--frames", out, "--steps", 10, "--scale", 10)
     assert rc == 0, err
-    assert [p.name for p in out.iterdir()] == ["frame_00000.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["frame_00000.png", "frame_00001.png"]
 
 
 def test_missing_parent_dirs_are_created(tmp_path, capsys):
@@ -455,7 +455,8 @@ def test_console_script_version_and_play(tmp_path):
     p = subprocess.run([str(CONSOLE_SCRIPT), "play", str(PAPER), "--frames", str(tmp_path / "f"), "--steps", "20",
                         "--every", "10", "--scale", "10"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
-    assert sorted(x.name for x in (tmp_path / "f").iterdir()) == ["frame_00000.png", "frame_00001.png"]
+    assert sorted(x.name for x in (tmp_path / "f").iterdir()) == ["frame_00000.png", "frame_00001.png",
+                                                                  "frame_00002.png"]
 
 
 @pytest.mark.parametrize("argv,fragment", [
@@ -514,4 +515,4 @@ def test_same_seed_same_outputs(tmp_path, capsys):
         runs.append({p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()})
     assert runs[0] == runs[1]
     assert strict_json(runs[0]["m.json"].decode())["seed"] == 7
-    assert len([n for n in runs[0] if n.startswith("f/")]) == 3
+    assert len([n for n in runs[0] if n.startswith("f/")]) == 4

@@ -197,10 +197,10 @@ def test_preview_writes_the_same_frames_as_play(app, tmp_path):
 
     level = load_level(app.ed.path)
     n = G.write_preview(level, tmp_path / "pv", 20, scale=40)
-    assert n == 2
+    assert n == 3
     assert main(["play", str(app.ed.path), "--frames", str(tmp_path / "play"), "--steps", "20",
                  "--every", "10", "--no-progress"]) == 0
-    for k in range(2):
+    for k in range(3):
         a = np.asarray(Image.open(tmp_path / "pv" / f"frame_{k:05d}.png").convert("RGB"))
         b = np.asarray(Image.open(tmp_path / "play" / f"frame_{k:05d}.png").convert("RGB"))
         assert a.shape == b.shape and (a == b).all()
@@ -208,8 +208,9 @@ def test_preview_writes_the_same_frames_as_play(app, tmp_path):
     key(app, "p")
     out = app.preview_path()
     assert out.name == "paper.preview" and sorted(p.name for p in out.iterdir()) == ["frame_00000.png",
-                                                                                    "frame_00001.png"]
-    assert "2 frames" in app.info.get_text()
+                                                                                    "frame_00001.png",
+                                                                                    "frame_00002.png"]
+    assert "3 frames" in app.info.get_text()
 
 
 def test_invalid_level_is_not_previewed(app):

@@ -332,7 +332,8 @@ def test_outputs_through_symlinks_land_at_the_destination(work, capsys):
                          "--every", "5", "--scale", "10", "--overwrite")
     assert rc == 0, err
     assert (work / "frames").is_symlink() and (work / "m.json").is_symlink()  # the links are kept
-    assert sorted(p.name for p in (real / "old_frames").iterdir()) == ["frame_00000.png", "frame_00001.png"]
+    assert sorted(p.name for p in (real / "old_frames").iterdir()) == ["frame_00000.png", "frame_00001.png",
+                                                                       "frame_00002.png"]
     with Image.open(real / "old_frames" / "frame_00000.png") as im:
         im.verify()
     assert json.loads((real / "m.json").read_text(encoding="utf-8"))["steps"] == 10
@@ -365,7 +366,7 @@ def test_level_strings_never_become_path_components(work, capsys):
     rc, out, err = run_cli(capsys, *all_outputs())
     assert rc == 0, err
     names = set(tree(work))
-    frames = {f"frames/frame_{k:05d}.png" for k in range(8)}
+    frames = {f"frames/frame_{k:05d}.png" for k in range(9)}
     assert names == {"level.json", "frames", "m.json", "t.csv", "a.gif"} | frames
     assert sorted(p.name for p in work.parent.iterdir()) == parent_before
     assert sorted(p.name for p in work.parent.parent.iterdir()) == grand_before
@@ -591,13 +592,13 @@ def test_successful_run_replaces_every_old_output(work, capsys):
     make_old_outputs(work)
     rc, _, err = run_cli(capsys, *all_outputs(["--overwrite"]))
     assert rc == 0, err
-    assert sorted(p.name for p in (work / "frames").iterdir()) == [f"frame_{k:05d}.png" for k in range(8)]
+    assert sorted(p.name for p in (work / "frames").iterdir()) == [f"frame_{k:05d}.png" for k in range(9)]
     with Image.open(work / "frames" / "frame_00000.png") as im:
         im.verify()
     assert json.loads((work / "m.json").read_text(encoding="utf-8"))["steps"] == 40
     assert (work / "t.csv").read_text(encoding="utf-8").startswith("step,")
     with Image.open(work / "a.gif") as im:
-        assert im.n_frames == 8
+        assert im.n_frames == 9
     assert sorted(p.name for p in work.iterdir()) == ["a.gif", "frames", "level.json", "m.json", "t.csv"]
     assert list(systmp_of(work).iterdir()) == []
 

@@ -98,7 +98,7 @@ def test_play_field_of_changes_the_frames(paper, tmp_path):
     assert main(["play", paper, "--steps", "30", "--every", "10", "--scale", "10", "--frames", str(field),
                  "--field-of", "r2"]) == 0
     names = sorted(p.name for p in field.iterdir())
-    assert names == sorted(p.name for p in plain.iterdir()) and len(names) == 3
+    assert names == sorted(p.name for p in plain.iterdir()) and len(names) == 4
     for name in names:
         a = np.asarray(Image.open(plain / name).convert("RGB"), dtype=int)
         b = np.asarray(Image.open(field / name).convert("RGB"), dtype=int)
@@ -129,7 +129,7 @@ def test_apng(paper, tmp_path):
     assert main(["play", paper, "--steps", "25", "--every", "5", "--scale", "10", "--apng", str(out)]) == 0
     with Image.open(out) as im:
         assert im.format == "PNG" and im.is_animated
-        assert im.n_frames == math.ceil(25 / 5)
+        assert im.n_frames == math.ceil(25 / 5) + 1  # and the final state
         assert im.size == (200, 200 + 18)
         first = np.asarray(im.convert("RGB"))
         im.seek(im.n_frames - 1)
@@ -145,7 +145,7 @@ def test_mp4(paper, tmp_path):
     reader = ffmpeg.read_frames(str(out))
     meta = next(reader)
     frames = list(reader)
-    assert len(frames) == 6
+    assert len(frames) == 7
     assert meta["size"] == (192, 210)  # 191 x 209 padded to even
     assert meta["fps"] == pytest.approx(20.0)
 

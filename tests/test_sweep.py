@@ -155,13 +155,13 @@ def test_rows_hold_parameters_and_the_metrics_of_a_direct_run(tmp_path, capsys):
     assert int(row["trips"]) == tot["trips"] and int(row["charges"]) == tot["charges"]
     assert int(row["depleted"]) == tot["depleted"] and int(row["contacts"]) == tot["contacts"]
     assert float(row["min_battery"]) == tot["min_battery"]
-    assert float(row["path_length"]) == tot["distance"]
+    assert float(row["distance"]) == tot["distance"]
     assert float(row["time_stalled"]) == pytest.approx(tot["stalled_steps"] * level.run.dt)
     assert int(row["contacts_robot_robot"]) == m["contacts"]["robot_robot"]
     assert row["level"] == "paper" and row["steps"] == "40" and row["n_robots"] == "5"
     # noise makes the seeds differ: the sweep really passed the seed to the simulation
     same = [r for r in rows if r["field.beta"] == "2.0" and r["controller.noise"] == "0.05"]
-    assert same[0]["path_length"] != same[1]["path_length"]
+    assert same[0]["distance"] != same[1]["distance"]
 
     stdout = capsys.readouterr().out
     assert "8 runs = 1 level x 4 combinations x 2 seeds: 0 already done, 8 ran" in stdout
@@ -173,10 +173,10 @@ def test_plots_are_written_and_show_the_swept_parameters(tmp_path):
     from PIL import Image
 
     out = tmp_path / "res"
-    assert sweep_cli(out, "--workers", "1", "--metric", "path_length") == 0
+    assert sweep_cli(out, "--workers", "1", "--metric", "distance") == 0
     names = sorted(p.name for p in out.glob("*.png"))
-    assert names == ["heatmap_path_length.png", "lines_path_length_controller.noise.png",
-                     "lines_path_length_field.beta.png"]
+    assert names == ["heatmap_distance.png", "lines_distance_controller.noise.png",
+                     "lines_distance_field.beta.png"]
     for n in names:
         with Image.open(out / n) as im:
             assert im.size[0] > 300 and im.size[1] > 200
@@ -328,7 +328,7 @@ def test_a_dying_worker_costs_only_its_runs_and_the_pool_is_restarted(tmp_path, 
     for seed, row in rows.items():  # every run that finished matches a direct run
         if row["status"] == "ok":
             direct = sw.run_task(tasks[seed])
-            assert (row["trips"], row["path_length"]) == (direct["trips"], direct["path_length"])
+            assert (row["trips"], row["distance"]) == (direct["trips"], direct["distance"])
 
 
 def test_run_task_turns_an_exception_into_an_error_row(paper_level):

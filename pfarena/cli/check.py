@@ -1,13 +1,17 @@
 """``pfarena check LEVEL``: the collision-contact check a level author runs in CI.
 
-Runs the level headless and prints a per-robot table. Exit 0 when no contact and no depletion
+Runs the level headless and prints a per-robot table, or for a large team (more than
+``SUMMARY_ABOVE`` robots, or ``--summary``) the totals, the worst robots and each failure reason
+once with the robots it applies to. Exit 0 when no contact and no depletion
 happened and every robot completed a goal -> home trip; exit 1 otherwise (the reasons are
 printed under the table).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
 
 from .common import add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
 
@@ -20,9 +24,19 @@ def register(sub) -> None:
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
     add_set_arg(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
-    p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None,
+    p.add_argument("--summary", action=argparse.BooleanOptionalAction, default=None,
+                   help=f"totals, the {WORST} worst robots and each failure reason once, instead of a row "
+                        f"and a line per robot (default: on above {SUMMARY_ABOVE} robots)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: on when stderr is a terminal)")
     p.set_defaults(func=run)
+
+
+#: Teams larger than this get the summary by default.
+SUMMARY_ABOVE = 20
+#: Robots listed in the summary's table, and ids named per failure reason.
+WORST = 5
+_REASON = re.compile(r"(.*?)(?: (at step \d+|robot=.*))?$")
 
 
 def shown(text: str) -> str:
@@ -31,11 +45,14 @@ def shown(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
-def format_table(metrics: dict) -> str:
+def format_table(metrics: dict, only: list[str] | None = None) -> str:
+    """The per-robot table (every robot, or the ids in ``only``, in that order)."""
     cols = ("robot", "trips", "goal", "home", "charges", "min_batt", "final_batt", "depleted", "contacts",
             "stalled", "distance")
     rows = [cols]
-    for rid, m in metrics["robots"].items():
+    robots = metrics["robots"]
+    for rid in (only if only is not None else robots):
+        m = robots[rid]
         c = m["contacts"]
         rows.append((shown(rid), m["trips"], m["goal_arrivals"], m["home_arrivals"], m["charges"],
                      f"{m['min_battery']:.1f}", f"{m['final_battery']:.1f}", "yes" if m["depleted"] else "no",
@@ -44,6 +61,48 @@ def format_table(metrics: dict) -> str:
     lines = ["  ".join(str(v).rjust(w) if k else str(v).ljust(w) for k, (v, w) in enumerate(zip(r, widths)))
              for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def _badness(m: dict) -> tuple:
+    c = m["contacts"]
+    return (m["depleted"], c["robot"] + c["obstacle"] + c["wall"], m["trips"] < 1, -m["min_battery"], -m["trips"])
+
+
+def worst(metrics: dict, k: int = WORST) -> list[str]:
+    """The ids of the ``k`` worst robots: depleted first, then most contacts, no trip, lowest battery."""
+    robots = metrics["robots"]
+    return sorted(robots, key=lambda rid: _badness(robots[rid]), reverse=True)[:k]
+
+
+def group_reasons(reasons: list[str], k: int = WORST) -> list[str]:
+    """``["r1: no goal->home trip completed", "r2: no ..."]`` -> ``["2 robots: no goal->home trip
+    completed (r1, r2)"]``: each reason once, with its first ``k`` robots and ``+N more``."""
+    groups: dict[str, list[str]] = {}
+    for r in reasons:
+        rid, _, text = r.partition(": ")
+        what, detail = _REASON.match(text).groups()
+        groups.setdefault(what, []).append(f"{rid} {detail}" if detail else rid)
+    lines = []
+    for what, who in groups.items():
+        more = f", +{len(who) - k} more" if len(who) > k else ""
+        lines.append(f"{len(who)} robot{'' if len(who) == 1 else 's'}: {what} ({', '.join(who[:k])}{more})")
+    return lines
+
+
+def format_summary(metrics: dict) -> str:
+    """Totals over the team and the worst robots' rows (what a 200-robot check prints)."""
+    robots = metrics["robots"]
+    t = metrics["totals"]
+    trips = [m["trips"] for m in robots.values()]
+    low = min(robots, key=lambda rid: robots[rid]["min_battery"])
+    no_trip = sum(1 for x in trips if x < 1)
+    lines = [f"robots: {len(robots)}; trips {t['trips']} (per robot min {min(trips)}, max {max(trips)}; "
+             f"{no_trip} with none); charges {t['charges']}; depleted {t['depleted']}; contacts {t['contacts']}; "
+             f"stalled_steps {t['stalled_steps']}; distance {t['distance']:.1f}",
+             f"lowest battery: {robots[low]['min_battery']:.1f}% ({shown(low)})",
+             f"worst {min(WORST, len(robots))} robots:",
+             format_table(metrics, worst(metrics))]
     return "\n".join(lines)
 
 
@@ -65,13 +124,15 @@ def run(args) -> int:
         return 0 if ok else 1
     c = metrics["contacts"]
     print(f"{shown(level.name)}: {steps} steps ({metrics['time']:g} s), seed {sim.seed}, mode {level.controller.mode}")
-    print(format_table(metrics))
+    summary = args.summary if args.summary is not None else len(level.robots) > SUMMARY_ABOVE
+    print(format_summary(metrics) if summary else format_table(metrics))
     print(f"contacts: robot-robot {c['robot_robot']}, robot-obstacle {c['robot_obstacle']}, "
           f"robot-wall {c['robot_wall']}")
     if ok:
         print("PASS: no contacts, no depleted battery, every robot completed a goal->home trip")
     else:
-        print("FAIL:")
-        for r in reasons:
+        failing = len({r.partition(": ")[0] for r in reasons})
+        print(f"FAIL: {failing} of {len(level.robots)} robots" if summary else "FAIL:")
+        for r in (group_reasons(reasons) if summary else reasons):
             print(f"  {shown(r)}")
     return 0 if ok else 1

@@ -245,7 +245,9 @@ def run_render(args) -> int:
     from ..output import AtomicFile
     from ..render.frames import FrameRenderer
     from ..sim import Simulation
+    from .play import check_extension
 
+    check_extension("--png", args.png, (".png",), "a PNG image")
     _refuse_existing(args.png, args.overwrite)
     if args.scale > 200:
         raise UsageError(f"--scale: must be in (0, 200], got {args.scale:g}")

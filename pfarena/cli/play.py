@@ -1,7 +1,7 @@
 """``pfarena play LEVEL --frames DIR``: run a level and write PNG frames, metrics, a trace, a GIF.
 
-Frames are taken of the state at steps 0, K, 2K, ... below N (``--every K``, ``--steps N``), so
-there are ``ceil(N / K)`` of them, named ``frame_00000.png``, ``frame_00001.png``, ... Every output
+Frames are taken of the state at steps 0, K, 2K, ... below N and of the final state at step N
+(``--every K``, ``--steps N``), so there are ``ceil(N / K) + 1`` of them, named ``frame_00000.png``, ``frame_00001.png``, ... Every output
 is built under a temporary name and moved into place only when the whole run succeeded.
 """
 
@@ -47,6 +47,25 @@ def register(sub) -> None:
 
 
 TRACE_COLUMNS = ("step", "time", "robot", "x", "y", "vx", "vy", "battery", "target", "mode")
+
+
+#: The file name endings each file output accepts (a GIF is refused as ``x.png``: exit 2).
+EXTENSIONS = {"metrics": (".json",), "trace": (".csv",), "gif": (".gif",), "apng": (".png", ".apng"),
+              "mp4": (".mp4",)}
+_FORMAT_NAMES = {"metrics": "JSON", "trace": "CSV", "gif": "GIF", "apng": "animated PNG", "mp4": "MP4"}
+
+
+def check_extension(option: str, path: str, endings: tuple[str, ...], what: str) -> None:
+    """Refuse an output whose name does not end in one of ``endings`` (case-insensitive): a file's
+    extension must say what is in it. UsageError, exit 2, nothing written."""
+    if not path.lower().endswith(endings):
+        hint = ""
+        if option == "--gif" and path.lower().endswith(".png"):
+            hint = " (for an animated PNG use --apng)"
+        elif option == "--apng" and path.lower().endswith(".gif"):
+            hint = " (for a GIF use --gif)"
+        raise UsageError(f"{option} {path}: writes {what}, so the name must end in "
+                         f"{' or '.join(endings)}{hint}")
 
 
 def _check_file_target(path: str | None, overwrite: bool) -> None:
@@ -108,6 +127,11 @@ def run(args) -> int:
             trace = csv.writer(fh)
             trace.writerow(TRACE_COLUMNS)
         metrics_out = outs.file(args.metrics, "w") if args.metrics else None
+        # a path that cannot be used at all is named first (above); then one whose name says the
+        # wrong format, e.g. --gif x.png: refused, exit 2, nothing is written
+        for name, endings in EXTENSIONS.items():
+            if getattr(args, name):
+                check_extension(f"--{name}", getattr(args, name), endings, _FORMAT_NAMES[name])
         # the heavy set-up comes after every output path was checked, so a bad path fails fast
         renderer = FrameRenderer(level, scale=args.scale, trail=args.trail) if want_frames else None
         sim = Simulation(level, seed=args.seed)
@@ -139,6 +163,8 @@ def run(args) -> int:
             if trace:
                 _trace_rows(trace, snap, ids, pids, MODES)
             bar.update(1)
+        if renderer:
+            frame(snap)  # the final state, step N (pfarena.render.frames.frame_steps)
         if writer:
             writer.drain()
         metrics = sim.metrics()
@@ -164,7 +190,22 @@ def run(args) -> int:
     where = f" to {args.frames}" if args.frames else ""
     print(f"{level.name}: {steps} steps, {n_frames} frame{'' if n_frames == 1 else 's'}{where}; trips {t['trips']}, charges {t['charges']}, "
           f"depleted {t['depleted']}, contacts {t['contacts']}, min battery {t['min_battery']:.1f}%")
+    shown = f"{n_frames} frames, steps {', '.join(map(str, _shown_steps(steps, every)))}"
+    for label, path in (("frames", args.frames), ("gif", args.gif), ("apng", args.apng), ("mp4", args.mp4)):
+        if path:
+            print(f"  {label}: {path}{'/' if label == 'frames' else ''} ({shown}"
+                  f"{'' if label == 'frames' else f', {args.fps:g} fps'})")
+    for label, path in (("trace", args.trace), ("metrics", args.metrics)):
+        if path:
+            print(f"  {label}: {path}")
     return 0
+
+
+def _shown_steps(steps: int, every: int) -> list:
+    from ..render.frames import frame_steps
+
+    s = frame_steps(steps, every)
+    return s if len(s) <= 4 else [s[0], s[1], "...", s[-1]]
 
 
 def _robot_index(level, robot_id: str) -> int:

@@ -47,7 +47,7 @@ def register(sub) -> None:
     p.add_argument("--dask", metavar="ADDRESS",
                    help="run on Dask instead: 'local' starts a LocalCluster on 127.0.0.1, or a scheduler "
                         "address like tcp://host:8786 (needs pip install 'pfarena[dask]')")
-    p.add_argument("--metric", default="trips", choices=METRICS, metavar="NAME",
+    p.add_argument("--metric", default="trips", choices=(*METRICS, "path_length"), metavar="NAME",
                    help=f"metric of the plots and the summary line (default trips; one of {', '.join(METRICS)})")
     p.add_argument("--heatmap", metavar="X,Y", help="the two parameters of the heatmap (default: the first two swept)")
     p.add_argument("--minimize", action="store_true", help="the best combination is the lowest mean (default: highest)")
@@ -105,6 +105,8 @@ def _best_line(best, metric: str, n_grid: int) -> str:
 def run(args) -> int:
     from .. import sweep as sw
 
+    if args.metric == "path_length":  # its name before 0.2; the column is `distance`, as in `play --metrics`
+        args.metric = "distance"
     grid = [_spec_error(sw.parse_set, s) for s in args.sets]
     seeds = _spec_error(sw.parse_seeds, args.seeds) if args.seeds is not None else None
     heat = None

@@ -240,6 +240,16 @@ class FrameRenderer:
         return next((c for c in candidates if fits(c)), candidates[-1])
 
 
+def frame_steps(steps: int, every: int) -> list[int]:
+    """The control steps a run of ``steps`` steps draws with one frame every ``every``: the state
+    at 0, K, 2K, ... and always the final state (step ``steps``), so ``ceil(N / K) + 1`` frames:
+
+    >>> frame_steps(10, 10), frame_steps(25, 10)
+    ([0, 10], [0, 10, 20, 25])
+    """
+    return [*range(0, steps, every), steps]
+
+
 def save_png(img: Image.Image, path: str | os.PathLike) -> None:
     """Write a PNG (zlib level 6: frames of paper.json are ~60 KB instead of ~97 KB at level 1; play
     encodes on a thread pool, so this still runs at over 60 frames/s)."""
