@@ -7,22 +7,21 @@ never imports ``tools/``). So the GUI class is :class:`LevelEditorApp` in this m
 (operations, undo/redo, validation, saving) is in :mod:`pfarena.editing`, which has no GUI import;
 this module only turns mouse and key events into those operations and draws the result.
 
-Controls (also listed in the window):
-
-* tools, by toolbar button or key: select ``v``/Esc, obstacle ``o``, robot ``r``, home ``h``,
-  goal ``g``, charger ``c``, delete ``x``. With a placing tool, a click on empty ground places an
-  item; a click on an item selects it (any tool), and dragging moves it. Right click deletes.
-* scroll wheel: resize the selected obstacle or robot (10 % per notch);
-  arrow keys nudge the selection by 0.1 (with shift: 1) world units; Delete/Backspace removes it;
-* text boxes on the right edit the selected item's fields (id, x, y, radius, battery, goal,
-  home) and the world (width, height, name);
-* ctrl+z undo, ctrl+y (or ctrl+shift+z) redo, ctrl+s save, ``p`` preview.
+The controls are listed once, in :data:`pfarena.editor_keys.CONTROLS` (the window's help,
+``pfarena edit --help`` and docs/editor.md show that table). In short: tools by toolbar button or
+key (select ``v``/Esc, obstacle ``o``, robot ``r``, home ``h``, goal ``g``, charger ``c``, delete
+``x``); click places, drag moves, scroll resizes; positions snap to a grid (``n`` toggles it); the
+side panel's two tabs edit the selected item and the world, and every level parameter
+(:mod:`pfarena.editor_params`, generated from ``PARAMS``); ctrl+z/ctrl+y undo/redo, ctrl+s save,
+``p`` preview (an animation played in the window, :mod:`pfarena.editor_preview`). Text boxes
+give the keyboard back on Enter and Esc (:mod:`pfarena.editor_widgets`).
 
 The heatmap under the scene is the static obstacle field, ``sum_j A exp(-d^2 / (2 sigma^2))``
 (:func:`pfarena.field.gaussian_potential`, the level's ``field`` parameters), recomputed whenever an
 obstacle moves or changes size. Items the loader objects to are drawn red and the status bar shows
 the loader's one-line message. Save is atomic and refuses an invalid level. Preview runs N control
-steps and writes PNG frames with the renderer of ``pfarena play`` into ``<level>.preview/``.
+steps, writes PNG frames with the renderer of ``pfarena play`` into ``<level>.preview/`` and plays
+them over the scene.
 """
 
 from __future__ import annotations
@@ -34,12 +33,13 @@ from pathlib import Path
 import numpy as np
 
 from . import editing as E
+from .editor_keys import SNAP_KEY, TOOL_KEYS
+from .editor_preview import write_preview  # noqa: F401  (part of this module's API)
+from .editor_widgets import snap, snap_step, text_box_class
 from .level import FieldParams, LevelError
 from .render import style
 
 TOOLS = ("select", "obstacle", "robot", "home", "goal", "charger", "delete")
-TOOL_KEYS = {"v": "select", "escape": "select", "o": "obstacle", "r": "robot", "h": "home", "g": "goal",
-             "c": "charger", "x": "delete"}
 TOOL_LABELS = {"select": "Select  v", "obstacle": "Obstacle  o", "robot": "Robot  r", "home": "Home  h",
                "goal": "Goal  g", "charger": "Charger  c", "delete": "Delete  x"}
 #: Heatmap resolution: samples along the longer world side.
@@ -68,37 +68,6 @@ class NoDisplay(RuntimeError):
     """No interactive matplotlib backend is available (headless machine)."""
 
 
-def write_preview(level, out_dir: str | os.PathLike, steps: int, every: int | None = None,
-                  scale: float | None = None) -> int:
-    """Run ``steps`` control steps of a valid Level and write ``frame_00000.png``, ... into
-    ``out_dir`` exactly as ``pfarena play --frames`` does (same renderer and frame schedule: the
-    state at steps 0, K, 2K, ... below ``steps``, and the final state). Atomic: the directory appears, or is replaced,
-    only when every frame was written. ``scale`` (pixels per world unit) defaults to ~600 px wide.
-    Returns the number of frames."""
-    from .output import AtomicDir
-    from .render.frames import FrameRenderer, save_png
-    from .sim import Simulation
-
-    every = every or level.run.frame_every
-    if scale is None:
-        scale = min(40.0, max(2.0, 600.0 / max(level.width, level.height)))
-    renderer = FrameRenderer(level, scale=scale)
-    sim = Simulation(level)
-    n = 0
-    with AtomicDir(out_dir, overwrite=True) as tmp:
-        snap = sim.snapshot()
-        renderer.observe(snap)
-        for k in range(steps):
-            if k % every == 0:
-                save_png(renderer.render(snap), Path(tmp) / f"frame_{n:05d}.png")
-                n += 1
-            snap = sim.step()
-            renderer.observe(snap)
-        save_png(renderer.render(snap), Path(tmp) / f"frame_{n:05d}.png")
-        n += 1
-    return n
-
-
 def _field_params(data: dict):
     """The draft's field parameters for the heatmap (defaults where missing or unusable)."""
     fp = FieldParams()
@@ -112,20 +81,6 @@ def _field_params(data: dict):
     return out
 
 
-def _text_box_class():
-    from matplotlib.widgets import TextBox
-
-    class QuietTextBox(TextBox):
-        """A TextBox that redraws on a click elsewhere only if it was being typed in (the stock
-        one redraws the whole figure for every click, once per box)."""
-
-        def stop_typing(self):
-            if self.capturekeystrokes:
-                super().stop_typing()
-
-    return QuietTextBox
-
-
 class LevelEditorApp:
     """The editor window. ``LevelEditorApp(editor)`` builds the figure (``self.fig``) on the current
     matplotlib backend; :meth:`show` enters the event loop. Tests drive it with synthetic events.
@@ -137,7 +92,7 @@ class LevelEditorApp:
         from matplotlib.colors import PowerNorm
         from matplotlib.widgets import Button
 
-        TextBox = _text_box_class()
+        TextBox = text_box_class()
 
         self.ed = editor
         self.tool = "select"
@@ -147,6 +102,8 @@ class LevelEditorApp:
         self.preview_steps = int(preview_steps)
         self.preview_dir = preview_dir
         self.message = "Ready. Pick a tool (toolbar or key), click to place, drag to move, scroll to resize."
+        self.snap_on = True
+        self.page = "item"
         self._updating = False
         self._heat_key = None
         self._live = _interactive_backend()
@@ -181,8 +138,9 @@ class LevelEditorApp:
         # --- toolbar ------------------------------------------------------------------------
         self.buttons: dict[str, Button] = {}
         labels = [(t, TOOL_LABELS[t]) for t in TOOLS] + [("undo", "Undo  ^Z"), ("redo", "Redo  ^Y"),
-                                                           ("save", "Save  ^S"), ("preview", "Preview  p")]
-        x, w, gap = 0.01, 0.079, 0.0075
+                                                           ("save", "Save  ^S"), ("preview", "Preview  p"),
+                                                           ("snap", f"Snap  {SNAP_KEY}")]
+        x, w, gap = 0.01, 0.0725, 0.0065
         for k, (name, label) in enumerate(labels):
             if k == len(TOOLS):
                 x += 0.02  # separate tools from actions
@@ -205,8 +163,14 @@ class LevelEditorApp:
             s.set_edgecolor("#d0d0cc")
         panel.set_navigate(False)
         self.panel = panel
-        self.sel_title = fig.text(px, 0.872, "", fontsize=11, weight="bold")
-        self.sel_hint = fig.text(px, 0.848, "", fontsize=8, color="#555")
+        self.page_buttons: dict[str, Button] = {}
+        for k, (name, label) in enumerate((("item", "Item & world"), ("params", "Parameters"))):
+            b = Button(fig.add_axes([px + k * 0.143, 0.862, 0.138, 0.034]), label, color=_BUTTON, hovercolor=_HOVER)
+            b.label.set_fontsize(9)
+            b.on_clicked(lambda _ev, n=name: self.show_page(n))
+            self.page_buttons[name] = b
+        self.sel_title = fig.text(px, 0.832, "", fontsize=11, weight="bold")
+        self.sel_hint = fig.text(px, 0.810, "", fontsize=8, color="#555")
         self.boxes: dict[str, TextBox] = {}
         fields = ("id", "x", "y", "radius", "battery", "goal", "home")
         def textbox(y: float, label: str, initial: str = "") -> TextBox:
@@ -217,10 +181,10 @@ class LevelEditorApp:
             return tb
 
         for k, name in enumerate(fields):
-            tb = textbox(0.79 - k * 0.046, name)
+            tb = textbox(0.755 - k * 0.043, name)
             tb.on_submit(lambda text, n=name: self._field_submit(n, text))
             self.boxes[name] = tb
-        fig.text(px, 0.445, "World", fontsize=11, weight="bold")
+        self.world_title = fig.text(px, 0.445, "World", fontsize=11, weight="bold")
         self.world_boxes: dict[str, TextBox] = {}
         for k, name in enumerate(("width", "height", "name")):
             tb = textbox(0.395 - k * 0.046, name)
@@ -229,10 +193,19 @@ class LevelEditorApp:
         self.steps_box = textbox(0.395 - 3 * 0.046, "preview steps", str(self.preview_steps))
         self.steps_box.on_submit(self._steps_submit)
         help_text = ("click: place / select   drag: move   right click: delete\n"
-                     "scroll: resize   arrows: nudge (shift ×10)   Del: remove\n"
-                     "^Z undo   ^Y redo   ^S save   p preview")
-        fig.text(px, 0.125, help_text, fontsize=8, color="#444", linespacing=1.5, family="monospace")
-        self.counts_text = fig.text(px, 0.195, "", fontsize=9, color="#333", linespacing=1.5)
+                     f"scroll: resize   arrows: nudge (shift ×10)   {SNAP_KEY}: snap\n"
+                     "^Z undo   ^Y redo   ^S save   p preview\n"
+                     "text box: Enter applies, Esc cancels")
+        self.help_text = fig.text(px, 0.118, help_text, fontsize=8, color="#444", linespacing=1.5,
+                                  family="monospace")
+        self.counts_text = fig.text(px, 0.205, "", fontsize=9, color="#333", linespacing=1.5)
+        from .editor_params import ParamPanel
+
+        self.params = ParamPanel(self, (px, 0.115, 0.29, 0.735))
+        from .editor_preview import PreviewPlayer
+
+        self.player = PreviewPlayer(fig, ax)
+        self._grid_artist = None
 
         # --- status bar ---------------------------------------------------------------------
         self.status = fig.text(0.012, 0.045, "", fontsize=10, va="center", family="monospace",
@@ -247,6 +220,7 @@ class LevelEditorApp:
                       c.mpl_connect("key_press_event", self.on_key),
                       c.mpl_connect("close_event", self.on_close)]
         self.recovered: Path | None = None
+        self.show_page("item", refresh=False)
         self.refresh()
 
     # ------------------------------------------------------------------------------------------
@@ -380,11 +354,33 @@ class LevelEditorApp:
             b = self.buttons[t]
             b.color = _ACTIVE if t == self.tool else _BUTTON
             b.ax.set_facecolor(b.color)
+        sb = self.buttons["snap"]
+        sb.color = _ACTIVE if self.snap_on else _BUTTON
+        sb.ax.set_facecolor(sb.color)
+        sb.label.set_text(f"Snap {snap_step(w, h):g}  {SNAP_KEY}" if self.snap_on else f"Snap off  {SNAP_KEY}")
+        self._draw_grid(w, h)
         self.buttons["undo"].label.set_alpha(1.0 if self.ed.can_undo else 0.4)
         self.buttons["redo"].label.set_alpha(1.0 if self.ed.can_redo else 0.4)
         self._fill_panel()
         if self._live:  # on a headless canvas draw_idle would draw at once; there savefig draws
             self.fig.canvas.draw_idle()
+
+    def _draw_grid(self, w: float, h: float) -> None:
+        """Faint lines on the snap grid while the snap is on (only when they are far enough apart)."""
+        from matplotlib.collections import LineCollection
+
+        if self._grid_artist is not None:
+            self._grid_artist.remove()
+            self._grid_artist = None
+        if not self.snap_on:
+            return
+        s = snap_step(w, h)
+        xs, ys = np.arange(0.0, w + 1e-9, s), np.arange(0.0, h + 1e-9, s)
+        if len(xs) + len(ys) > 400:
+            return
+        segs = [[(x, 0.0), (x, h)] for x in xs] + [[(0.0, y), (w, y)] for y in ys]
+        self._grid_artist = self.ax.add_collection(LineCollection(segs, colors="#000000", linewidths=0.4,
+                                                                  alpha=0.12, zorder=0.5))
 
     @staticmethod
     def _show_text(tb, text: str) -> None:
@@ -397,6 +393,11 @@ class LevelEditorApp:
 
     def _fill_panel(self) -> None:
         data = self.ed.state
+        if self.page != "item":
+            for tb in self.boxes.values():
+                tb.ax.set_visible(False)
+            self.params.fill(data)
+            return
         if self.selected is None:
             self.sel_title.set_text("Nothing selected")
             self.sel_hint.set_text("click an item to edit its fields")
@@ -444,12 +445,51 @@ class LevelEditorApp:
             return None
         return value
 
+    def show_page(self, name: str, refresh: bool = True) -> None:
+        """The side panel's tab: ``"item"`` (selection, world, preview length) or ``"params"``."""
+        self._stop_typing()
+        self.page = name
+        item = name == "item"
+        for tb in [*self.world_boxes.values(), self.steps_box]:
+            tb.ax.set_visible(item)
+        for t in (self.sel_title, self.sel_hint, self.world_title, self.help_text, self.counts_text):
+            t.set_visible(item)
+        self.params.set_visible(not item)
+        for n, b in self.page_buttons.items():
+            b.color = _ACTIVE if n == name else _BUTTON
+            b.ax.set_facecolor(b.color)
+        if refresh:
+            self.refresh()
+
+    def toggle_snap(self) -> None:
+        self.snap_on = not self.snap_on
+        w, h = E.world_size(self.ed.state)
+        self.message = (f"Grid snap on: positions round to multiples of {snap_step(w, h):g}." if self.snap_on
+                        else "Grid snap off: positions are kept as placed (to 0.001).")
+        self.refresh()
+
+    def snap_xy(self, x: float, y: float) -> tuple[float, float]:
+        """A mouse position as an item position: on the grid when the snap is on, else to 0.001."""
+        if not self.snap_on:
+            return round(x, 3), round(y, 3)
+        s = snap_step(*E.world_size(self.ed.state))
+        return snap(x, s), snap(y, s)
+
+    def _stop_typing(self) -> None:
+        for tb in self._all_boxes():
+            tb.stop_typing()
+
+    def _all_boxes(self) -> list:
+        return [*self.boxes.values(), *self.world_boxes.values(), self.steps_box, *self.params.boxes()]
+
     def undo(self) -> None:
+        self.params.forget_errors()
         self.message = "Undone." if self.ed.undo() else "Nothing to undo."
         self.drag = None
         self.refresh()
 
     def redo(self) -> None:
+        self.params.forget_errors()
         self.message = "Redone." if self.ed.redo() else "Nothing to redo."
         self.drag = None
         self.refresh()
@@ -478,7 +518,12 @@ class LevelEditorApp:
         return base.with_name(base.stem + ".preview")
 
     def preview(self) -> int:
-        """Run ``preview_steps`` steps and write PNG frames; returns the frame count (0 if not run)."""
+        """Run ``preview_steps`` steps, write PNG frames and play them over the scene; returns
+        the frame count (0 if not run). While it plays, p, Esc or a click stops it."""
+        if self.player.playing:
+            self.stop_preview()
+            return 0
+        self._stop_typing()
         v = self.ed.validation()
         if not v.ok:
             self.message = f"Cannot preview an invalid level: {v.message}"
@@ -491,30 +536,22 @@ class LevelEditorApp:
             self.message = f"Preview failed: {e}"
             self.refresh()
             return 0
-        self.message = f"Preview: {self.preview_steps} steps, {n} frames written to {out}/ (same renderer as play)."
+        from .editor_preview import load_frames
+        from .render.frames import frame_steps
+
+        frames, idx = load_frames(out, n)
+        steps = frame_steps(self.preview_steps, v.level.run.frame_every)
+        self.player.start(frames, [steps[k] for k in idx])
+        self.message = (f"Preview: {self.preview_steps} steps, {n} frames written to {out}/ (same renderer as "
+                        "play), playing over the scene; click, p or Esc returns to editing.")
         self.refresh()
-        if self._live and n:
-            self._show_frame(out / f"frame_{n - 1:05d}.png", f"preview: last frame (step {(n - 1) * (v.level.run.frame_every)})")
         return n
 
-    def _show_frame(self, png: Path, title: str) -> None:
-        import matplotlib.pyplot as plt
-        from PIL import Image
-
-        with Image.open(png) as im:
-            arr = np.asarray(im.convert("RGB"))
-        h, w = arr.shape[:2]
-        f = plt.figure(figsize=(min(10.0, w / 80), min(10.0, w / 80) * h / w))
-        a = f.add_axes([0, 0, 1, 1])
-        a.imshow(arr)
-        a.set_axis_off()
-        mgr = getattr(f.canvas, "manager", None)
-        if mgr is not None:
-            try:
-                mgr.set_window_title(title)
-            except Exception:
-                pass
-        f.show()
+    def stop_preview(self) -> None:
+        if self.player.playing:
+            self.player.stop()
+            self.message = "Preview closed."
+            self.refresh()
 
     def recovery_path(self) -> Path:
         base = Path(self.ed.path) if self.ed.path else Path("untitled.json")
@@ -555,6 +592,8 @@ class LevelEditorApp:
             self.save()
         elif name == "preview":
             self.preview()
+        elif name == "snap":
+            self.toggle_snap()
 
     def _field_submit(self, name: str, text: str) -> None:
         if self._updating or self.selected is None:
@@ -620,13 +659,17 @@ class LevelEditorApp:
         return PICK_PX * (x1 - x0) / width_px
 
     def _typing(self) -> bool:
-        return any(tb.capturekeystrokes for tb in [*self.boxes.values(), *self.world_boxes.values(), self.steps_box])
+        return any(tb.capturekeystrokes for tb in self._all_boxes())
 
     def _navigating(self) -> bool:
         tb = getattr(self.fig.canvas, "toolbar", None)
         return bool(tb is not None and getattr(tb, "mode", ""))
 
     def on_press(self, event) -> None:
+        if self.player.playing:
+            if event.inaxes is self.player.ax:
+                self.stop_preview()
+            return
         if event.inaxes is not self.ax or event.xdata is None or self._navigating():
             return
         x, y = float(event.xdata), float(event.ydata)
@@ -651,7 +694,8 @@ class LevelEditorApp:
             self.drag = (hit, x - it["x"], y - it["y"], self._drag_count)
             self.message = f"Selected {hit}: drag to move, scroll to resize, or edit its fields."
         elif self.tool in E.KIND_OF:
-            new_id = self._do(E.add_item, self.tool, round(x, 3), round(y, 3))
+            x, y = self.snap_xy(x, y)
+            new_id = self._do(E.add_item, self.tool, x, y)
             if new_id is None:
                 self.refresh()
                 return
@@ -669,7 +713,7 @@ class LevelEditorApp:
         if self.drag is None or event.inaxes is not self.ax or event.xdata is None:
             return
         item_id, dx, dy, token = self.drag
-        x, y = round(float(event.xdata) - dx, 3), round(float(event.ydata) - dy, 3)
+        x, y = self.snap_xy(float(event.xdata) - dx, float(event.ydata) - dy)
         self._do(E.move_item, item_id, x, y, merge=("drag", token))
         self.message = f"Moving {item_id} to ({x:.2f}, {y:.2f})."
         self.refresh()
@@ -693,12 +737,20 @@ class LevelEditorApp:
         self.refresh()
 
     def on_key(self, event) -> None:
-        if self._typing():
-            return
         raw = event.key or ""
         key = raw.lower()
         if raw in ("ctrl+Z", "cmd+Z"):  # ctrl+shift+z arrives with a capital Z
             key = "ctrl+shift+z"
+        commands = ("ctrl+s", "cmd+s", "ctrl+z", "cmd+z", "ctrl+y", "cmd+y", "ctrl+shift+z", "cmd+shift+z")
+        if any(getattr(tb, "consumed", None) is event for tb in self._all_boxes()):
+            return  # the Enter or Esc that ended typing in a box
+        if self._typing():
+            if key not in commands:
+                return
+            self._stop_typing()  # ctrl+s while typing: the typed value is applied first, then saved
+        if self.player.playing and key in ("escape", "p"):
+            self.stop_preview()
+            return
         if key in ("ctrl+z", "cmd+z"):
             self.undo()
         elif key in ("ctrl+y", "cmd+y", "ctrl+shift+z", "cmd+shift+z"):
@@ -707,16 +759,19 @@ class LevelEditorApp:
             self.save()
         elif key == "p":
             self.preview()
+        elif key == SNAP_KEY:
+            self.toggle_snap()
         elif key in ("delete", "backspace") and self.selected:
             self.delete(self.selected)
         elif key in TOOL_KEYS:
             self.set_tool(TOOL_KEYS[key])
         elif self.selected and key.replace("shift+", "") in ("left", "right", "up", "down"):
-            d = 1.0 if key.startswith("shift+") else 0.1
+            d = snap_step(*E.world_size(self.ed.state)) if self.snap_on else 0.1
+            d *= 10.0 if key.startswith("shift+") else 1.0
             dx, dy = {"left": (-d, 0), "right": (d, 0), "up": (0, d), "down": (0, -d)}[key.replace("shift+", "")]
             it = E.get(self.ed.state, self.selected)
-            self._do(E.move_item, self.selected, round(it["x"] + dx, 3), round(it["y"] + dy, 3),
-                     merge=("nudge", self.selected))
+            x, y = self.snap_xy(it["x"] + dx, it["y"] + dy)
+            self._do(E.move_item, self.selected, x, y, merge=("nudge", self.selected))
             self.refresh()
 
     def show(self) -> None:

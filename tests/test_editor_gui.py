@@ -30,6 +30,7 @@ def app(tmp_path):
     path = tmp_path / "paper.json"
     shutil.copy(LEVELS / "paper.json", path)
     a = G.LevelEditorApp(E.Editor.open(path), preview_steps=20)
+    a.snap_on = False  # these tests place items at exact positions; tests/test_editor_everyday.py covers the snap
     a.fig.canvas.draw()
     yield a
     plt.close(a.fig)

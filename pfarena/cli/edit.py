@@ -12,11 +12,16 @@ from .common import UsageError
 
 
 def register(sub) -> None:
+    import argparse
+
+    from ..editor_keys import controls_text
     from .level_cmd import _positive
 
     p = sub.add_parser("edit", help="open a level in the interactive editor (needs a display)",
                        description="Open LEVEL in the interactive level editor; a missing file is created "
-                       "when you first save.")
+                       "when you first save. Every parameter is edited in the Parameters tab.",
+                       epilog=f"controls:\n{controls_text()}\n\nSee docs/editor.md.",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("level", help="level JSON file to open or create")
     p.add_argument("--size", nargs=2, type=_positive, metavar=("W", "H"),
                    help="world size of a new level (default 20 20); only for a file that does not exist")
