@@ -14,6 +14,7 @@ import base64
 import html
 import json
 import os
+import re
 from typing import Any, Callable
 
 import numpy as np
@@ -321,6 +322,10 @@ body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max
 padding:0 1em;color:#222;line-height:1.45}
 table{border-collapse:collapse;margin:.6em 0 1.4em;font-size:.9em}
 th,td{border:1px solid #ccc;padding:.25em .55em;text-align:left;vertical-align:top}
+.wide{max-width:100%;overflow-x:auto}
+.wide table{font-size:.8em}
+.wide th,.wide td{padding:.2em .35em}
+.wide th{vertical-align:bottom}
 th{background:#f3f3f3}
 tr:nth-child(even) td{background:#fafafa}
 figure{margin:1.2em 0}
@@ -334,14 +339,31 @@ code{background:#f3f3f3;padding:0 .25em}
 """
 
 
+_CODE = re.compile(r"`([^`\n]+)`")
+#: A table with more columns than this is set smaller, its headers may break after ``_`` and ``.``,
+#: and it scrolls sideways inside the page rather than running off it.
+WIDE_TABLE = 6
+
+
+def inline_html(text: str) -> str:
+    """Plain text as HTML: escaped, with Markdown-style ```code``` spans as ``<code>``."""
+    return _CODE.sub(lambda m: f"<code>{m.group(1)}</code>", html.escape(str(text)))
+
+
+def _header_html(text: str) -> str:
+    return re.sub(r"([_.])", r"\1<wbr>", html.escape(str(text)))
+
+
 def _html_table(header, rows, row_class=None) -> str:
-    esc = html.escape
-    out = ["<table><thead><tr>" + "".join(f"<th>{esc(str(h))}</th>" for h in header) + "</tr></thead><tbody>"]
+    wide = len(header) > WIDE_TABLE
+    head = _header_html if wide else inline_html
+    out = ['<div class="wide">' if wide else "",
+           "<table><thead><tr>" + "".join(f"<th>{head(h)}</th>" for h in header) + "</tr></thead><tbody>"]
     for r in rows:
         cls = f' class="{row_class(r)}"' if row_class else ""
-        out.append(f"<tr{cls}>" + "".join(f"<td>{esc(str(c))}</td>" for c in r) + "</tr>")
-    out.append("</tbody></table>")
-    return "\n".join(out)
+        out.append(f"<tr{cls}>" + "".join(f"<td>{inline_html(c)}</td>" for c in r) + "</tr>")
+    out.append("</tbody></table>" + ("</div>" if wide else ""))
+    return "\n".join(x for x in out if x)
 
 
 def render_html(level: Level, rec, manifest: dict, cmd: str, fig_dir: str | os.PathLike) -> str:
@@ -354,7 +376,7 @@ def render_html(level: Level, rec, manifest: dict, cmd: str, fig_dir: str | os.P
              f"<title>pfarena run report: {esc(level.name)}</title>", f"<style>{_CSS}</style></head><body>",
              f"<h1>pfarena run report: {esc(level.name)}</h1>"]
     if level.description:
-        parts.append(f"<p>{esc(level.description)}</p>")
+        parts.append(f"<p>{inline_html(level.description)}</p>")
     parts.append(f"<p>Command: <code>{esc(cmd)}</code></p>")
     parts.append(f"<p>{rec.steps} steps ({m['time']:g} s simulated), {esc(level.controller.mode)} mode, seed "
                  f"{rec.seed}: <b>{t['trips']} trips</b>, {t['charges']} charges, {t['depleted']} depleted, "

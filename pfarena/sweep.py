@@ -950,6 +950,22 @@ def _label(v: Any) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
+def fixed_settings(rows: Sequence[dict], param_keys: Sequence[str]) -> str:
+    """The settings every plotted run shares, as one line for the plots' footer: the level, the
+    step count and each ``--set`` parameter with a single value; the rest are the level's own."""
+    parts = []
+    levels = sorted({str(r.get("level")) for r in rows})
+    parts.append(f"level {levels[0]}" if len(levels) == 1 else f"{len(levels)} levels")
+    steps = sorted({r.get("steps") for r in rows}, key=str)
+    if len(steps) == 1:
+        parts.append(f"{steps[0]} steps")
+    for k in param_keys:
+        vals = param_values(rows, k)
+        if len(vals) == 1:
+            parts.append(f"{k}={_label(vals[0])}")
+    return "fixed: " + ", ".join(parts) + "; every other parameter as in the level file"
+
+
 def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, out_dir: str | os.PathLike,
                  heatmap: tuple[str, str] | None = None, title: str = "") -> list[Path]:
     """Draw ``heatmap_<metric>.png`` (mean over replicates, two swept parameters) and, for every
@@ -970,6 +986,8 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
     if not ok:
         return []
     swept = [k for k in param_keys if len(param_values(ok, k)) > 1]
+    fixed = fixed_settings(ok, param_keys)
+    floor = 0.0 if all((_fnum(r.get(metric)) or 0.0) >= 0 for r in ok) else None  # counts, distances, %
     n_reps = len({(r.get("level_hash"), r.get("seed")) for r in ok})
     n_levels = len({r.get("level_hash") for r in ok})
     rep_word = (f"{n_reps} seed{'s' if n_reps != 1 else ''}" if n_levels == 1
@@ -1016,10 +1034,11 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
                         ax.text(i, j, f"{v:.3g}", ha="center", va="center", fontsize=8,
                                 color="black" if v > mid else "white")
         fig.colorbar(im, ax=ax, label=f"{metric} (mean)")
+        fig.text(0.01, 0.005, fixed, fontsize=7, color="#444", va="bottom", wrap=True)
         rest = [k for k in swept if k not in pair]
         also = f"\n(averaged over {', '.join(rest)})" if rest else ""
         ax.set_title(f"{title + ': ' if title else ''}{metric}, mean over {rep_word}{also}", fontsize=10)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         save(fig, f"heatmap_{metric}.png")
 
     # lines -----------------------------------------------------------------------------------
@@ -1055,6 +1074,8 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
                 continue
             px, mean = [p[0] for p in pts], [p[1] for p in pts]
             lo_sd, hi_sd = [p[1] - p[2] for p in pts], [p[1] + p[2] for p in pts]
+            if floor is not None:  # a metric that cannot be negative: the band stops at 0
+                lo_sd = [max(floor, v) for v in lo_sd]
             lo, hi = [p[3] for p in pts], [p[4] for p in pts]
             c = colors(gi % 10)
             label = f"{kl} = {_label(gv)}" if kl else "mean"
@@ -1075,14 +1096,16 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
+        clip = " (not below 0)" if floor is not None else ""
         if numeric:
-            spread = "bands: ± std and min–max" if one else "bands: ± std"
+            spread = f"bands: ± std{clip} and min–max" if one else f"bands: ± std{clip}"
         else:
-            spread = "thick bar: ± std, thin line: min–max"
+            spread = f"thick bar: ± std{clip}, thin line: min–max"
         rest = [k for k in swept if k not in (kx, kl)]
         also = f"; averaged over {', '.join(rest)}" if rest else ""
         ax.set_title(f"{title + ': ' if title else ''}{metric} vs {kx}\nmean, {spread} over {rep_word}{also}",
                      fontsize=9)
-        fig.tight_layout()
+        fig.text(0.01, 0.005, fixed, fontsize=7, color="#444", va="bottom", wrap=True)
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         save(fig, f"lines_{metric}_{kx}.png")
     return written

@@ -15,7 +15,7 @@ from PIL import Image
 from pfarena.cli import main
 from pfarena.level import PARAMS
 from pfarena.render import figures as FG
-from pfarena.report import MAX_TIMELINE, ROBOT_COLUMNS, _fmt, flatten_metrics, robot_header
+from pfarena.report import MAX_TIMELINE, ROBOT_COLUMNS, _fmt, _header_html, flatten_metrics, robot_header
 
 STEPS = 900  # the first charge of paper.json happens near step 780
 DPI = 40
@@ -108,7 +108,7 @@ def test_every_metric_appears_with_its_value(report):
             + "</td></tr>" in page, rid
     assert robot_header()[1:] != ROBOT_COLUMNS
     for col in robot_header():
-        assert f"<th>{html.escape(col)}</th>" in page
+        assert f"<th>{_header_html(col)}</th>" in page  # may break after _ and . (<wbr>)
 
 
 def test_every_parameter_appears(report, paper_level):

@@ -39,6 +39,8 @@ def register(sub) -> None:
                    "not combined with file outputs")
     p.add_argument("--trail", metavar="N", type=nonneg_int, default=40,
                    help="each robot's trail spans its last N control steps (default 40; 0: no trail)")
+    p.add_argument("--legend", action="store_true",
+                   help="add a strip under each frame: scale bar, colour bar of the heatmap, key to the markers")
     p.add_argument("--fps", type=float, default=20.0, help="frame rate of GIF/APNG/MP4 and of --show (default 20)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR / existing files")
     p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None,
@@ -133,7 +135,7 @@ def run(args) -> int:
             if getattr(args, name):
                 check_extension(f"--{name}", getattr(args, name), endings, _FORMAT_NAMES[name])
         # the heavy set-up comes after every output path was checked, so a bad path fails fast
-        renderer = FrameRenderer(level, scale=args.scale, trail=args.trail) if want_frames else None
+        renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend) if want_frames else None
         sim = Simulation(level, seed=args.seed)
         view = None
         if renderer and view_of is not None:
@@ -253,7 +255,7 @@ def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
 
         raise RuntimeError(f"--show needs a window, but matplotlib's backend is {matplotlib.get_backend()!r} "
                            "(no display?); use --gif/--apng/--mp4 instead")
-    renderer = FrameRenderer(level, scale=args.scale, trail=args.trail)
+    renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend)
     sim = Simulation(level, seed=args.seed)
     view = None
     if view_of is not None:

@@ -107,7 +107,8 @@ class FieldView:
             t = np.where(edge, np.minimum(t + 0.35, 1.0), t)
         # heatmap_image applies a square root to its normalised input; square first so the colour
         # position is exactly t.
-        return self.renderer.heatmap_image((t * t).ravel(), 0.0, 1.0)
+        return self.renderer.heatmap_image((t * t).ravel(), 0.0, 1.0,
+                                           caption=("low", "high", f"field of {self.robot_id}"))
 
     def frame(self, snap, att_pos, att_k, att_w):
         """The full frame for ``snap``: robot i's field under the scene, robot i ringed, a HUD label."""

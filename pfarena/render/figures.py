@@ -495,9 +495,9 @@ def fig_battery(rec: Recording, dpi: float = 100):
                 label=rec.robot_ids[i] if n <= 10 else None)
     thr = rec.threshold
     ax.axhline(thr, color=_rgb(style.INK), ls="--", lw=1.0)
-    ax.annotate(f"beta/alpha = {thr:g} %: switch threshold", (0, thr), xytext=(4, -12),
-                textcoords="offset points", ha="left", fontsize=8,
-                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85})
+    # the label sits in the right margin, level with the line: no battery curve or charge drop can cross it
+    ax.annotate(f"switch\nthreshold\nbeta/alpha\n= {thr:g} %", (1.0, thr), xycoords=("axes fraction", "data"),
+                xytext=(6, 0), textcoords="offset points", ha="left", va="center", fontsize=8, annotation_clip=False)
     charges = [e for e in rec.events if e.kind == "charge"]
     if charges:
         idx = {r: i for i, r in enumerate(rec.robot_ids)}
@@ -516,7 +516,7 @@ def fig_battery(rec: Recording, dpi: float = 100):
     ax.set_ylabel("battery (%)")
     ax.set_title(f"Fig. 7  battery per robot ({rec.mode} mode, {rec.steps} steps)")
     ax.legend(loc="lower left", ncol=min(6, n + 2), framealpha=0.85)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.12, top=0.91)
+    fig.subplots_adjust(left=0.08, right=0.88, bottom=0.12, top=0.91)
     return fig
 
 
@@ -638,8 +638,8 @@ def fig_stall_band(level: Level | None = None, dpi: float = 100, steps: int = 20
     ax0.set_xlim(0, 20)
     ax0.set_ylim(0, 20)
     ax0.set_aspect("equal")
-    ax0.set_xlabel("x")
-    ax0.set_ylabel("y")
+    ax0.set_xlabel("x (world units)")
+    ax0.set_ylabel("y (world units)")
     ax0.set_title(f"paths, alpha={alpha:g}, eps=0, {steps} steps of <= 0.5")
     ax0.legend(loc="lower right", fontsize=6.5, framealpha=0.85)
 

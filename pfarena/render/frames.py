@@ -6,6 +6,11 @@ HUD line. Images are palette ("P") images: drawing and PNG encoding of one byte 
 several times faster than RGB, and 200 heatmap shades are plenty.
 
 Coordinates: a fixed viewport of the whole world, y up, ``scale`` pixels per world unit.
+
+With ``legend=True`` (``pfarena play --legend``) a strip under the world holds a scale bar, a
+colour bar of the heatmap (the obstacle potential from 0 to its peak A, or, under ``--field-of``,
+the robot's field from low to high) and a key to every marker and ring. Trails are drawn with a
+light halo so that they stay visible over any heatmap.
 """
 
 from __future__ import annotations
@@ -29,22 +34,27 @@ MAX_FRAME_PIXELS = 16_000_000
 MIN_WORLD_PIXELS = 64
 #: Robot ids are written next to the robots when there are at most this many (and room for them).
 MAX_LABELLED_ROBOTS = 20
+#: Height of one line of the legend strip, pixels.
+LEGEND_LINE = 20
+#: Scale bar lengths to choose from, world units.
+SCALE_BARS = (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000)
 
 
 class FrameSizeError(InputError):
     """The requested frame would be larger than MAX_FRAME_PIXELS (bad input, exit 2: lower the scale)."""
 
 
-def frame_size(level: Level, scale: float) -> tuple[int, int]:
-    """Pixel size ``(width, height)`` of a frame of ``level`` at ``scale`` px/unit (HUD included);
-    raises FrameSizeError over MAX_FRAME_PIXELS or under MIN_WORLD_PIXELS on the shorter side,
-    before any pixel is allocated."""
+def frame_size(level: Level, scale: float, extra_height: int = 0) -> tuple[int, int]:
+    """Pixel size ``(width, height)`` of a frame of ``level`` at ``scale`` px/unit (HUD and
+    ``extra_height`` rows of legend included); raises FrameSizeError over MAX_FRAME_PIXELS or
+    under MIN_WORLD_PIXELS on the shorter side, before any pixel is allocated."""
     width = max(1, round(level.width * scale))
-    height = max(1, round(level.height * scale)) + HUD_HEIGHT
+    world_h = max(1, round(level.height * scale))
+    height = world_h + HUD_HEIGHT + extra_height
     short = min(level.width, level.height)
     if short * scale < MIN_WORLD_PIXELS:
         raise FrameSizeError(f"--scale {scale:g}: a {level.width:g} x {level.height:g} world would be "
-                             f"{width}x{height - HUD_HEIGHT} pixels; use --scale {MIN_WORLD_PIXELS / short:.3g} "
+                             f"{width}x{world_h} pixels; use --scale {MIN_WORLD_PIXELS / short:.3g} "
                              f"or more")
     if width * height > MAX_FRAME_PIXELS:
         raise FrameSizeError(f"--scale {scale:g}: a {level.width:g} x {level.height:g} world makes "
@@ -83,11 +93,23 @@ class FrameRenderer:
     trails) and call :meth:`render` for the ones to draw.
     """
 
-    def __init__(self, level: Level, scale: float = 40.0, trail: int = 40, field_layer: bool = True):
+    def __init__(self, level: Level, scale: float = 40.0, trail: int = 40, field_layer: bool = True,
+                 legend: bool = False):
         self.level = level
         self.scale = float(scale)
-        self.width, self.height = frame_size(level, self.scale)
-        self.world_h = self.height - HUD_HEIGHT
+        self.legend = bool(legend)
+        self.width = max(1, round(level.width * self.scale))
+        try:
+            self.font = ImageFont.load_default(size=13)
+            self.small_font = ImageFont.load_default(size=10)
+        except TypeError:  # Pillow without FreeType sizes
+            self.font = self.small_font = ImageFont.load_default()
+        self.legend_items = self._legend_layout() if self.legend else []
+        self.legend_h = (max(it[3] for it in self.legend_items) + 1) * LEGEND_LINE + 4 if self.legend else 0
+        self.width, self.height = frame_size(level, self.scale, self.legend_h)
+        self.world_h = self.height - HUD_HEIGHT - self.legend_h
+        #: (low label, high label, title) of the heatmap's colour bar in the legend
+        self.heat_caption = ("0", f"{level.field.obstacle_amplitude:g}", "obstacle potential")
         self.pal = _Palette(style.HEATMAP_CMAP)
         self.n = len(level.robots)
         # Cycle robot colours; fixed colours are allocated once so every frame shares one palette.
@@ -96,11 +118,6 @@ class FrameRenderer:
             "OBSTACLE", "OBSTACLE_EDGE", "HOME", "GOAL", "CHARGER", "INK", "PAPER", "HUD_BG", "BATTERY_OK",
             "BATTERY_LOW", "BATTERY_BAD", "STALLED_RING", "CHARGING_RING", "DEPLETED")}
         self.c = c
-        try:
-            self.font = ImageFont.load_default(size=13)
-            self.small_font = ImageFont.load_default(size=10)
-        except TypeError:  # Pillow without FreeType sizes
-            self.font = self.small_font = ImageFont.load_default()
         self.labels = len(level.robots) <= MAX_LABELLED_ROBOTS and self.scale >= 15
         self.trail: deque[np.ndarray] = deque(maxlen=max(1, trail))
         self.radii = np.array([r.radius for r in level.robots]) * self.scale
@@ -149,9 +166,88 @@ class FrameRenderer:
         self._draw_static(ImageDraw.Draw(img))
         return img
 
+    # -- legend ------------------------------------------------------------------------------
+
+    def scale_bar_units(self) -> float:
+        """The scale bar's length in world units: the longest of SCALE_BARS within 1/4 of the width."""
+        fits = [u for u in SCALE_BARS if u * self.scale <= self.width / 4]
+        return fits[-1] if fits else SCALE_BARS[0]
+
+    def _legend_layout(self) -> list[tuple[str, str, int, int]]:
+        """``(kind, text, x, line)`` of each legend entry, flowed left to right over lines."""
+        f = self.small_font
+        u = self.scale_bar_units()
+        self.bar_w = max(30, min(80, self.width // 4))
+        longest = max((r.id for r in self.level.robots), key=len, default="")
+        captions = (self._caption_text(("0", f"{self.level.field.obstacle_amplitude:g}", "obstacle potential")),
+                    self._caption_text(("low", "high", f"field of {longest}")))
+        entries = [("scale", f"{u:g} units", round(u * self.scale) + 8 + f.getlength(f"{u:g} units")),
+                   ("colorbar", "", 0.0), ("robot", "robot", 0.0), ("home", "home", 0.0), ("goal", "goal", 0.0),
+                   ("charger", "charger", 0.0), ("obstacle", "obstacle", 0.0), ("charging", "charging", 0.0),
+                   ("stalled", "stalled", 0.0), ("depleted", "battery flat", 0.0)]
+        out, x, line = [], 6, 0
+        for kind, text, w in entries:
+            if kind == "colorbar":
+                w = self.bar_w + 6 + max(f.getlength(t) for t in captions)
+            elif kind != "scale":
+                w = 18 + f.getlength(text)
+            if x + w > self.width - 4 and x > 6:
+                x, line = 6, line + 1
+            out.append((kind, text, x, line))
+            x += round(w) + 12
+        return out
+
+    @staticmethod
+    def _caption_text(caption) -> str:
+        lo, hi, title = caption
+        return f"{title} {lo}..{hi}"
+
+    def _draw_legend(self, d: ImageDraw.ImageDraw) -> None:
+        c, f = self.c, self.small_font
+        top = self.height - self.legend_h
+        d.rectangle([0, top, self.width, self.height], fill=c["HUD_BG"])
+        d.line([0, top, self.width, top], fill=c["INK"])
+        for kind, text, x, line in self.legend_items:
+            y = top + 4 + line * LEGEND_LINE + LEGEND_LINE // 2 - 2  # the line's middle
+            if kind == "scale":
+                n = round(self.scale_bar_units() * self.scale)
+                d.rectangle([x, y - 2, x + n, y + 1], fill=c["INK"])
+                d.line([x, y - 5, x, y + 4], fill=c["INK"])
+                d.line([x + n, y - 5, x + n, y + 4], fill=c["INK"])
+                d.text((x + n + 6, y - 6), text, fill=c["INK"], font=f)
+            elif kind == "colorbar":
+                bw = self.bar_w
+                for k in range(bw):
+                    d.line([x + k, y - 5, x + k, y + 4], fill=round(k * (HEAT_LEVELS - 1) / (bw - 1)))
+                d.rectangle([x, y - 5, x + bw - 1, y + 4], outline=c["INK"])
+                d.text((x + bw + 6, y - 6), self._caption_text(self.heat_caption), fill=c["INK"], font=f)
+            else:
+                m = 6
+                if kind == "robot":
+                    d.ellipse([x, y - m, x + 2 * m, y + m], fill=self.robot_idx[0], outline=c["INK"])
+                elif kind == "home":
+                    d.rectangle([x, y - m, x + 2 * m, y + m], outline=c["HOME"], width=2)
+                elif kind == "goal":
+                    pts = [(x + m + (m * 1.3 if k % 2 == 0 else m * 0.55) * np.cos(np.pi / 2 + k * np.pi / 5),
+                            y - (m * 1.3 if k % 2 == 0 else m * 0.55) * np.sin(np.pi / 2 + k * np.pi / 5))
+                           for k in range(10)]
+                    d.polygon(pts, fill=c["GOAL"], outline=c["INK"])
+                elif kind == "charger":
+                    d.rectangle([x, y - m * 0.7, x + 2 * m, y + m * 0.7], fill=c["CHARGER"], outline=c["INK"])
+                elif kind == "obstacle":
+                    d.ellipse([x, y - m, x + 2 * m, y + m], fill=c["OBSTACLE"], outline=c["OBSTACLE_EDGE"])
+                elif kind in ("charging", "stalled"):
+                    ring = c["CHARGING_RING"] if kind == "charging" else c["STALLED_RING"]
+                    d.ellipse([x, y - m, x + 2 * m, y + m], fill=self.robot_idx[0], outline=ring, width=2)
+                elif kind == "depleted":
+                    d.ellipse([x, y - m, x + 2 * m, y + m], fill=c["DEPLETED"], outline=c["INK"])
+                d.text((x + 2 * m + 5, y - 6), text, fill=c["INK"], font=f)
+
     def _draw_static(self, d: ImageDraw.ImageDraw) -> None:
         lv, s, c = self.level, self.scale, self.c
         d.rectangle([0, 0, self.width, HUD_HEIGHT - 1], fill=c["HUD_BG"])
+        if self.legend:
+            self._draw_legend(d)
         for o in lv.obstacles:
             (px, py), = self.to_px([[o.x, o.y]])
             r = o.radius * s
@@ -174,12 +270,19 @@ class FrameRenderer:
             d.line([px + m * 0.15, py - m * 0.55, px - m * 0.35, py + m * 0.05, px + m * 0.35, py - m * 0.05,
                     px - m * 0.15, py + m * 0.55], fill=c["INK"], width=2)
 
-    def heatmap_image(self, values: np.ndarray, vmin=None, vmax=None) -> Image.Image:
-        """A full-frame base with ``values`` (H*W,) as the heatmap under the static markers."""
+    def heatmap_image(self, values: np.ndarray, vmin=None, vmax=None, caption=None) -> Image.Image:
+        """A full-frame base with ``values`` (H*W,) as the heatmap under the static markers;
+        ``caption`` ``(low, high, title)`` labels the legend's colour bar (with ``legend``)."""
         img = Image.new("P", (self.width, self.height), 0)
         img.putpalette(self.pal.flat())
         img.paste(Image.fromarray(self.heat_indices(values, vmin, vmax), "P"), (0, HUD_HEIGHT))
-        self._draw_static(ImageDraw.Draw(img))
+        kept = self.heat_caption
+        if caption is not None:
+            self.heat_caption = caption
+        try:
+            self._draw_static(ImageDraw.Draw(img))
+        finally:
+            self.heat_caption = kept
         return img
 
     def observe(self, snap) -> None:
@@ -195,6 +298,8 @@ class FrameRenderer:
         ncol = len(self.robot_idx)
         if len(self.trail) > 1:
             tr = np.stack(self.trail, axis=1)  # (N, T, 2)
+            for i in range(self.n):  # a light halo first, so a trail stays visible over any heatmap
+                d.line([tuple(p) for p in tr[i]], fill=c["PAPER"], width=4)
             for i in range(self.n):
                 d.line([tuple(p) for p in tr[i]], fill=self.robot_idx[i % ncol], width=2)
         bat = snap.batteries
