@@ -4,7 +4,7 @@ inline validation through the loader, and atomic saving.
 This module is the model behind the level editor (:mod:`pfarena.editor_gui`) and the scripted
 ``pfarena level`` commands. It imports no GUI library, prints nothing and picks no exit codes.
 
-The state is a *draft*: a plain ``dict`` in level format v1 (what :meth:`Level.to_dict` returns),
+The state is a *draft*: a plain ``dict`` in level format v1 (what :meth:`pfarena.level.Level.to_dict` returns),
 which may be invalid while someone is building it (a robot dragged into an obstacle, a level with
 no goal yet). Every operation is a pure function ``draft -> new draft`` that never mutates its
 input (unchanged lists are shared, changed ones copied), so undo is a stack of earlier drafts.
@@ -452,7 +452,7 @@ class Validation:
 
     ``message`` is the loader's one-line message (``""`` when valid); ``path`` its JSON path;
     ``faults`` maps each offending item id to a short reason (the loader's for the item it
-    named); ``level`` is the parsed :class:`Level` when valid. ``incomplete`` is true when the
+    named); ``level`` is the parsed :class:`pfarena.level.Level` when valid. ``incomplete`` is true when the
     only thing the loader objects to is a missing robot, home or goal (a draft in progress).
     ``problems``: every problem the loader lists, one line each (``message`` is the first).
     """
@@ -477,7 +477,7 @@ _QUOTED = re.compile(r"'([^']*)'")
 def validate(data: dict) -> Validation:
     """Validate a draft with the loader, and find every item at fault (see module docstring).
 
-    ``message`` is what :func:`parse_level` raises; ``problems`` lists every problem the loader
+    ``message`` is what :func:`pfarena.level.parse_level` raises; ``problems`` lists every problem the loader
     finds (:func:`pfarena.level.validate_level`, same words)."""
     faults = geometry_faults(data)
     errors = validate_level(copy.deepcopy(data), limit=200)
@@ -580,7 +580,7 @@ def _as_error(v: Validation) -> LevelError:
 def save(data: dict, path: str | os.PathLike) -> Level:
     """Validate and atomically write a draft with :func:`pfarena.level.save_level` (temporary
     sibling, fsync, ``os.replace``). An invalid draft is not written: LevelError with the
-    loader's message. Returns the saved Level (which :func:`load_level` reads back equal)."""
+    loader's message. Returns the saved Level (which :func:`pfarena.level.load_level` reads back equal)."""
     v = validate(data)
     if not v.ok:
         raise _as_error(v)
@@ -619,7 +619,7 @@ class Editor:
     """A draft with an undo/redo history.
 
     ``editor.do(add_item, "robots", 3, 4)`` applies an operation (any function ``draft, *args ->
-    draft`` or ``-> (draft, value)``), records the previous draft for :meth:`undo`, clears the
+    draft`` or ``-> (draft, value)``), records the previous draft for :meth:`Editor.undo`, clears the
     redo stack and returns the operation's value (or None). Consecutive operations that pass the
     same ``merge`` key (a drag, a run of scroll-wheel steps) become one undo step.
     """

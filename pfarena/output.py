@@ -251,7 +251,7 @@ def _commit_all(items: list[_Staged]) -> None:
 class AtomicFile(_Staged):
     """``with AtomicFile(path, "w") as fh:`` -- the file appears only if the block succeeds.
 
-    ``mode`` is ``"w"`` (UTF-8 text, ``newline`` as for :func:`open`) or ``"wb"``. Inside an
+    ``mode`` is ``"w"`` (UTF-8 text, ``newline`` as for ``open()``) or ``"wb"``. Inside an
     :class:`Outputs` transaction (``outs.file(...)``) the block only finishes the temporary file;
     the transaction moves it into place.
     """

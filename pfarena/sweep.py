@@ -290,7 +290,7 @@ def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], s
     with the last ``--set`` varying fastest, then seeds).
 
     Every combination is applied to every level with ``Level.with_overrides`` first, so an unknown
-    key ("did you mean ...?") or a value out of range raises :class:`LevelError` (with ``.file``
+    key ("did you mean ...?") or a value out of range raises :class:`pfarena.level.LevelError` (with ``.file``
     naming the offending ``--set``) before any run starts. ``seeds=None`` uses each level's
     ``run.seed``; ``steps=None`` each (overridden) level's ``run.steps``.
     """
@@ -396,7 +396,7 @@ def run_inline(tasks: Sequence[Task], runner: Runner = run_task) -> Iterator[tup
 
 def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_task,
                      max_restarts: int = 3) -> Iterator[tuple[Task, dict]]:
-    """On a local :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes
+    """On a local ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` processes
     (forkserver start method where available), at most ``2 * workers`` runs submitted at a time.
 
     Workers ignore SIGINT; when the consumer stops (Ctrl-C, an error) queued runs are cancelled

@@ -88,7 +88,7 @@ class Recording:
     """A run, as arrays over steps ``0..S`` (row k = the state after k control steps).
 
     ``positions`` (S+1, N, 2) world units; ``batteries`` (S+1, N) percent; ``modes`` (S+1, N) int8
-    index into :data:`MODE_NAMES`; ``targets`` (S+1, N) index into ``place_ids``; ``events`` a list of
+    index into ``MODE_NAMES``; ``targets`` (S+1, N) index into ``place_ids``; ``events`` a list of
     objects with ``step, kind, robot, other, detail, value`` (``pfarena.sim.Event``); ``metrics`` the
     run's metrics dict.
     """
