@@ -32,6 +32,14 @@ def section_params(section: str) -> list[str]:
     return [f"{p.section}.{p.key}" for p in PARAMS if p.section == section]
 
 
+def short_range(p) -> str:
+    """The allowed range as the panel shows it: ``[0, 9.22e18] integer`` rather than 19 digits."""
+    import re
+
+    text = param_range(p).replace("`", "")
+    return re.sub(r"\d{8,}", lambda m: f"{float(m.group()):.3g}", text)
+
+
 def shown_value(v) -> str:
     if isinstance(v, float):
         return f"{v:.10g}"
@@ -157,7 +165,7 @@ class ParamPanel:
             is_set = E.param_is_set(data, key) and E.param_value(data, key) != p.default
             label.set_text(p.key)
             label.set_weight("bold" if is_set else "normal")
-            rng.set_text(f"{param_range(p).replace('`', '')} {p.unit}".strip())
+            rng.set_text(f"{short_range(p)} {p.unit}".strip())
             if key in self.errors:
                 text, _ = self.errors[key]
                 color = _BOX_BAD

@@ -86,6 +86,8 @@ def test_the_panel_has_every_parameter_of_the_table(app):
                 tb, label, rng = app.params.rows[i]
                 assert tb.ax.get_visible() and label.get_text() == PARAM_INDEX[k].key
                 assert tb.text == EP.shown_value(E.param_value(app.ed.state, k))
+                renderer = app.fig.canvas.get_renderer()
+                assert rng.get_window_extent(renderer).x1 <= app.fig.bbox.x1, k  # the range text fits
     assert seen == [f"{p.section}.{p.key}" for p in PARAMS]
 
 

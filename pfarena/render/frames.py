@@ -194,7 +194,7 @@ class FrameRenderer:
             if x + w > self.width - 4 and x > 6:
                 x, line = 6, line + 1
             out.append((kind, text, x, line))
-            x += round(w) + 12
+            x += round(w) + 18
         return out
 
     @staticmethod
