@@ -16,9 +16,9 @@ side panel's two tabs edit the selected item and the world, and every level para
 ``p`` preview (an animation played in the window, :mod:`pfarena.editor_preview`). Text boxes
 give the keyboard back on Enter and Esc (:mod:`pfarena.editor_widgets`).
 
-The heatmap under the scene is the static obstacle field, ``sum_j A exp(-d^2 / (2 sigma^2))``
-(:func:`pfarena.field.gaussian_potential`, the level's ``field`` parameters), recomputed whenever an
-obstacle moves or changes size. Items the loader objects to are drawn red and the status bar shows
+The scene (:mod:`pfarena.editor_scene`) is drawn over the static obstacle field of the level's
+``field`` parameters, recomputed whenever an obstacle or one of those parameters changes. Items the
+loader objects to are drawn red and the status bar shows
 the loader's one-line message. Save is atomic and refuses an invalid level. Preview runs N control
 steps, writes PNG frames with the renderer of ``pfarena play`` into ``<level>.preview/`` and plays
 them over the scene.
@@ -26,27 +26,20 @@ them over the scene.
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
-
-import numpy as np
 
 from . import editing as E
 from .editor_keys import SNAP_KEY, TOOL_KEYS
 from .editor_preview import write_preview  # noqa: F401  (part of this module's API)
 from .editor_widgets import snap, snap_step, text_box_class
-from .level import FieldParams, LevelError
-from .render import style
+from .level import LevelError
 
 TOOLS = ("select", "obstacle", "robot", "home", "goal", "charger", "delete")
 TOOL_LABELS = {"select": "Select  v", "obstacle": "Obstacle  o", "robot": "Robot  r", "home": "Home  h",
                "goal": "Goal  g", "charger": "Charger  c", "delete": "Delete  x"}
-#: Heatmap resolution: samples along the longer world side.
-HEAT_SAMPLES = 220
 #: Pick radius of the mouse, in screen pixels.
 PICK_PX = 9.0
-LABEL_LIMIT = 80  # draw id labels only up to this many items
 
 _BG = "#f4f4f2"
 _PANEL = "#ffffff"
@@ -56,29 +49,10 @@ _HOVER = "#dcdcd8"
 _OK = "#e3f4e1"
 _BAD = "#fde2e0"
 _RED = "#d62728"
-_BAD_OBSTACLE = "#f4b4b0"
-_SELECT = "#1f6feb"
-
-
-def _hex(rgb) -> str:
-    return "#%02x%02x%02x" % tuple(rgb)
 
 
 class NoDisplay(RuntimeError):
     """No interactive matplotlib backend is available (headless machine)."""
-
-
-def _field_params(data: dict):
-    """The draft's field parameters for the heatmap (defaults where missing or unusable)."""
-    fp = FieldParams()
-    raw = data.get("field") if isinstance(data.get("field"), dict) else {}
-    out = {}
-    for key in ("obstacle_amplitude", "obstacle_sigma", "cutoff_tolerance"):
-        v = raw.get(key, getattr(fp, key))
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
-        out[key] = float(v) if ok else float(getattr(fp, key))
-    out["cutoff_tolerance"] = min(out["cutoff_tolerance"], 0.5)
-    return out
 
 
 class LevelEditorApp:
@@ -89,7 +63,6 @@ class LevelEditorApp:
     def __init__(self, editor: E.Editor, *, preview_steps: int = 200, preview_dir: str | os.PathLike | None = None,
                  figsize=(13.5, 8.6)):
         import matplotlib.pyplot as plt
-        from matplotlib.colors import PowerNorm
         from matplotlib.widgets import Button
 
         TextBox = text_box_class()
@@ -105,7 +78,6 @@ class LevelEditorApp:
         self.snap_on = True
         self.page = "item"
         self._updating = False
-        self._heat_key = None
         self._live = _interactive_backend()
 
         fig = self.fig = plt.figure(figsize=figsize, facecolor=_BG)
@@ -118,22 +90,10 @@ class LevelEditorApp:
                 pass
 
         # --- scene --------------------------------------------------------------------------
-        ax = self.ax = fig.add_axes([0.045, 0.105, 0.60, 0.80])
-        ax.set_facecolor("white")
-        fp = _field_params(self.ed.state)
-        from matplotlib import colormaps
-        from matplotlib.colors import ListedColormap
+        from .editor_scene import SceneView
 
-        # the same slice of the colormap as the play frames (render/frames.py: 0 .. 0.7)
-        cmap = ListedColormap(colormaps[style.HEATMAP_CMAP](np.linspace(0.0, 0.7, 256)), name="pfarena-heat")
-        self.heat = ax.imshow(np.zeros((2, 2)), origin="lower", cmap=cmap,
-                              norm=PowerNorm(0.5, vmin=0.0, vmax=fp["obstacle_amplitude"]),
-                              interpolation="bilinear", zorder=0, alpha=0.9)
-        cax = self.cax = fig.add_axes([0.652, 0.105, 0.008, 0.80])
-        cb = fig.colorbar(self.heat, cax=cax)
-        cb.set_label("obstacle potential", fontsize=8)
-        cb.ax.tick_params(labelsize=7)
-        self._scene_artists: list = []
+        self.scene = SceneView(fig, [0.045, 0.105, 0.60, 0.80], self.ed.state)
+        self.ax, self.heat, self.cax = self.scene.ax, self.scene.heat, self.scene.cax
 
         # --- toolbar ------------------------------------------------------------------------
         self.buttons: dict[str, Button] = {}
@@ -204,8 +164,7 @@ class LevelEditorApp:
         self.params = ParamPanel(self, (px, 0.115, 0.29, 0.735))
         from .editor_preview import PreviewPlayer
 
-        self.player = PreviewPlayer(fig, ax)
-        self._grid_artist = None
+        self.player = PreviewPlayer(fig, self.ax)
 
         # --- status bar ---------------------------------------------------------------------
         self.status = fig.text(0.012, 0.045, "", fontsize=10, va="center", family="monospace",
@@ -227,114 +186,15 @@ class LevelEditorApp:
     # Drawing
     # ------------------------------------------------------------------------------------------
 
-    def _update_heat(self, data: dict) -> None:
-        fp = _field_params(data)
-        obs = tuple((o["x"], o["y"]) for o in E.items(data, "obstacles"))
-        w, h = E.world_size(data)
-        key = (obs, w, h, fp["obstacle_amplitude"], fp["obstacle_sigma"])
-        if key == self._heat_key:
-            return
-        self._heat_key = key
-        from .field import gaussian_potential
-
-        nx = max(8, round(HEAT_SAMPLES * w / max(w, h)))
-        ny = max(8, round(HEAT_SAMPLES * h / max(w, h)))
-        xs = (np.arange(nx) + 0.5) * w / nx
-        ys = (np.arange(ny) + 0.5) * h / ny
-        gx, gy = np.meshgrid(xs, ys)
-        pts = np.column_stack([gx.ravel(), gy.ravel()])
-        if obs:
-            pot = gaussian_potential(pts, np.array(obs), fp["obstacle_amplitude"], 2.0 * fp["obstacle_sigma"] ** 2,
-                                     fp["cutoff_tolerance"]).reshape(ny, nx)
-        else:
-            pot = np.zeros((ny, nx))
-        self.heat.set_data(pot)
-        self.heat.set_extent((0, w, 0, h))
-        self.heat.norm.vmax = fp["obstacle_amplitude"]
-
     def refresh(self) -> None:
         """Redraw the scene, the panel and the status bar from the editor's state."""
-        from matplotlib.collections import PatchCollection
-        from matplotlib.patches import Circle, Rectangle
-
         data = self.ed.state
         v = self.ed.validation()
-        bad = v.fault_ids
         if self.selected is not None and self.selected not in E.all_ids(data):
             self.selected = None
-        ax = self.ax
-        for a in self._scene_artists:
-            a.remove()
-        arts = self._scene_artists = []
         w, h = E.world_size(data)
-        self._update_heat(data)
-        pad = 0.02 * max(w, h)
-        ax.set_xlim(-pad, w + pad)
-        ax.set_ylim(-pad, h + pad)
-        ax.set_aspect("equal", adjustable="box")
-        ax.apply_aspect()  # the scene box for this world shape; the colour bar follows its height
-        pos = ax.get_position()
-        self.cax.set_position([pos.x1 + 0.008, pos.y0, 0.008, pos.height])
-        ax.tick_params(labelsize=8)
-        arts.append(ax.add_patch(Rectangle((0, 0), w, h, fill=False, ec="#333", lw=1.5, zorder=1)))
-
-        obs = E.items(data, "obstacles")
-        if obs:
-            circles = [Circle((o["x"], o["y"]), o["radius"]) for o in obs]
-            fc = [_BAD_OBSTACLE if o["id"] in bad else _hex(style.OBSTACLE) for o in obs]
-            ec = [_RED if o["id"] in bad else _hex(style.OBSTACLE_EDGE) for o in obs]
-            lw = [2.5 if o["id"] in bad else 1.0 for o in obs]
-            pc = PatchCollection(circles, facecolors=fc, edgecolors=ec, linewidths=lw, alpha=0.92, zorder=2)
-            arts.append(ax.add_collection(pc))
-        robots = E.items(data, "robots")
-        if robots:
-            circles = [Circle((r["x"], r["y"]), r["radius"]) for r in robots]
-            fc = [_RED if r["id"] in bad else style.robot_color_hex(i) for i, r in enumerate(robots)]
-            ec = ["#4a0000" if r["id"] in bad else "#141414" for r in robots]
-            lw = [2.0 if r["id"] in bad else 1.0 for r in robots]
-            pc = PatchCollection(circles, facecolors=fc, edgecolors=ec, linewidths=lw, zorder=4)
-            arts.append(ax.add_collection(pc))
-        ms = 11 if len(robots) + len(obs) < 300 else 7
-        for kind, marker, color, edge, size in (("homes", "s", "none", _hex(style.HOME), ms),
-                                                 ("goals", "*", _hex(style.GOAL), "#141414", ms * 1.5),
-                                                 ("chargers", "P", _hex(style.CHARGER), "#141414", ms * 1.1)):
-            pts = E.items(data, kind)
-            if not pts:
-                continue
-            xy = np.array([[p["x"], p["y"]] for p in pts])
-            good = np.array([p["id"] not in bad for p in pts])
-            if good.any():
-                arts.extend(ax.plot(xy[good, 0], xy[good, 1], linestyle="none", marker=marker, ms=size,
-                                    mfc=color, mec=edge, mew=2.2 if kind == "homes" else 1.0, zorder=5))
-            if (~good).any():  # keep the marker, ring it in red on a white halo
-                arts.extend(ax.plot(xy[~good, 0], xy[~good, 1], linestyle="none", marker="o", ms=size * 2.0,
-                                    mfc="white", mec=_RED, mew=2.5, zorder=5, alpha=0.95))
-                arts.extend(ax.plot(xy[~good, 0], xy[~good, 1], linestyle="none", marker=marker, ms=size,
-                                    mfc=color, mec=edge, mew=2.2 if kind == "homes" else 1.0, zorder=5))
-        n_items = sum(len(E.items(data, k)) for k in E.KINDS)
-        if n_items <= LABEL_LIMIT:
-            for kind in E.KINDS:
-                for it in E.items(data, kind):
-                    off = it.get("radius", 0.0) if kind in E.CIRCLES else 0.25 * max(w, h) / 20
-                    arts.append(ax.text(it["x"] + off * 0.75 + 0.08, it["y"] + off * 0.75 + 0.08, it["id"],
-                                        fontsize=7.5, color=_RED if it["id"] in bad else "#222", zorder=6,
-                                        clip_on=True))
-        if self.selected is not None:
-            it = E.get(data, self.selected)
-            kind = E.kind_of(data, self.selected)
-            rr = (it.get("radius", 0.0) if kind in E.CIRCLES else 0.0) + 0.25 * max(w, h) / 20
-            arts.append(ax.add_patch(Circle((it["x"], it["y"]), rr, fill=False, ec=_SELECT, lw=2.0, ls="--",
-                                            zorder=7)))
-            if kind == "robots":  # show which goal and home this robot serves
-                for key, col in (("goal", _hex(style.GOAL)), ("home", _hex(style.HOME))):
-                    tid = it.get(key) or (E.items(data, key + "s")[0]["id"] if E.items(data, key + "s") else None)
-                    if tid and tid in E.all_ids(data):
-                        t = E.get(data, tid)
-                        arts.extend(ax.plot([it["x"], t["x"]], [it["y"], t["y"]], ls=":", lw=1.4, color=col,
-                                            zorder=3))
-        name = data.get("name", "untitled")
-        where = self.ed.path or "(unsaved)"
-        ax.set_title(f"{name}   —   {where}{'  •  modified' if self.ed.dirty else ''}", fontsize=10, loc="left")
+        self.scene.draw(data, v, self.selected, f"{data.get('name', 'untitled')}   —   {self.ed.path or '(unsaved)'}"
+                        f"{'  •  modified' if self.ed.dirty else ''}", snap_step(w, h) if self.snap_on else None)
 
         # status bar: the loader's verdict, in its words
         if v.ok:
@@ -358,29 +218,11 @@ class LevelEditorApp:
         sb.color = _ACTIVE if self.snap_on else _BUTTON
         sb.ax.set_facecolor(sb.color)
         sb.label.set_text(f"Snap {snap_step(w, h):g}  {SNAP_KEY}" if self.snap_on else f"Snap off  {SNAP_KEY}")
-        self._draw_grid(w, h)
         self.buttons["undo"].label.set_alpha(1.0 if self.ed.can_undo else 0.4)
         self.buttons["redo"].label.set_alpha(1.0 if self.ed.can_redo else 0.4)
         self._fill_panel()
         if self._live:  # on a headless canvas draw_idle would draw at once; there savefig draws
             self.fig.canvas.draw_idle()
-
-    def _draw_grid(self, w: float, h: float) -> None:
-        """Faint lines on the snap grid while the snap is on (only when they are far enough apart)."""
-        from matplotlib.collections import LineCollection
-
-        if self._grid_artist is not None:
-            self._grid_artist.remove()
-            self._grid_artist = None
-        if not self.snap_on:
-            return
-        s = snap_step(w, h)
-        xs, ys = np.arange(0.0, w + 1e-9, s), np.arange(0.0, h + 1e-9, s)
-        if len(xs) + len(ys) > 400:
-            return
-        segs = [[(x, 0.0), (x, h)] for x in xs] + [[(0.0, y), (w, y)] for y in ys]
-        self._grid_artist = self.ax.add_collection(LineCollection(segs, colors="#000000", linewidths=0.4,
-                                                                  alpha=0.12, zorder=0.5))
 
     @staticmethod
     def _show_text(tb, text: str) -> None:
