@@ -130,3 +130,11 @@ def test_an_older_journal_with_path_length_still_fills_distance(tmp_path):
     old = {"key": tasks[0].key, "status": "ok", "error": "", "trips": 0, "path_length": 12.5}
     rows = sw.table_rows(tasks, {tasks[0].key: old})
     assert rows[0]["distance"] == 12.5
+
+
+@pytest.mark.parametrize("argv", [["level", "new", "{d}/x.png"], ["level", "random", "{d}/y.txt", "--robots", "2"],
+                                  ["edit", "{d}/new.level"]])
+def test_a_new_level_file_must_be_named_json(tmp_path, capsys, argv):
+    code, out, err = run(capsys, *[a.format(d=tmp_path) for a in argv])
+    assert code == 2 and err.endswith("writes a level (JSON), so the name must end in .json\n")
+    assert list(tmp_path.iterdir()) == []

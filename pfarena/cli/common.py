@@ -100,3 +100,16 @@ def apply_sets(level, sets: list[str]):
     except LevelError as e:
         e.file = "--set" if e.path in overrides else getattr(e, "file", None)
         raise
+
+
+def check_extension(option: str, path: str, endings: tuple[str, ...], what: str) -> None:
+    """Refuse an output whose name does not end in one of ``endings`` (case-insensitive): a file's
+    extension must say what is in it. UsageError, exit 2, nothing written."""
+    if not path.lower().endswith(endings):
+        hint = ""
+        if option == "--gif" and path.lower().endswith(".png"):
+            hint = " (for an animated PNG use --apng)"
+        elif option == "--apng" and path.lower().endswith(".gif"):
+            hint = " (for a GIF use --gif)"
+        raise UsageError(f"{option} {path}: writes {what}, so the name must end in "
+                         f"{' or '.join(endings)}{hint}")

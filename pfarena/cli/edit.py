@@ -36,6 +36,10 @@ def run(args) -> int:
     path = Path(args.level)
     if path.is_dir():
         raise UsageError(f"{args.level}: is a directory, not a level file")
+    if not path.exists():
+        from .common import check_extension
+
+        check_extension("edit", args.level, (".json",), "a level (JSON)")
     if path.exists() and args.size:
         raise UsageError(f"{args.level}: exists; --size is only for a new level (resize it in the editor)")
     if args.preview_steps < 1:

@@ -24,7 +24,7 @@ import math
 from pathlib import Path
 
 from ..level import PARAM_INDEX
-from .common import UsageError, load, nonneg_int
+from .common import UsageError, check_extension, load, nonneg_int
 
 
 def _float(text: str) -> float:
@@ -153,6 +153,7 @@ def _edit(args, op, *a, **kw):
 def run_new(args) -> int:
     from ..editing import EditError, new_level
 
+    check_extension("level new", args.file, (".json",), "a level (JSON)")
     _refuse_existing(args.file, args.overwrite)
     try:
         data = new_level(args.size[0], args.size[1], args.name or "untitled")
@@ -245,8 +246,6 @@ def run_render(args) -> int:
     from ..output import AtomicFile
     from ..render.frames import FrameRenderer
     from ..sim import Simulation
-    from .play import check_extension
-
     check_extension("--png", args.png, (".png",), "a PNG image")
     _refuse_existing(args.png, args.overwrite)
     if args.scale > 200:
@@ -266,6 +265,7 @@ def run_random(args) -> int:
     from ..generate import GenerateError, random_level
     from ..level import save_level
 
+    check_extension("level random", args.file, (".json",), "a level (JSON)")
     _refuse_existing(args.file, args.overwrite)
     try:
         level = random_level(args.robots, args.obstacles, args.seed, size=tuple(args.size) if args.size else None)

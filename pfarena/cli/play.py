@@ -13,7 +13,16 @@ import json
 import os
 from pathlib import Path
 
-from .common import UsageError, add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
+from .common import (
+    UsageError,
+    add_set_arg,
+    apply_sets,
+    check_extension,
+    load,
+    nonneg_int,
+    positive_int,
+    progress,
+)
 
 
 def register(sub) -> None:
@@ -55,19 +64,6 @@ TRACE_COLUMNS = ("step", "time", "robot", "x", "y", "vx", "vy", "battery", "targ
 EXTENSIONS = {"metrics": (".json",), "trace": (".csv",), "gif": (".gif",), "apng": (".png", ".apng"),
               "mp4": (".mp4",)}
 _FORMAT_NAMES = {"metrics": "JSON", "trace": "CSV", "gif": "GIF", "apng": "animated PNG", "mp4": "MP4"}
-
-
-def check_extension(option: str, path: str, endings: tuple[str, ...], what: str) -> None:
-    """Refuse an output whose name does not end in one of ``endings`` (case-insensitive): a file's
-    extension must say what is in it. UsageError, exit 2, nothing written."""
-    if not path.lower().endswith(endings):
-        hint = ""
-        if option == "--gif" and path.lower().endswith(".png"):
-            hint = " (for an animated PNG use --apng)"
-        elif option == "--apng" and path.lower().endswith(".gif"):
-            hint = " (for a GIF use --gif)"
-        raise UsageError(f"{option} {path}: writes {what}, so the name must end in "
-                         f"{' or '.join(endings)}{hint}")
 
 
 def _check_file_target(path: str | None, overwrite: bool) -> None:
