@@ -138,3 +138,11 @@ def test_a_new_level_file_must_be_named_json(tmp_path, capsys, argv):
     code, out, err = run(capsys, *[a.format(d=tmp_path) for a in argv])
     assert code == 2 and err.endswith("writes a level (JSON), so the name must end in .json\n")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_frame_schedule_doctest():
+    import doctest
+
+    import pfarena.render.frames as frames
+
+    assert doctest.testmod(frames).attempted >= 1 and doctest.testmod(frames).failed == 0

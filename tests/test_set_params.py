@@ -100,3 +100,11 @@ def test_level_random_help_explains_every_option(capsys):
     for flag, words in (("--robots", "number of robots"), ("--obstacles", "obstacles"), ("--seed", "same seed")):
         line = next(ln for ln in out.splitlines() if ln.strip().startswith(flag))
         assert words in line or words in out.split(flag, 2)[2][:120], flag
+
+
+def test_level_set_works_on_a_draft_in_progress(capsys, tmp_path):
+    f = tmp_path / "d.json"
+    assert run(capsys, "level", "new", f)[0] == 0
+    code, out, err = run(capsys, "level", "set", f, "field.beta", "3")
+    assert code == 0 and "not playable yet" in out
+    assert json.loads(f.read_text())["field"] == {"beta": 3}
