@@ -108,3 +108,19 @@ def test_level_set_works_on_a_draft_in_progress(capsys, tmp_path):
     code, out, err = run(capsys, "level", "set", f, "field.beta", "3")
     assert code == 0 and "not playable yet" in out
     assert json.loads(f.read_text())["field"] == {"beta": 3}
+
+
+def test_figures_runs_the_level_with_the_set_values(capsys, tmp_path, monkeypatch):
+    import pfarena.report as report
+
+    seen = {}
+
+    def fake_make_figures(level, out_dir, steps, seed, dpi, on_step=None, compare=True):
+        seen["level"] = level
+        return {"figures": {}}, None
+
+    monkeypatch.setattr(report, "make_figures", fake_make_figures)
+    code, out, err = run(capsys, "figures", PAPER, "--out", tmp_path / "figs", "--set", "field.beta=2.5",
+                         "--set", "controller.mode=sum", "--no-compare")
+    assert code == 0, err
+    assert (seen["level"].field.beta, seen["level"].controller.mode) == (2.5, "sum")
