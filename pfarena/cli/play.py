@@ -1,7 +1,7 @@
 """``pfarena play LEVEL --frames DIR``: run a level and write PNG frames, metrics, a trace, a GIF.
 
-Frames are taken of the state at steps 0, K, 2K, ... below N (``--every K``, ``--steps N``), so
-there are ``ceil(N / K)`` of them, named ``frame_00000.png``, ``frame_00001.png``, ... Every output
+Frames are taken of the state at steps 0, K, 2K, ... below N and of the final state at step N
+(``--every K``, ``--steps N``), so there are ``ceil(N / K) + 1`` of them, named ``frame_00000.png``, ``frame_00001.png``, ... Every output
 is built under a temporary name and moved into place only when the whole run succeeded.
 """
 
@@ -13,7 +13,16 @@ import json
 import os
 from pathlib import Path
 
-from .common import UsageError, load, nonneg_int, positive_int, progress
+from .common import (
+    UsageError,
+    add_set_arg,
+    apply_sets,
+    check_extension,
+    load,
+    nonneg_int,
+    positive_int,
+    progress,
+)
 
 
 def register(sub) -> None:
@@ -25,6 +34,7 @@ def register(sub) -> None:
                    "(default: the level's run.frame_every)")
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
+    add_set_arg(p)
     p.add_argument("--metrics", metavar="FILE", help="write run metrics as JSON")
     p.add_argument("--trace", metavar="FILE", help="write a CSV row per robot per control step")
     p.add_argument("--gif", metavar="FILE", help="write an animated GIF of the frames")
@@ -38,6 +48,8 @@ def register(sub) -> None:
                    "not combined with file outputs")
     p.add_argument("--trail", metavar="N", type=nonneg_int, default=40,
                    help="each robot's trail spans its last N control steps (default 40; 0: no trail)")
+    p.add_argument("--legend", action="store_true",
+                   help="add a strip under each frame: scale bar, colour bar of the heatmap, key to the markers")
     p.add_argument("--fps", type=float, default=20.0, help="frame rate of GIF/APNG/MP4 and of --show (default 20)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR / existing files")
     p.add_argument("--progress", action=__import__("argparse").BooleanOptionalAction, default=None,
@@ -48,6 +60,12 @@ def register(sub) -> None:
 TRACE_COLUMNS = ("step", "time", "robot", "x", "y", "vx", "vy", "battery", "target", "mode")
 
 
+#: The file name endings each file output accepts (a GIF is refused as ``x.png``: exit 2).
+EXTENSIONS = {"metrics": (".json",), "trace": (".csv",), "gif": (".gif",), "apng": (".png", ".apng"),
+              "mp4": (".mp4",)}
+_FORMAT_NAMES = {"metrics": "JSON", "trace": "CSV", "gif": "GIF", "apng": "animated PNG", "mp4": "MP4"}
+
+
 def _check_file_target(path: str | None, overwrite: bool) -> None:
     if path and os.path.lexists(path) and not overwrite:  # lexists: never raises, sees dangling links
         raise UsageError(f"{path}: exists (pass --overwrite to replace it)")
@@ -56,7 +74,7 @@ def _check_file_target(path: str | None, overwrite: bool) -> None:
 def run(args) -> int:
     from ..output import Outputs
 
-    level = load(args.level)
+    level = apply_sets(load(args.level), args.sets)
     steps = args.steps or level.run.steps
     every = args.every or level.run.frame_every
     if not (args.scale > 0 and args.scale <= 200):
@@ -107,8 +125,13 @@ def run(args) -> int:
             trace = csv.writer(fh)
             trace.writerow(TRACE_COLUMNS)
         metrics_out = outs.file(args.metrics, "w") if args.metrics else None
+        # a path that cannot be used at all is named first (above); then one whose name says the
+        # wrong format, e.g. --gif x.png: refused, exit 2, nothing is written
+        for name, endings in EXTENSIONS.items():
+            if getattr(args, name):
+                check_extension(f"--{name}", getattr(args, name), endings, _FORMAT_NAMES[name])
         # the heavy set-up comes after every output path was checked, so a bad path fails fast
-        renderer = FrameRenderer(level, scale=args.scale, trail=args.trail) if want_frames else None
+        renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend) if want_frames else None
         sim = Simulation(level, seed=args.seed)
         view = None
         if renderer and view_of is not None:
@@ -138,6 +161,8 @@ def run(args) -> int:
             if trace:
                 _trace_rows(trace, snap, ids, pids, MODES)
             bar.update(1)
+        if renderer:
+            frame(snap)  # the final state, step N (pfarena.render.frames.frame_steps)
         if writer:
             writer.drain()
         metrics = sim.metrics()
@@ -163,7 +188,22 @@ def run(args) -> int:
     where = f" to {args.frames}" if args.frames else ""
     print(f"{level.name}: {steps} steps, {n_frames} frame{'' if n_frames == 1 else 's'}{where}; trips {t['trips']}, charges {t['charges']}, "
           f"depleted {t['depleted']}, contacts {t['contacts']}, min battery {t['min_battery']:.1f}%")
+    shown = f"{n_frames} frames, steps {', '.join(map(str, _shown_steps(steps, every)))}"
+    for label, path in (("frames", args.frames), ("gif", args.gif), ("apng", args.apng), ("mp4", args.mp4)):
+        if path:
+            print(f"  {label}: {path}{'/' if label == 'frames' else ''} ({shown}"
+                  f"{'' if label == 'frames' else f', {args.fps:g} fps'})")
+    for label, path in (("trace", args.trace), ("metrics", args.metrics)):
+        if path:
+            print(f"  {label}: {path}")
     return 0
+
+
+def _shown_steps(steps: int, every: int) -> list:
+    from ..render.frames import frame_steps
+
+    s = frame_steps(steps, every)
+    return s if len(s) <= 4 else [s[0], s[1], "...", s[-1]]
 
 
 def _robot_index(level, robot_id: str) -> int:
@@ -211,7 +251,7 @@ def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
 
         raise RuntimeError(f"--show needs a window, but matplotlib's backend is {matplotlib.get_backend()!r} "
                            "(no display?); use --gif/--apng/--mp4 instead")
-    renderer = FrameRenderer(level, scale=args.scale, trail=args.trail)
+    renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend)
     sim = Simulation(level, seed=args.seed)
     view = None
     if view_of is not None:
