@@ -36,6 +36,8 @@ def short_range(p) -> str:
     """The allowed range as the panel shows it: ``[0, 9.22e18] integer`` rather than 19 digits."""
     import re
 
+    if p.kind == "choice" and len(p.choices) > 3:  # a long list does not fit the panel's column
+        return f"one of {len(p.choices)} (see help)"
     text = param_range(p).replace("`", "")
     return re.sub(r"\d{8,}", lambda m: f"{float(m.group()):.3g}", text)
 

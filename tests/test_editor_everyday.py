@@ -102,7 +102,8 @@ def test_a_parameter_added_to_the_table_appears_in_the_panel(monkeypatch, app):
         monkeypatch.setitem(EP.PARAM_INDEX, f"field.{p.key}", p)
     app.show_page("params")
     app.params.show_section("field")
-    assert app.params._pages() == 2  # more than ROWS parameters: a second page
+    n_field = sum(p.section == "field" for p in EP.PARAMS)
+    assert app.params._pages() == -(-n_field // EP.ROWS) >= 2  # more than ROWS parameters: more pages
     app.params.next_page()
     i = app.params.keys.index("field.drive_gain") if "field.drive_gain" in app.params.keys else None
     if i is None:
