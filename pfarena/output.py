@@ -18,8 +18,16 @@ Targets are checked when they are declared, before any work is done: a path unde
 a name too long for the file system, a directory given as a file (or the reverse), the current or
 home directory or one of their ancestors as a directory to replace, the same path given twice, an
 output inside another output directory, and an output that would overwrite an input
-(:meth:`Outputs.protect`) all raise :class:`OutputError`. A target given through a symbolic link
-is written at the link's destination; the link itself is kept.
+(:meth:`Outputs.protect`) all raise :class:`OutputError`. A target the user named through a
+symbolic link is written at the link's destination; the link itself is kept. A name that pfarena
+chooses inside an output directory (``confined=True``: ``runs.csv``, ``journal.jsonl``, ...) is
+never followed: a symbolic link there is refused, so nothing lands outside that directory.
+
+Temporaries are named ``.NAME.tmp-PID-XXXXXXXX``. Cleanup is best effort and never replaces the
+error that caused it; a temporary left by a process that no longer exists (killed with SIGKILL,
+or a power cut) is removed by the next run that writes the same output. A directory output that
+someone else filled while this run worked is not replaced without ``overwrite``: the commit fails
+with :class:`OutputConflict` and this run's outputs are rolled back.
 
 Nothing here uses any string from a level: output names are chosen by the caller (and by pfarena:
 ``frame_00000.png``, ...).
@@ -28,7 +36,9 @@ Nothing here uses any string from a level: output names are chosen by the caller
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
 import shutil
 import signal
 import threading
@@ -37,11 +47,16 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["OutputError", "AtomicFile", "AtomicDir", "Outputs"]
+__all__ = ["OutputError", "OutputConflict", "AtomicFile", "AtomicDir", "Outputs"]
 
 
 class OutputError(InputError):
     """An output path that cannot be used as asked (refused before anything is written)."""
+
+
+class OutputConflict(RuntimeError):
+    """Another process wrote the output while this run worked; this run's outputs were rolled back
+    (exit 1)."""
 
 
 def _abspath(path: str | os.PathLike) -> Path:
@@ -60,9 +75,59 @@ def _refused_dirs() -> list[Path]:
     return out
 
 
+def _confined(path: str | os.PathLike) -> Path:
+    """``DIR/NAME`` with DIR resolved but NAME not followed; a symbolic link at NAME is refused."""
+    given = os.fspath(path)
+    p = Path(os.path.abspath(given))
+    if os.path.islink(p):
+        raise OutputError(f"{given}: is a symbolic link; pfarena does not write through links inside its "
+                          "output directory (remove the link)")
+    return _abspath(p.parent) / p.name
+
+
 def _hidden_sibling(target: Path, tag: str) -> Path:
     # Keep the temporary name short enough for NAME_MAX (255) even when the target's name is long.
     return target.parent / f".{target.name[:120]}.{tag}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return True  # not a pid we wrote: leave it alone
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. EPERM: it exists, it is someone else's
+        return True
+    return True
+
+
+def remove_stale(target: str | os.PathLike) -> list[Path]:
+    """Remove the temporaries of ``target`` (``.NAME.tmp-PID-XXXXXXXX``) whose process no longer
+    exists, and put back a previous output (``.NAME.old-PID-...``) that a killed commit had moved
+    aside while ``target`` is missing (or drop it when ``target`` is in place). Best effort: an
+    error is skipped. Returns what was removed or restored."""
+    t = Path(target)
+    pat = re.compile(re.escape(f".{t.name[:120]}.") + r"(tmp|old)-([0-9]+)-[0-9a-f]{8}\Z")
+    done: list[Path] = []
+    try:
+        entries = list(os.scandir(t.parent))
+    except OSError:
+        return done
+    for e in entries:
+        m = pat.match(e.name)
+        if not m or _pid_alive(int(m.group(2))):
+            continue
+        p = Path(e.path)
+        try:
+            if m.group(1) == "old" and not os.path.lexists(t):
+                os.replace(p, t)
+            else:
+                _remove(p)
+            done.append(p)
+        except OSError:
+            pass
+    return done
 
 
 def _check_parent(path: Path, given: str) -> None:
@@ -100,11 +165,15 @@ def _missing_parents(path: Path) -> list[Path]:
 
 
 def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path, ignore_errors=True)
-    else:
-        with contextlib.suppress(FileNotFoundError):
+    """Best effort: a file system that refuses (read-only, gone) must never mask the error that
+    made us clean up, nor stop the cleanup of the other outputs."""
+    try:
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
             path.unlink()
+    except OSError:
+        pass
 
 
 def _remove_empty_dirs(dirs: list[Path]) -> None:
@@ -171,12 +240,14 @@ class _Staged:
         with _signals_deferred():
             self.abort()
 
-    def __init__(self, target: str | os.PathLike):
+    def __init__(self, target: str | os.PathLike, confined: bool = False):
         self.given = os.fspath(target)
-        self.target = _abspath(target)
+        self.target = _confined(target) if confined else _abspath(target)
         _check_names(self.target, self.given)
         _check_parent(self.target, self.given)
+        remove_stale(self.target)
         self.tmp = _hidden_sibling(self.target, "tmp")
+        self.overwrite = True  # AtomicDir: False refuses a directory someone filled meanwhile
         self._created: list[Path] = []  # parent directories we made
         self._old: Path | None = None  # the previous output, moved aside during commit
         self._swapped = False
@@ -195,6 +266,18 @@ class _Staged:
         if not self.ready:
             raise RuntimeError(f"{self.given}: output was declared but never written")
         t = self.target
+        if not self.overwrite:
+            # No old output to keep: rename straight in. The kernel refuses (ENOTEMPTY/EEXIST) if a
+            # directory appeared there and was filled since the check, so two runs cannot both win.
+            try:
+                os.replace(self.tmp, t)
+            except OSError as e:
+                if e.errno not in (errno.ENOTEMPTY, errno.EEXIST, errno.ENOTDIR, errno.EISDIR):
+                    raise
+                raise OutputConflict(f"{self.given}: another process wrote there while this run worked; "
+                                     "this run's outputs were not kept (pass --overwrite to replace it)") from None
+            self._swapped = True
+            return
         if t.exists() or t.is_symlink():
             self._old = _hidden_sibling(t, "old")
             os.replace(t, self._old)
@@ -224,14 +307,23 @@ class _Staged:
         _remove_empty_dirs(self._created)
         self._created = []
 
-    def retarget(self, exc: BaseException) -> None:
-        """Name the user's path, not the hidden temporary one, in an OSError."""
+    def retarget(self, exc: BaseException, own: bool = False) -> None:
+        """Name the user's path, not the hidden temporary one, in an OSError; with ``own`` (the
+        error surely came from writing this output) also name it where the error names no file
+        (a full disk: ``write`` and ``fsync`` do not say which file)."""
+        if own and isinstance(exc, OSError) and exc.filename is None:
+            exc.filename = self.given
+            return
         for attr in ("filename", "filename2"):
             name = getattr(exc, attr, None)
             if isinstance(name, (str, os.PathLike)):
                 s, tmp = os.fspath(name), os.fspath(self.tmp)
                 if s == tmp or s.startswith(tmp + os.sep):
                     setattr(exc, attr, self.given + s[len(tmp):])
+
+
+def _is_space_error(exc: OSError) -> bool:
+    return exc.errno in (errno.ENOSPC, getattr(errno, "EDQUOT", -1), errno.EFBIG)
 
 
 def _commit_all(items: list[_Staged]) -> None:
@@ -259,10 +351,10 @@ class AtomicFile(_Staged):
     kind = "file"
 
     def __init__(self, target: str | os.PathLike, mode: str = "w", newline: str | None = None,
-                 *, _deferred: bool = False):
+                 *, confined: bool = False, _deferred: bool = False):
         if mode not in ("w", "wb"):
             raise ValueError(f"AtomicFile mode must be 'w' or 'wb', got {mode!r}")
-        super().__init__(target)
+        super().__init__(target, confined)
         if self.target.is_dir():
             raise OutputError(f"{self.given}: is a directory, expected a file name")
         self.mode = mode
@@ -276,8 +368,10 @@ class AtomicFile(_Staged):
         self._make_parents()
         kw = {} if "b" in self.mode else {"encoding": "utf-8", "newline": self.newline}
         try:
-            self.fh = open(self.tmp, self.mode, **kw)
-        except BaseException:
+            # "x": O_CREAT|O_EXCL, which never follows a symbolic link planted at the temporary name
+            self.fh = open(self.tmp, self.mode.replace("w", "x"), **kw)
+        except BaseException as e:
+            self.retarget(e)
             self.abort()
             raise
         return self.fh
@@ -300,6 +394,7 @@ class AtomicFile(_Staged):
                     with _signals_deferred():
                         _commit_all([self])
         except BaseException as e:
+            self.retarget(e, own=not self.ready)
             self._fail(e)
             raise
         finally:
@@ -308,6 +403,8 @@ class AtomicFile(_Staged):
                     fh.close()
             self.fh = None
         if exc_type is not None:
+            if isinstance(exc, OSError) and exc.filename is None and _is_space_error(exc):
+                self.retarget(exc, own=True)
             self._fail(exc)
         return False
 
@@ -321,9 +418,10 @@ class AtomicDir(_Staged):
 
     kind = "directory"
 
-    def __init__(self, target: str | os.PathLike, overwrite: bool = False, *, _deferred: bool = False):
+    def __init__(self, target: str | os.PathLike, overwrite: bool = False, *, confined: bool = False,
+                 _deferred: bool = False):
         given = os.fspath(target)
-        t = _abspath(target)
+        t = _confined(target) if confined else _abspath(target)
         _check_names(t, given)
         if t in _refused_dirs():
             raise OutputError(f"{given}: refusing to replace the current or home directory or one of their parents")
@@ -332,7 +430,7 @@ class AtomicDir(_Staged):
                 raise OutputError(f"{given}: exists and is not a directory")
             if any(t.iterdir()) and not overwrite:
                 raise OutputError(f"{given}: directory is not empty (pass --overwrite to replace it)")
-        super().__init__(target)
+        super().__init__(target, confined)
         self.overwrite = overwrite
         self._deferred = _deferred
         self._open = False
@@ -342,7 +440,8 @@ class AtomicDir(_Staged):
         self._make_parents()
         try:
             self.tmp.mkdir()
-        except BaseException:
+        except BaseException as e:
+            self.retarget(e)
             self.abort()
             raise
         self._open = True
@@ -414,20 +513,29 @@ class Outputs:
             if isinstance(new, AtomicDir) and b in a.parents:
                 raise OutputError(f"{item.given}: is inside the output directory {new.given}")
 
-    def dir(self, target: str | os.PathLike, overwrite: bool = False) -> Path:
+    def dir(self, target: str | os.PathLike, overwrite: bool = False, *, confined: bool = False) -> Path:
         """Declare an output directory and create its temporary twin now; returns the twin."""
-        d = AtomicDir(target, overwrite, _deferred=True)
+        d = AtomicDir(target, overwrite, confined=confined, _deferred=True)
         self._check(d)
         self._items.append(d)
         return d.open()
 
-    def file(self, target: str | os.PathLike, mode: str = "w", newline: str | None = None) -> AtomicFile:
+    def file(self, target: str | os.PathLike, mode: str = "w", newline: str | None = None, *,
+             confined: bool = False) -> AtomicFile:
         """Declare an output file; write it later with ``with outs.file(...) as fh`` (or keep the
         returned object and ``with`` it when the content is ready)."""
-        f = AtomicFile(target, mode, newline, _deferred=True)
+        f = AtomicFile(target, mode, newline, confined=confined, _deferred=True)
         self._check(f)
         self._items.append(f)
         return f
+
+    def _name(self, exc: BaseException) -> None:
+        """Name the user's paths in an OSError (a full disk names no file: then every output of
+        the run is named, as any of them may have hit it)."""
+        for item in self._items:
+            item.retarget(exc)
+        if isinstance(exc, OSError) and exc.filename is None and _is_space_error(exc) and self._items:
+            exc.filename = " or ".join(item.given for item in self._items)
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         items = self._items
@@ -441,15 +549,13 @@ class Outputs:
                 return False
             except BaseException as e:
                 exc = e
-                for item in items:
-                    item.retarget(e)
+                self._name(e)
                 with _signals_deferred():
                     for item in reversed(items):
                         item.abort()
                 raise
         if exc is not None:
-            for item in items:
-                item.retarget(exc)
+            self._name(exc)
         with _signals_deferred():
             for item in reversed(items):
                 item.abort()

@@ -65,6 +65,11 @@ ID_COLUMNS = ("key", "level", "level_file", "level_hash", "n_robots", "seed", "s
 STATUS_COLUMNS = ("status", "error")
 
 _MAX_VALUES = 100_000
+#: Most runs one sweep may plan (levels x combinations x seeds), checked before the plan is built.
+MAX_RUNS = 1_000_000
+#: The names a sweep writes in its output directory (plots: ``heatmap_*.png``, ``lines_*.png``).
+OWN_NAMES = (JOURNAL, RUNS_CSV, RUNS_PARQUET, SPEC_JSON, LOCK, "levels")
+OWN_GLOBS = ("heatmap_*.png", "lines_*.png")
 
 
 class SweepSpecError(ValueError):
@@ -149,25 +154,40 @@ def parse_set(text: str) -> tuple[str, list]:
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``"0:8"`` -> 0..7 (stop excluded, like ``range``); ``"1,5,9"`` -> those; ``"3"`` -> [3]."""
+    """``"0:8"`` -> 0..7 (stop excluded, like ``range``); ``"1,5,9"`` -> those; ``"3"`` -> [3].
+
+    The size of a range is checked before it is expanded: at most 100,000 seeds, each a valid
+    ``run.seed``; anything else is a :class:`SweepSpecError` (one line)."""
     t = text.strip()
+    p = PARAM_INDEX["run.seed"]
+    lo, hi = int(p.minimum), int(p.maximum)
+    shown = text if len(text) <= 60 else text[:60] + "..."
+    if len(t) > 64 * _MAX_VALUES:
+        raise SweepSpecError(f"--seeds: {len(t)} characters, more than {_MAX_VALUES} seeds can take")
     try:
         if ":" in t:
-            a, b = t.split(":")
-            seeds = list(range(int(a), int(b)))
+            a, b = (int(x) for x in t.split(":"))
+            for s in (a, b - 1):
+                if b > a and not lo <= s <= hi:
+                    raise SweepSpecError(f"--seeds {shown}: seed {s} is outside {lo}..{hi}")
+            if b - a > _MAX_VALUES:
+                raise SweepSpecError(f"--seeds {shown}: {b - a} seeds, more than the limit of {_MAX_VALUES}")
+            seeds = list(range(a, b))
         else:
-            seeds = [int(x) for x in t.split(",")]
-    except ValueError:
-        raise SweepSpecError(f"--seeds {text!r}: expected START:STOP (STOP excluded) or a,b,c of whole "
+            parts = t.split(",")
+            if len(parts) > _MAX_VALUES:
+                raise SweepSpecError(f"--seeds {shown}: {len(parts)} seeds, more than the limit of {_MAX_VALUES}")
+            seeds = [int(x) for x in parts]
+    except ValueError as e:
+        if isinstance(e, SweepSpecError):
+            raise
+        raise SweepSpecError(f"--seeds {shown!r}: expected START:STOP (STOP excluded) or a,b,c of whole "
                              "numbers") from None
     if not seeds:
-        raise SweepSpecError(f"--seeds {text}: START:STOP gives no seed (STOP is excluded)")
-    p = PARAM_INDEX["run.seed"]
+        raise SweepSpecError(f"--seeds {shown}: START:STOP gives no seed (STOP is excluded)")
     for s in seeds:
-        if not p.minimum <= s <= p.maximum:
-            raise SweepSpecError(f"--seeds {text}: seed {s} is outside {p.minimum:g}..{p.maximum:g}")
-    if len(seeds) > _MAX_VALUES:
-        raise SweepSpecError(f"--seeds {text}: more than {_MAX_VALUES} seeds")
+        if not lo <= s <= hi:
+            raise SweepSpecError(f"--seeds {shown}: seed {s} is outside {lo}..{hi}")
     return list(dict.fromkeys(seeds))
 
 
@@ -300,6 +320,11 @@ def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], s
         raise SweepSpecError(f"--set {sorted(dup)[0]}: given more than once (list all values in one --set)")
     if not sources:
         raise SweepSpecError("no level to sweep: give LEVEL, --levels or --random")
+    total = len(sources) * grid_size(grid) * (len(seeds) if seeds is not None else 1)
+    if total > MAX_RUNS:
+        raise SweepSpecError(f"{total:,} runs planned ({len(sources)} level(s) x {grid_size(grid):,} combination(s) "
+                             f"x {len(seeds) if seeds is not None else 1:,} seed(s)), over the limit of "
+                             f"{MAX_RUNS:,} runs per sweep; split the sweep")
     tasks: list[Task] = []
     seen: set[str] = set()
     combos = list(itertools.product(*(v for _, v in grid)))
@@ -375,6 +400,38 @@ def _ignore_sigint() -> None:  # pool worker initializer: Ctrl-C is the parent's
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _exit_with_parent(parent_pid: int) -> None:
+    """Pool worker initializer: ignore Ctrl-C (the parent's business) and exit as soon as the
+    sweep's process ``parent_pid`` is gone, however it ended (SIGKILL included), so a pool never
+    outlives its sweep. On Linux a pidfd wakes a watcher thread at once; elsewhere the thread
+    checks every second."""
+    import threading
+
+    _ignore_sigint()
+
+    def watch() -> None:
+        fd = None
+        try:
+            fd = os.pidfd_open(parent_pid)
+        except (AttributeError, OSError):
+            pass
+        if fd is not None:
+            import select
+
+            select.select([fd], [], [])  # readable when the process has ended
+            os._exit(1)
+        while True:
+            try:
+                os.kill(parent_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except OSError:
+                pass
+            time.sleep(1.0)
+
+    threading.Thread(target=watch, name="pfarena-parent-watch", daemon=True).start()
+
+
 # --------------------------------------------------------------------------------------------
 # Executors: each yields (task, row) as runs finish
 # --------------------------------------------------------------------------------------------
@@ -397,7 +454,8 @@ def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_t
     """On a local :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes
     (forkserver start method where available), at most ``2 * workers`` runs submitted at a time.
 
-    Workers ignore SIGINT; when the consumer stops (Ctrl-C, an error) queued runs are cancelled
+    Workers ignore SIGINT and exit by themselves when this process dies (even by SIGKILL, see
+    :func:`_exit_with_parent`); when the consumer stops (Ctrl-C, an error) queued runs are cancelled
     and the workers terminated. A worker process that dies (a crash in native code, the OOM
     killer) breaks the pool: the runs in flight at that moment get error rows (the culprit cannot
     be told from its neighbours; ``--retry-errors`` runs them again) and a new pool takes the rest,
@@ -412,7 +470,8 @@ def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_t
     ctx = mp.get_context("forkserver" if "forkserver" in methods else "spawn")
 
     def new_pool() -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
+        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_exit_with_parent,
+                                   initargs=(os.getpid(),))
 
     window = 2 * workers
     queue = deque(tasks)
@@ -571,8 +630,8 @@ class Journal:
         self.path = Path(out_dir) / JOURNAL
         self.rows: dict[str, dict] = {}
         self.bad_lines = 0
-        if self.path.exists():
-            with open(self.path, "rb") as fh:
+        if os.path.lexists(self.path):
+            with _open_own(self.path, os.O_RDONLY, "rb") as fh:
                 for raw in fh:
                     try:
                         row = json.loads(raw)
@@ -582,17 +641,22 @@ class Journal:
         self._fh = None
 
     def append(self, row: dict) -> None:
-        if self._fh is None:
-            self._fh = open(self.path, "ab")
-            # a torn last line from a crash must not swallow the next row
-            if self._fh.tell() > 0:
-                with open(self.path, "rb") as r:
-                    r.seek(-1, os.SEEK_END)
-                    if r.read(1) != b"\n":
+        try:
+            if self._fh is None:
+                self._fh = _open_own(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, "a+b")
+                # a torn last line from a crash must not swallow the next row
+                end = self._fh.seek(0, os.SEEK_END)
+                if end > 0:
+                    self._fh.seek(end - 1)
+                    if self._fh.read(1) != b"\n":
                         self._fh.write(b"\n")
-        self._fh.write(json.dumps(row, sort_keys=True, allow_nan=False).encode("utf-8") + b"\n")
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
+            self._fh.write(json.dumps(row, sort_keys=True, allow_nan=False).encode("utf-8") + b"\n")
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+        except OSError as e:
+            if e.filename is None:  # a full disk: name the journal
+                e.filename = str(self.path)
+            raise
         self.rows[row["key"]] = row
 
     def close(self) -> None:
@@ -622,10 +686,16 @@ def columns(param_keys: Sequence[str]) -> list[str]:
 
 
 def _csv_cell(v: Any) -> str:
+    """Numbers as ``repr``; text (level names, file names, ids, errors) through
+    :func:`pfarena.escape.csv_text`, so a spreadsheet never runs it as a formula."""
+    from .escape import csv_text
+
     if v is None:
         return ""
     if isinstance(v, float):
         return repr(v)
+    if isinstance(v, str):
+        return csv_text(v)
     return str(v)
 
 
@@ -640,7 +710,7 @@ def write_tables(rows: Sequence[dict], param_keys: Sequence[str], out_dir: str |
     w.writerow(cols)
     for r in rows:
         w.writerow([_csv_cell(r.get(c)) for c in cols])
-    with AtomicFile(out / RUNS_CSV, "w", newline="") as fh:
+    with AtomicFile(out / RUNS_CSV, "w", newline="", confined=True) as fh:
         fh.write(buf.getvalue())
     paths = [out / RUNS_CSV]
     try:
@@ -654,7 +724,7 @@ def write_tables(rows: Sequence[dict], param_keys: Sequence[str], out_dir: str |
                                                                 for v in data[c]):
             data[c] = [None if v is None else float(v) for v in data[c]]
     table = pa.table(data)
-    with AtomicFile(out / RUNS_PARQUET, "wb") as fh:
+    with AtomicFile(out / RUNS_PARQUET, "wb", confined=True) as fh:
         pq.write_table(table, fh)
     paths.append(out / RUNS_PARQUET)
     return paths
@@ -699,7 +769,7 @@ class _DirLock:
             import fcntl
         except ImportError:  # not POSIX: no lock
             return self
-        self.fh = open(self.path, "a")
+        self.fh = _open_own(self.path, os.O_RDWR | os.O_CREAT, "r+b")
         try:
             fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -728,6 +798,16 @@ def check_out(out_dir: str | os.PathLike) -> Path:
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a directory")
     if out.is_dir():
+        names = set(OWN_NAMES)
+        for pat in OWN_GLOBS:
+            names.update(os.path.basename(p) for p in _glob.glob(os.path.join(_glob.escape(str(out)), pat)))
+        for name in sorted(names):
+            p = out / name
+            if os.path.islink(p):
+                raise OutputError(f"{p}: is a symbolic link; a sweep writes only real files inside its --out "
+                                  "directory (remove the link)")
+            if name != "levels" and p.exists() and not p.is_file():
+                raise OutputError(f"{p}: is not a regular file; a sweep writes its own {name} there")
         if not (out / JOURNAL).is_file() and any(out.iterdir()):
             raise OutputError(f"{out}: not empty and not a sweep output directory (no {JOURNAL}); "
                               "choose another --out")
@@ -745,10 +825,31 @@ def prepare_out(out_dir: str | os.PathLike) -> Path:
     has none, so the directory is recognised as a sweep's (to resume) even if no run finished."""
     out = check_out(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    journal = out / JOURNAL
-    if not journal.exists():
-        journal.touch()
+    _open_own(out / JOURNAL, os.O_RDONLY | os.O_CREAT, "rb").close()
     return out
+
+
+def _open_own(path: Path, flags: int, mode: str):
+    """Open a file the sweep owns in its output directory: never through a symbolic link, never a
+    FIFO or device (no blocking open). Raises OutputError for either."""
+    import stat
+
+    from .output import OutputError
+
+    try:
+        fd = os.open(path, flags | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+                     | getattr(os, "O_CLOEXEC", 0), 0o666)
+    except OSError as e:
+        if e.errno == getattr(__import__("errno"), "ELOOP", -1) or os.path.islink(path):
+            raise OutputError(f"{path}: is a symbolic link; a sweep writes only real files inside its --out "
+                              "directory (remove the link)") from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise OutputError(f"{path}: is not a regular file")
+    if hasattr(os, "set_blocking"):
+        os.set_blocking(fd, True)
+    return open(fd, mode)
 
 
 def pending_tasks(tasks: Sequence[Task], journal: Journal, retry_errors: bool = False) -> list[Task]:
@@ -822,7 +923,7 @@ def write_spec(out_dir: str | os.PathLike, spec: dict) -> Path:
     from .output import AtomicFile
 
     path = Path(out_dir) / SPEC_JSON
-    with AtomicFile(path, "w") as fh:
+    with AtomicFile(path, "w", confined=True) as fh:
         json.dump(spec, fh, indent=2, allow_nan=False, default=str)
         fh.write("\n")
     return path
@@ -963,7 +1064,10 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
 
     from .output import AtomicFile
 
+    from .escape import mpl_text
+
     out = Path(out_dir)
+    title = mpl_text(title)  # a level name is shown as written, never parsed as mathtext
     ok = [r for r in rows if r.get("status") == "ok"]
     if not ok:
         return []
@@ -977,7 +1081,7 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
     def save(fig, name: str) -> None:
         FigureCanvasAgg(fig)
         path = out / name
-        with AtomicFile(path, "wb") as fh:
+        with AtomicFile(path, "wb", confined=True) as fh:
             fig.savefig(fh, format="png", dpi=110)
         written.append(path)
 

@@ -3,7 +3,8 @@
 The only place that prints or picks exit codes:
 
 * 0 success; 1 runtime or I/O failure (or a failed ``check``); 2 bad input (a bad level, a
-  bad flag, an output path that is refused); 130 interrupted (Ctrl-C).
+  bad flag, an output path that is refused); 130 interrupted (Ctrl-C); 128+N ended by signal N
+  (143 for SIGTERM), after the same cleanup as Ctrl-C.
 * Errors are one line on stderr, ``pfarena: error: ...``, with no traceback.
 
 Each subcommand lives in its own module with ``register(subparsers)``, which sets
@@ -13,9 +14,12 @@ Each subcommand lives in its own module with ``register(subparsers)``, which set
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
 
-from ..errors import InputError
+from ..errors import InputError, Terminated
 from ..level import LevelError
 from . import check, edit, figures, level_cmd, play, report, sweep, validate
 from .common import UsageError
@@ -45,7 +49,39 @@ def err(message: str) -> None:
     print(f"pfarena: error: {message}", file=sys.stderr)
 
 
+@contextlib.contextmanager
+def _terminate_like_ctrl_c(seen: list[int]):
+    """SIGTERM and SIGHUP raise :class:`Terminated` (a KeyboardInterrupt) in the main thread, so
+    temporaries are removed as after Ctrl-C. Handlers are put back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        seen.append(signum)
+        raise Terminated(signum)
+
+    old = {}
+    for s in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if s is not None and signal.getsignal(s) in (signal.SIG_DFL, signal.default_int_handler):
+            old[s] = signal.signal(s, handler)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
 def main(argv: list[str] | None = None) -> int:
+    seen: list[int] = []
+    with _terminate_like_ctrl_c(seen):
+        rc = _main(argv)
+    if seen and rc == 130:  # a command that reports its own interruption (sweep) returns 130
+        rc = 128 + seen[0]
+    return rc
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
@@ -59,6 +95,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as e:  # an output path that cannot be used, a frame too large, ...
         err(str(e))
         return 2
+    except Terminated as e:
+        err(f"{signal.Signals(e.signum).name}: terminated; nothing was written")
+        return 128 + e.signum
     except KeyboardInterrupt:
         err("interrupted; nothing was written")
         return 130

@@ -148,7 +148,7 @@ def run(args) -> int:
         from ..level import save_level
         from ..output import AtomicDir
 
-        with AtomicDir(out / "levels", overwrite=True) as tmp:
+        with AtomicDir(out / "levels", overwrite=True, confined=True) as tmp:
             for k, src in enumerate(s for s in sources if not s.file):
                 save_level(src.level, tmp / f"random_{args.random_seed + k:04d}.json")
     sw.write_spec(out, {
