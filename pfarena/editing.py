@@ -34,6 +34,7 @@ from .level import (
     LevelError,
     parse_json_text,
     parse_level,
+    read_file_capped,
     save_level,
     validate_level,
 )
@@ -124,10 +125,10 @@ def check_shape(data: Any) -> dict:
 
 
 def load_draft(path: str | os.PathLike) -> dict:
-    """Read a level file as a draft: strict JSON (the loader's reader), shape-checked by
-    :func:`check_shape`, but possibly invalid as a level. Raises LevelError or OSError."""
-    with open(path, "rb") as fh:
-        data = parse_json_text(fh.read())
+    """Read a level file as a draft: strict JSON (the loader's reader, with its size cap and its
+    refusal of FIFOs and devices), shape-checked by :func:`check_shape`, but possibly invalid as a
+    level. Raises LevelError or OSError."""
+    data = parse_json_text(read_file_capped(path))  # a regular file, at most MAX_FILE_BYTES
     try:
         return check_shape(data)
     except LevelError as shape:

@@ -21,6 +21,7 @@ import json
 import math
 import os
 import re
+import stat
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from typing import Any, Iterable, Mapping
@@ -271,7 +272,6 @@ _IDENT_KEY = re.compile(r"[A-Za-z_$][A-Za-z0-9_$]*\Z")
 _TOKEN = re.compile(r'[ \t\n\r]*(?:("[^"\\]*(?:\\.[^"\\]*)*")|([{}\[\],:])'
                     r'|(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)|(-?[A-Za-z]+))', re.S)
 _STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
-_BRACKETS = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]', re.S)
 _SURROGATE = re.compile("[\ud800-\udfff]")
 _CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
 _CONTROL_TEXT = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")  # as _CONTROL, but tab, CR, LF are fine
@@ -301,6 +301,9 @@ class _Literal(Exception):
 
 def _scan(text: str, stop: int | None = None) -> tuple[str, int, str] | None:
     """Walk the JSON tokens of ``text`` in order, tracking the JSON path, without recursion.
+
+    The reference implementation, one Python step per token (tens of seconds on a 16 MiB file):
+    the loader uses :mod:`pfarena.jsonlocate` instead, and the tests check both agree.
 
     Returns ``(path, offset, problem)`` for the first duplicate key or non-finite, overflowing or
     over-long number literal; with ``stop``, ``(path, offset, "")`` for the value being read at
@@ -376,30 +379,69 @@ def _clip(text: str, n: int = 24) -> str:
     return text if len(text) <= n else f"{text[:n]}... ({len(text)} characters)"
 
 
-def _parse_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise _Literal(text)
-    return value
+class _Hooks:
+    """The strict hooks of one ``json.loads`` call. They count their calls, so a refused literal is
+    "the n-th number" (or "the n-th object to close"), which :mod:`pfarena.jsonlocate` turns into
+    an offset without a Python loop over the tokens."""
 
+    __slots__ = ("values", "objects", "kind")
 
-def _parse_int(text: str) -> int:
-    if _number_problem(text):
-        raise _Literal(text)
-    return int(text)
+    def __init__(self):
+        self.values = 0  # calls of the number hooks (numbers, NaN, Infinity)
+        self.objects = 0  # objects closed
+        self.kind = ""
 
+    def parse_float(self, text: str) -> float:
+        self.values += 1
+        value = float(text)
+        if not math.isfinite(value):
+            self.kind = "value"
+            raise _Literal(text)
+        return value
 
-def _parse_constant(name: str):
-    raise _Literal(name)
+    def parse_int(self, text: str) -> int:
+        self.values += 1
+        if _number_problem(text):
+            self.kind = "value"
+            raise _Literal(text)
+        return int(text)
 
+    def parse_constant(self, name: str):
+        self.values += 1
+        self.kind = "value"
+        raise _Literal(name)
 
-def _pairs_hook(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict[str, Any] = {}
-    for k, v in pairs:
-        if k in out:
-            raise _Literal(k)
-        out[k] = v
-    return out
+    def pairs(self, pairs: list[tuple[str, Any]]) -> dict:
+        self.objects += 1
+        out: dict[str, Any] = {}
+        for k, v in pairs:
+            if k in out:
+                self.kind = "key"
+                raise _Literal(k)
+            out[k] = v
+        return out
+
+    def locate(self, text, literal: str) -> tuple[str, int, str] | None:
+        """``(path, offset, problem)`` of the literal or key the hooks refused (``text``: a str or
+        an already made :class:`pfarena.jsonlocate.Doc`)."""
+        from . import jsonlocate as JL
+
+        doc = text if isinstance(text, JL.Doc) else JL.Doc(text)
+        if self.kind == "key":
+            hit = JL.duplicate_key_offset(doc, self.objects)
+            if hit is None:
+                return None
+            pos, key = hit
+            return (join_path(JL.path_at(doc, pos), key), pos,
+                    f"duplicate key {key!r} (JSON keeps only the last one)")
+        pos = JL.nth_value_offset(doc, self.values)
+        if pos is None:
+            return None
+        if literal in ("NaN", "Infinity", "-Infinity"):
+            problem = f"invalid number literal {literal} (NaN and Infinity are not allowed)"
+        else:
+            problem = _number_problem(literal) or f"number literal {_clip(literal)} overflows a 64-bit float"
+        return JL.path_at(doc, pos), pos, problem
 
 
 def _located(text: str, path: str, pos: int, problem: str) -> LevelError:
@@ -444,6 +486,10 @@ def _too_deep(text: str) -> bool:
     return bool(skeleton)
 
 
+#: Above this many characters the nesting check runs vectorised (numpy) rather than by regex passes.
+_BIG_TEXT = 1 << 20
+
+
 def parse_json_text(text: str | bytes) -> Any:
     """Strict JSON: UTF-8, no NaN/Infinity/overflowing literals, no duplicate keys, bounded size and
     nesting. Raises LevelError naming the JSON path and, for text-level problems, line and column."""
@@ -462,38 +508,74 @@ def parse_json_text(text: str | bytes) -> Any:
     if len(text) > MAX_FILE_BYTES:
         raise LevelError("", f"text is {len(text)} characters, over the {MAX_FILE_BYTES} limit")
     # Bound nesting before json recurses into it (a deep file would raise RecursionError).
-    if text.count("[") + text.count("{") > MAX_NESTING and _too_deep(text):
-        depth = 0  # find where, the slow way (only for a file that is too deep or broken)
-        for m in _BRACKETS.finditer(text):
-            ch = m.group()
-            if ch in "[{":
-                depth += 1
-                if depth > MAX_NESTING:
-                    path = (_scan(text, m.start()) or ("", 0, ""))[0]
-                    raise _located(text, path, m.start(), f"nesting deeper than {MAX_NESTING} levels")
-            elif ch in "]}":
-                depth -= 1
+    doc = None  # the vectorised analysis of the text, made at most once (pfarena.jsonlocate)
+    if text.count("[") + text.count("{") > MAX_NESTING and (len(text) > _BIG_TEXT or _too_deep(text)):
+        from .jsonlocate import Doc, first_too_deep, path_at
+
+        doc = Doc(text)
+        pos = first_too_deep(doc, MAX_NESTING)  # None: brackets unbalanced, json says where
+        if pos is not None:
+            raise _located(text, path_at(doc, pos), pos, f"nesting deeper than {MAX_NESTING} levels")
+    hooks = _Hooks()
     try:
-        return json.loads(text, parse_constant=_parse_constant, parse_float=_parse_float, parse_int=_parse_int,
-                          object_pairs_hook=_pairs_hook)
+        return json.loads(text, parse_constant=hooks.parse_constant, parse_float=hooks.parse_float,
+                          parse_int=hooks.parse_int, object_pairs_hook=hooks.pairs)
     except json.JSONDecodeError as e:
-        path = (_scan(text, e.pos) or ("", 0, ""))[0]
-        raise _located(text, path, e.pos, f"malformed JSON: {e.msg}") from None
+        from .jsonlocate import path_at
+
+        raise _located(text, path_at(doc or text, e.pos), e.pos, f"malformed JSON: {e.msg}") from None
     except _Literal as e:
-        found = _scan(text)
-        if found is None:  # pragma: no cover - the scanner and json disagree
+        found = hooks.locate(doc or text, str(e))
+        if found is None:  # pragma: no cover - the locator and json disagree
             raise LevelError("", f"invalid JSON literal or duplicate key {_clip(str(e))}") from None
         raise _located(text, *found) from None
     except RecursionError:  # pragma: no cover - the bracket scan above bounds the depth
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels") from None
 
 
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def read_file_capped(path: str | os.PathLike, limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes, for any reader of user files.
+
+    Never blocks and never reads without bound: the file is opened non-blocking (a FIFO with no
+    writer does not hang), must be a regular file (not a FIFO, device or socket: LevelError),
+    and is read to at most ``limit + 1`` bytes (a file that grows past the limit while read is
+    refused too). A directory raises IsADirectoryError; a missing file FileNotFoundError."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(21, "Is a directory", os.fspath(path))
+        if not stat.S_ISREG(st.st_mode):
+            raise LevelError("", f"is {_file_kind(st.st_mode)}, not a regular file; levels are read only "
+                             "from regular files")
+        if st.st_size > limit:
+            raise LevelError("", f"file is {st.st_size} bytes, over the {limit}-byte limit")
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        chunks, total = [], 0
+        while total <= limit:
+            chunk = os.read(fd, min(1 << 20, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+        if total > limit:
+            raise LevelError("", f"file is over the {limit}-byte limit")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
+
+
 def _read_level_file(path: str | os.PathLike) -> Any:
-    size = os.path.getsize(path)
-    if size > MAX_FILE_BYTES:
-        raise LevelError("", f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
-    with open(path, "rb") as fh:
-        return parse_json_text(fh.read(MAX_FILE_BYTES + 1))
+    return parse_json_text(read_file_capped(path))
 
 
 def load_level(path: str | os.PathLike) -> Level:

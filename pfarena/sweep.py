@@ -1062,9 +1062,8 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .output import AtomicFile
-
     from .escape import mpl_text
+    from .output import AtomicFile
 
     out = Path(out_dir)
     title = mpl_text(title)  # a level name is shown as written, never parsed as mathtext

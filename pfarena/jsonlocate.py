@@ -1,0 +1,213 @@
+"""Where in a JSON text: the JSON path of a character offset, found with numpy in a few passes
+over the text, so that naming the place of an error costs well under a second even at the loader's
+16 MiB size limit.
+
+The loader (:mod:`pfarena.level`) first learns *where* a problem is (the offset of a syntax error
+from :mod:`json`, or the how-manieth number or object its strict hooks refused), and only then
+asks this module for the path there. Only the text before that offset is scanned for the path.
+
+How: the real quotes (those not escaped by an odd run of backslashes) delimit the strings; the
+structural characters ``{ } [ ] , :`` outside them, with a running depth, give the chain of open
+containers at the offset; per container, the commas at its own depth give an array index, and
+the first string after its last comma gives an object key. The results equal those of the
+token-by-token reference scanner ``pfarena.level._scan`` (the tests compare both on random texts).
+
+numpy and the standard library only; imported only when a level is being rejected.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+
+__all__ = ["path_at", "nth_value_offset", "duplicate_key_offset", "first_too_deep"]
+
+_OPEN = (ord("{"), ord("["))
+_LBRACE, _RBRACE, _LBRACK, _RBRACK = ord("{"), ord("}"), ord("["), ord("]")
+_COMMA, _COLON, _QUOTE, _BSLASH = ord(","), ord(":"), ord('"'), ord("\\")
+_NOT_WS = re.compile(r"[^ \t\n\r]")
+
+
+def _codes(text: str) -> np.ndarray:
+    """The text as an array of code points, so that indices are character offsets."""
+    return np.frombuffer(text.encode("utf-32-le", "surrogatepass"), dtype=np.uint32)
+
+
+def _real_quotes(a: np.ndarray) -> np.ndarray:
+    """Offsets of the ``"`` not preceded by an odd number of backslashes (sorted)."""
+    q = np.flatnonzero(a == _QUOTE)
+    b = np.flatnonzero(a == _BSLASH)
+    if q.size == 0 or b.size == 0:
+        return q
+    # runs of consecutive backslashes: their last offset and length
+    brk = np.flatnonzero(np.diff(b) != 1)
+    ends = np.append(b[brk], b[-1])
+    starts = np.insert(b[brk + 1], 0, b[0])
+    lengths = ends - starts + 1
+    k = np.searchsorted(ends, q - 1)
+    k_ok = k < ends.size
+    hit = np.zeros(q.size, dtype=bool)
+    hit[k_ok] = ends[k[k_ok]] == q[k_ok] - 1
+    run = np.zeros(q.size, dtype=np.int64)
+    run[hit] = lengths[k[hit]]
+    return q[run % 2 == 0]
+
+
+class Doc:
+    """A text analysed once: code points ``a``, real quotes ``q`` and the structural characters
+    outside strings (offsets ``pos``, characters ``ch``, depth after each ``depth``).
+
+    A quote's status depends only on the backslashes right before it, and a structural
+    character's only on the quotes before it, so the analysis of any prefix is this one cut at
+    the prefix's end, even when the text is broken after it."""
+
+    def __init__(self, text: str):
+        self.text = text
+        a = self.a = _codes(text)
+        q = self.q = _real_quotes(a)
+        m = ((a == _LBRACE) | (a == _RBRACE) | (a == _LBRACK) | (a == _RBRACK) | (a == _COMMA) | (a == _COLON))
+        pos = np.flatnonzero(m)
+        if q.size:
+            pos = pos[np.searchsorted(q, pos) % 2 == 0]  # an even number of quotes before: outside strings
+        ch = a[pos]
+        step = np.zeros(pos.size, dtype=np.int64)
+        step[(ch == _LBRACE) | (ch == _LBRACK)] = 1
+        step[(ch == _RBRACE) | (ch == _RBRACK)] = -1
+        self.pos, self.ch, self.depth = pos, ch, np.cumsum(step)
+
+
+def _doc(text: str | Doc) -> Doc:
+    return text if isinstance(text, Doc) else Doc(text)
+
+
+def _key(text: str, start: int, stop: int) -> str:
+    tok = text[start:stop + 1]
+    if "\\" in tok:
+        try:
+            return json.loads(tok)
+        except ValueError:
+            pass
+    return tok[1:-1]
+
+
+def path_at(text: str | Doc, offset: int) -> str:
+    """The JSON path (as :func:`pfarena.level.join_path` spells it, root ``""``) of the value being
+    read at character ``offset``: ``robots[2].x`` for an offset at the value of ``x``; the
+    container's path where no key is read yet. ``text[:offset]`` should be a valid JSON prefix (it
+    is, up to the offset :mod:`json` reports)."""
+    from .level import join_path
+
+    doc = _doc(text)
+    text, q = doc.text, doc.q
+    offset = max(0, min(int(offset), len(text)))
+    k = int(np.searchsorted(q, offset))
+    straddle = None  # a string that starts before the offset and ends after it is read whole
+    if k % 2 == 1:
+        if k < q.size:
+            straddle = (int(q[k - 1]), int(q[k]))
+        else:  # unterminated: no string token there
+            offset = int(q[k - 1])
+        k -= 1
+    n = int(np.searchsorted(doc.pos, offset))
+    if n == 0:
+        return ""
+    depth, ch, pos = doc.depth[:n], doc.ch[:n], doc.pos[:n]
+    opens = np.flatnonzero((ch == _LBRACE) | (ch == _LBRACK))
+    top = int(depth[-1])
+    chain = []
+    for d in range(1, top + 1):
+        at = opens[depth[opens] == d]
+        chain.append(int(at[-1]))
+    commas = np.flatnonzero(ch == _COMMA)
+    path = ""
+    for lvl, i in enumerate(chain):
+        d = lvl + 1
+        nxt = chain[lvl + 1] if lvl + 1 < len(chain) else pos.size
+        seg_end = int(pos[nxt]) if nxt < pos.size else offset
+        own = commas[(commas > i) & (commas < nxt)]
+        own = own[depth[own] == d]
+        if ch[i] == _LBRACK:
+            path = join_path(path, int(own.size))
+            continue
+        after = int(pos[own[-1]]) if own.size else int(pos[i])
+        j = int(np.searchsorted(q, after, side="right"))
+        if j < k and q[j] < seg_end:
+            key = _key(text, int(q[j]), int(q[j + 1]))
+        elif straddle is not None and nxt == pos.size and after < straddle[0]:
+            key = _key(text, *straddle)
+        else:
+            return path
+        path = join_path(path, key)
+    return path
+
+
+def _next_non_ws(text: str, a: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """For each offset, the first offset at or after it that is not JSON whitespace."""
+    p = starts.copy()
+    ws = np.zeros(0x80, dtype=bool)
+    ws[[32, 9, 10, 13]] = True
+    for _ in range(64):
+        inside = p < a.size
+        c = np.full(p.size, ord("x"), dtype=np.uint32)
+        c[inside] = a[p[inside]]
+        w = (c < 0x80) & ws[np.minimum(c, 0x7F)]
+        if not w.any():
+            return p
+        p[w] += 1
+    for idx in np.flatnonzero((p < a.size) & np.isin(a[np.minimum(p, a.size - 1)], [32, 9, 10, 13])):
+        m = _NOT_WS.search(text, int(p[idx]))
+        p[idx] = m.start() if m else a.size
+    return p
+
+
+def nth_value_offset(text: str | Doc, n: int) -> int | None:
+    """Offset of the ``n``-th (1-based) number or bare-word value of a syntactically valid JSON
+    text, in document order: the literal that the ``n``-th call of the loader's number hooks saw
+    (``true``, ``false`` and ``null`` call no hook)."""
+    sk = _doc(text)
+    a = sk.a
+    after = sk.pos[(sk.ch == _LBRACK) | (sk.ch == _COMMA) | (sk.ch == _COLON)] + 1
+    starts = np.concatenate(([0], after)).astype(np.int64)
+    first = _next_non_ws(sk.text, a, starts)
+    first = first[first < a.size]
+    c = a[first]
+    num = (c == ord("-")) | ((c >= ord("0")) & (c <= ord("9"))) | (c == ord("N")) | (c == ord("I"))
+    hits = first[num]  # in document order (the starts are sorted)
+    return int(hits[n - 1]) if 0 < n <= hits.size else None
+
+
+def duplicate_key_offset(text: str | Doc, n: int) -> tuple[int, str] | None:
+    """``(offset, key)`` of the first repeated key of the ``n``-th (1-based) object to close, in a
+    syntactically valid JSON text (the object the loader's pairs hook refused)."""
+    sk = _doc(text)
+    text, q = sk.text, sk.q
+    closes = np.flatnonzero(sk.ch == _RBRACE)
+    if not 0 < n <= closes.size:
+        return None
+    c = int(closes[n - 1])
+    d = int(sk.depth[c]) + 1
+    before = np.flatnonzero((sk.ch[:c] == _LBRACE) & (sk.depth[:c] == d))
+    if before.size == 0:
+        return None
+    o = int(before[-1])
+    colons = np.flatnonzero((sk.ch == _COLON) & (sk.depth == d))
+    colons = colons[(colons > o) & (colons < c)]
+    seen = set()
+    for i in colons:
+        e = int(np.searchsorted(q, sk.pos[i])) - 1  # the key's closing quote is the last quote before ':'
+        if e < 1:
+            continue
+        key = _key(text, int(q[e - 1]), int(q[e]))
+        if key in seen:
+            return int(q[e - 1]), key
+        seen.add(key)
+    return None
+
+
+def first_too_deep(text: str | Doc, limit: int) -> int | None:
+    """Offset of the first ``[`` or ``{`` (outside strings) that opens level ``limit + 1``."""
+    sk = _doc(text)
+    deep = np.flatnonzero(((sk.ch == _LBRACE) | (sk.ch == _LBRACK)) & (sk.depth > limit))
+    return int(sk.pos[deep[0]]) if deep.size else None
