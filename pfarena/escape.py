@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import html
 
-__all__ = ["csv_text", "mpl_text", "md_text", "md_code"]
+__all__ = ["csv_text", "mpl_text", "md_text", "md_block", "md_code"]
 
 #: First characters that make a spreadsheet treat a cell as a formula.
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
@@ -32,13 +32,23 @@ def mpl_text(s: str) -> str:
     return str(s).replace("$", r"\$")
 
 
-_MD = str.maketrans({"\\": "\\\\", "`": "\\`", "[": "\\[", "]": "\\]", "|": "\\|", "*": "\\*", "_": "\\_"})
+_MD = str.maketrans({"\\": "\\\\", "`": "\\`", "[": "\\[", "]": "\\]", "|": "\\|"})
 
 
 def md_text(s: str) -> str:
     """Plain text for a Markdown paragraph, heading or table cell (one line)."""
     one = " ".join(str(s).splitlines())
     return html.escape(one, quote=False).translate(_MD)
+
+
+def md_block(s: str) -> str:
+    """Plain text of several lines (a description): each line as :func:`md_text`, and a line
+    that would open a heading starts with a backslash."""
+    out = []
+    for line in str(s).splitlines():
+        t = md_text(line)
+        out.append("\\" + t if t.lstrip().startswith("#") else t)
+    return "\n".join(out)
 
 
 def md_code(s: str) -> str:

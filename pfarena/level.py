@@ -1061,17 +1061,10 @@ def save_level(level: Level, path: str | os.PathLike) -> None:
     """Atomically write a level: a temporary sibling file, fsync, then os.replace."""
     text = dumps_level(level)
     parse_level(json.loads(text))  # never write what would not load back
-    path = os.fspath(path)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    from .output import AtomicFile  # a hidden, exclusive-create temporary sibling, fsync, os.replace
+
+    with AtomicFile(path, "w") as fh:
+        fh.write(text)
 
 
 def _fmt_num(v: float) -> str:

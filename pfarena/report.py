@@ -18,6 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .escape import md_block, md_code, md_text
 from .level import PARAMS, SECTIONS, Level
 from .render.figures import MODE_NAMES
 
@@ -74,15 +75,35 @@ def field_view_moment(rec) -> dict:
     return {"robot": rec.robot_ids[0], "step": rec.steps // 2, "reason": "no robot charged; the middle of the run"}
 
 
+#: The field-view frame is at most this many pixels on its long side (a huge world is drawn smaller).
+FIELD_VIEW_MAX_SIDE = 1200
+
+
+def field_view_scale(level: Level, scale: float = 30.0) -> float:
+    """Pixels per world unit of the field-view frame: ``scale``, lowered so that the long side is
+    at most FIELD_VIEW_MAX_SIDE pixels and raised so that the short side has the renderer's minimum."""
+    from .render.frames import MIN_WORLD_PIXELS
+
+    s = min(scale, FIELD_VIEW_MAX_SIDE / max(level.width, level.height))
+    return max(s, MIN_WORLD_PIXELS / min(level.width, level.height))
+
+
 def write_field_view(level: Level, rec, path: str | os.PathLike, scale: float = 30.0) -> dict:
-    """Re-run the (deterministic) level to the chosen step and write the ``--field-of`` frame there."""
+    """Re-run the (deterministic) level to the chosen step and write the ``--field-of`` frame there,
+    at :func:`field_view_scale` (these commands have no ``--scale``: the size is chosen here)."""
+    from .errors import InputError
     from .render.fieldview import FieldView
-    from .render.frames import FrameRenderer, save_png
+    from .render.frames import FrameRenderer, FrameSizeError, save_png
     from .sim import Simulation
 
     m = field_view_moment(rec)
+    try:
+        renderer = FrameRenderer(level, scale=field_view_scale(level, scale))
+    except FrameSizeError:
+        raise InputError(f"world: a {level.width:g} x {level.height:g} world is too elongated to draw the "
+                         "field-view frame of the figures (its short side would be too few pixels, or its "
+                         "long side too many); make the world less elongated") from None
     sim = Simulation(level, seed=rec.seed)
-    renderer = FrameRenderer(level, scale=scale)
     i = rec.robot_ids.index(m["robot"])
     view = FieldView(renderer, i)
     snap = sim.snapshot()
@@ -252,10 +273,10 @@ def _entities(level: Level) -> list[tuple[str, str, str]]:
 
 
 def _md_table(header, rows) -> str:
-    def cell(s):
-        return str(s).replace("|", "\\|").replace("\n", " ")
-
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    """A Markdown table; every cell through :func:`pfarena.escape.md_text` (no raw HTML, links or
+    pipes from a level's strings)."""
+    cell = md_text
+    out = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]
     out += ["| " + " | ".join(cell(c) for c in r) + " |" for r in rows]
     return "\n".join(out)
 
@@ -288,10 +309,10 @@ def render_markdown(level: Level, rec, manifest: dict, cmd: str, fig_prefix: str
     s = _sections(level, rec, manifest, cmd)
     m = rec.metrics
     t = m["totals"]
-    lines = [f"# pfarena run report: {level.name}", ""]
+    lines = [f"# pfarena run report: {md_text(level.name)}", ""]
     if level.description:
-        lines += [level.description, ""]
-    lines += [f"Command: `{cmd}`", "",
+        lines += [md_block(level.description), ""]
+    lines += [f"Command: {md_code(cmd)}", "",
               f"{rec.steps} steps ({m['time']:g} s simulated), {level.controller.mode} mode, seed {rec.seed}: "
               f"{t['trips']} trips, {t['charges']} charges, {t['depleted']} depleted, {t['contacts']} contacts, "
               f"minimum battery {t['min_battery']:.1f} %.", "",
@@ -300,7 +321,7 @@ def render_markdown(level: Level, rec, manifest: dict, cmd: str, fig_prefix: str
               _md_table(robot_header(), s["robots"]), "",
               "## Figures", ""]
     for stem, file, cap in _figure_list(manifest):
-        lines += [f"![{cap}]({fig_prefix}{file})", "", f"*{cap}*", ""]
+        lines += [f"![{md_text(cap)}]({fig_prefix}{file})", "", f"*{md_text(cap)}*", ""]
     lines += ["## Timeline of events", ""]
     counts = ", ".join(f"{k} {v}" for k, v in sorted(s["counts"].items())) or "none"
     lines += [f"Event counts: {counts}.", ""]

@@ -116,7 +116,9 @@ def run(args) -> int:
 
             view = FieldView(renderer, view_of)
         bar = stack.enter_context(progress(steps, "play", args.progress))
-        ids, pids = sim.robot_ids, sim.place_ids
+        from ..escape import csv_text  # ids are text cells: never a spreadsheet formula
+
+        ids, pids = [csv_text(i) for i in sim.robot_ids], [csv_text(p) for p in sim.place_ids]
         n_frames = 0
         writer = stack.enter_context(_FrameWriter()) if want_frames else None
 

@@ -28,6 +28,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import field as F
+from ..escape import mpl_text  # ids from the level are text, never mathtext
 from ..level import Level
 from ..modes import CHARGING, DEPLETED, STALLED
 from . import style
@@ -319,7 +320,7 @@ def _robots(ax, level: Level, pos: np.ndarray, modes: np.ndarray | None = None, 
         ax.add_patch(Circle(pos[i], max(r, 0.004 * level.width), facecolor=face, edgecolor=edge,
                             lw=2.0 if mode in (CHARGING, STALLED) else 0.8, zorder=7))
         if labels and n <= 12:
-            ax.annotate(level.robots[i].id, pos[i], xytext=(4, 4), textcoords="offset points", fontsize=7,
+            ax.annotate(mpl_text(level.robots[i].id), pos[i], xytext=(4, 4), textcoords="offset points", fontsize=7,
                         color=_rgb(style.INK), zorder=8)
 
 
@@ -475,7 +476,7 @@ def fig_snapshot(rec: Recording, stem: str, moment: dict, title: str, dpi: float
             zorder=9))
     import textwrap
 
-    sub = textwrap.fill(f"step {step} (t = {step * rec.dt:.1f} s): {moment['reason']}", 78)
+    sub = textwrap.fill(f"step {step} (t = {step * rec.dt:.1f} s): {mpl_text(moment['reason'])}", 78)
     ax.set_title(f"{title}\n{sub}", fontsize=8.5)
     handles, labels = ax.get_legend_handles_labels()
     if handles:
@@ -492,7 +493,7 @@ def fig_battery(rec: Recording, dpi: float = 100):
     n = len(rec.robot_ids)
     for i in range(n):
         ax.plot(t, rec.batteries[:, i], color=_rgb(style.robot_color(i)), lw=1.2,
-                label=rec.robot_ids[i] if n <= 10 else None)
+                label=mpl_text(rec.robot_ids[i]) if n <= 10 else None)
     thr = rec.threshold
     ax.axhline(thr, color=_rgb(style.INK), ls="--", lw=1.0)
     ax.annotate(f"beta/alpha = {thr:g} %: switch threshold", (0, thr), xytext=(4, -12),
