@@ -135,11 +135,7 @@ def parse_values(key: str, text: str) -> list:
         vals = [_number(t) for t in text.split(",")]
     if any(v == "" for v in vals):
         raise SweepSpecError(f"--set {key}={text}: empty value in the list")
-    out: list = []
-    for v in vals:
-        if not any(type(v) is type(o) and v == o for o in out):
-            out.append(v)
-    return out
+    return list({(type(v), v): v for v in vals}.values())  # first of each (type, value), in order
 
 
 def parse_set(text: str) -> tuple[str, list]:
@@ -214,7 +210,7 @@ def load_sources(path: str | None = None, patterns: Sequence[str] = ()) -> list[
         hits = sorted(_glob.glob(pat))
         if not hits:
             raise SweepSpecError(f"--levels {pat!r}: matches no file")
-        files.extend(h for h in hits if os.path.isfile(h))
+        files.extend(h for h in hits if not os.path.isdir(h))  # a FIFO or device is refused by the reader
     out = []
     for f in dict.fromkeys(files):
         try:

@@ -1,0 +1,624 @@
+"""What docs/reliability.md promises, tested through the command line: outputs never land outside
+the path the user named, signals clean up, input and work are bounded, level strings stay text.
+
+Tests that need root-only tricks (a read-only or a tiny tmpfs) skip cleanly where ``mount`` is
+not available; CI runs as root.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import csv
+import errno
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import pfarena.output as output
+from pfarena.cli import main
+from pfarena.output import AtomicDir, AtomicFile, OutputConflict, OutputError, Outputs
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "levels" / "paper.json"
+
+
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def one_line(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def hidden(d: Path) -> list[str]:
+    return sorted(p.name for p in d.iterdir() if p.name.startswith("."))
+
+
+def level_dict(**top) -> dict:
+    data = json.loads(PAPER.read_text(encoding="utf-8"))
+    data.update(copy.deepcopy(top))
+    return data
+
+
+def write_level(path: Path, data: dict) -> Path:
+    path.write_text(json.dumps(data), encoding="utf-8")
+    return path
+
+
+@contextlib.contextmanager
+def mounted_tmpfs(where: Path, options: str):
+    """A tmpfs at ``where`` (root only); skips the test where it cannot be mounted."""
+    where.mkdir(parents=True, exist_ok=True)
+    try:
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)], capture_output=True,
+                           timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip("mount is not available")
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode(errors='replace').strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], capture_output=True, timeout=30)
+
+
+# --------------------------------------------------------------------------------------------
+# symbolic links: nothing lands outside the output directory
+# --------------------------------------------------------------------------------------------
+
+
+def sweep_args(out: Path, *extra) -> list:
+    return ["sweep", PAPER, "--random", "1", "--steps", "10", "--workers", "1", "--no-plots", "--out", out, *extra]
+
+
+@pytest.mark.parametrize("name,is_dir", [("levels", True), ("runs.csv", False), ("journal.jsonl", False),
+                                         ("sweep.json", False), (".sweep.lock", False),
+                                         ("heatmap_trips.png", False), ("lines_trips_field.beta.png", False)])
+def test_sweep_refuses_links_inside_its_out_dir_and_leaves_their_targets_alone(tmp_path, capsys, name, is_dir):
+    out = tmp_path / "s0"
+    assert run_cli(capsys, *sweep_args(out))[0] == 0
+    victim = tmp_path / "victim"
+    if is_dir:
+        victim.mkdir()
+        (victim / "precious.txt").write_text("keep", encoding="utf-8")
+    else:
+        victim.write_text("keep", encoding="utf-8")
+    link = out / name
+    if os.path.lexists(link):
+        if link.is_dir() and not link.is_symlink():
+            import shutil
+
+            shutil.rmtree(link)
+        else:
+            link.unlink()
+    link.symlink_to(victim)
+    rc, _, err = run_cli(capsys, *sweep_args(out))
+    assert rc == 2
+    assert "symbolic link" in one_line(err) and name in err
+    if is_dir:
+        assert (victim / "precious.txt").read_text(encoding="utf-8") == "keep"
+    else:
+        assert victim.read_text(encoding="utf-8") == "keep"
+    assert link.is_symlink()
+
+
+def test_confined_outputs_refuse_a_link_planted_after_the_check(tmp_path):
+    """Even past the command's own check: the table writer never follows a link it finds."""
+    from pfarena.sweep import write_tables
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep", encoding="utf-8")
+    (tmp_path / "runs.csv").symlink_to(victim)
+    with pytest.raises(OutputError, match="symbolic link"):
+        write_tables([], [], tmp_path)
+    with pytest.raises(OutputError, match="symbolic link"):
+        AtomicDir(tmp_path / "runs.csv", overwrite=True, confined=True)
+    assert victim.read_text(encoding="utf-8") == "keep"
+
+
+def test_a_journal_link_is_never_appended_to(tmp_path):
+    from pfarena.sweep import Journal
+
+    victim = tmp_path / "victim.jsonl"
+    victim.write_text("", encoding="utf-8")
+    (tmp_path / "journal.jsonl").symlink_to(victim)
+    with pytest.raises(OutputError, match="symbolic link"):
+        Journal(tmp_path)
+    assert victim.read_text(encoding="utf-8") == ""
+
+
+@pytest.mark.parametrize("command", ["play", "report"])
+def test_replacing_an_output_dir_removes_links_in_it_not_their_targets(tmp_path, capsys, command):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "precious.txt").write_text("keep", encoding="utf-8")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "figures").symlink_to(victim)
+    (out / "frame_00000.png").symlink_to(victim / "precious.txt")
+    args = (["play", PAPER, "--frames", out, "--steps", "4", "--every", "2", "--scale", "5", "--overwrite"]
+            if command == "play" else
+            ["report", PAPER, "--out", out, "--steps", "5", "--no-compare", "--dpi", "30", "--overwrite"])
+    assert run_cli(capsys, *args)[0] == 0
+    assert (victim / "precious.txt").read_text(encoding="utf-8") == "keep"
+    assert not (out / "figures").is_symlink() and not (out / "frame_00000.png").is_symlink()
+
+
+# --------------------------------------------------------------------------------------------
+# signals
+# --------------------------------------------------------------------------------------------
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":
+            children.setdefault(int(fields[1]), []).append(int(d.name))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            if c not in out:
+                out.add(c)
+                todo.append(c)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _wait_for(cond, seconds: float) -> bool:
+    """Poll ``cond`` until true or ``seconds`` pass (a bound on waiting, not a timing assertion)."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return cond()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["KILL", "TERM"])
+def test_killing_only_the_sweep_parent_ends_its_worker_pool(tmp_path, sig):
+    cmd = [sys.executable, "-m", "pfarena", "sweep", str(PAPER), "--set", "field.beta=1:2:40", "--steps", "3000",
+           "--out", str(tmp_path / "res"), "--workers", "2", "--no-plots"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            cwd=ROOT)
+    try:
+        # the pool is up when the forkserver has its two workers below it
+        assert _wait_for(lambda: len(_descendants(proc.pid)) >= 3, 60), "the worker pool never started"
+        below = _descendants(proc.pid)
+        os.kill(proc.pid, sig)  # only the parent, not its process group
+        proc.wait(timeout=60)
+        assert _wait_for(lambda: not any(_alive(p) for p in below), 30), \
+            f"processes outlived the sweep: {[p for p in below if _alive(p)]}"
+    finally:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+
+
+def _terminate_when(tmp_path: Path, cmd: list[str], ready) -> tuple[int, str]:
+    proc = subprocess.Popen([sys.executable, "-m", "pfarena", *cmd], cwd=tmp_path, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        ok = _wait_for(lambda: ready() or proc.poll() is not None, 120)
+        assert ok and proc.poll() is None, "the command finished before its outputs were being written"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        return proc.returncode, err
+    finally:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+@pytest.mark.parametrize("overwrite", [False, True], ids=["fresh", "overwrite"])
+def test_sigterm_during_play_removes_every_temporary(tmp_path, overwrite):
+    if overwrite:
+        (tmp_path / "f").mkdir()
+        (tmp_path / "f" / "old.png").write_bytes(b"old")
+        (tmp_path / "t.csv").write_text("old trace", encoding="utf-8")
+    cmd = ["play", str(PAPER), "--frames", "f", "--trace", "t.csv", "--steps", "200000", "--every", "50",
+           "--scale", "5"] + (["--overwrite"] if overwrite else [])
+
+    def writing():
+        names = hidden(tmp_path)
+        return any(n.startswith(".f.tmp-") for n in names) and any(n.startswith(".t.csv.tmp-") for n in names)
+
+    rc, err = _terminate_when(tmp_path, cmd, writing)
+    assert rc == 128 + signal.SIGTERM
+    assert "SIGTERM" in one_line(err)
+    assert hidden(tmp_path) == []
+    if overwrite:
+        assert (tmp_path / "t.csv").read_text(encoding="utf-8") == "old trace"
+        assert [p.name for p in (tmp_path / "f").iterdir()] == ["old.png"]
+    else:
+        assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_sigterm_during_report_removes_every_temporary(tmp_path):
+    cmd = ["report", str(PAPER), "--out", "r", "--steps", "100000", "--no-compare"]
+    rc, err = _terminate_when(tmp_path, cmd, lambda: any(n.startswith(".r.tmp-") for n in hidden(tmp_path)))
+    assert rc == 128 + signal.SIGTERM
+    one_line(err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_a_later_run_removes_temporaries_whose_process_is_dead(tmp_path, capsys):
+    dead, live = _dead_pid(), os.getpid()
+    stale_dir = tmp_path / f".f.tmp-{dead}-0123abcd"
+    stale_dir.mkdir()
+    (stale_dir / "frame_00000.png").write_bytes(b"half")
+    stale_file = tmp_path / f".t.csv.tmp-{dead}-89abcdef"
+    stale_file.write_text("half a trace", encoding="utf-8")
+    busy = tmp_path / f".t.csv.tmp-{live}-00000000"  # a run still going on: not ours to remove
+    busy.write_text("in progress", encoding="utf-8")
+    other = tmp_path / ".unrelated.tmp-1-00000000"
+    other.write_text("not pfarena's", encoding="utf-8")
+    rc, _, _ = run_cli(capsys, "play", PAPER, "--frames", tmp_path / "f", "--trace", tmp_path / "t.csv",
+                       "--steps", "4", "--every", "2", "--scale", "5")
+    assert rc == 0
+    assert not stale_dir.exists() and not stale_file.exists()
+    assert busy.exists() and other.exists()
+
+
+def test_a_previous_output_moved_aside_by_a_killed_commit_is_put_back(tmp_path):
+    target = tmp_path / "m.json"
+    aside = tmp_path / f".m.json.old-{_dead_pid()}-0123abcd"
+    aside.write_text("the old metrics", encoding="utf-8")
+    output.remove_stale(target)
+    assert target.read_text(encoding="utf-8") == "the old metrics" and not aside.exists()
+
+
+# --------------------------------------------------------------------------------------------
+# cleanup never hides the cause
+# --------------------------------------------------------------------------------------------
+
+
+def test_a_failing_cleanup_neither_masks_the_error_nor_stops_the_other_cleanups(tmp_path, capsys, monkeypatch):
+    erofs = OSError(errno.EROFS, os.strerror(errno.EROFS))
+    real_open, real_unlink = open, Path.unlink
+
+    def ro_open(path, mode="r", *a, **kw):
+        if Path(path).name.startswith(".t.csv.tmp-"):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+        return real_open(path, mode, *a, **kw)
+
+    def ro_unlink(self, *a, **kw):
+        if self.name.startswith(".t.csv.tmp-"):
+            raise erofs
+        return real_unlink(self, *a, **kw)
+
+    monkeypatch.setattr(output, "open", ro_open, raising=False)
+    monkeypatch.setattr(Path, "unlink", ro_unlink)
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = run_cli(capsys, "play", PAPER, "--frames", "F", "--trace", "t.csv", "--steps", "4", "--scale", "5")
+    assert rc == 1
+    assert one_line(err) == "pfarena: error: t.csv: Read-only file system"
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # the frames' temporary went too
+
+
+def test_trace_on_a_read_only_mount(tmp_path, capsys):
+    with mounted_tmpfs(tmp_path / "ro", "ro,size=1m") as ro:
+        (tmp_path / "w").mkdir()
+        rc, _, err = run_cli(capsys, "play", PAPER, "--frames", tmp_path / "w" / "F", "--trace", ro / "t.csv",
+                             "--steps", "4", "--scale", "5")
+        assert rc == 1
+        line = one_line(err)
+        assert f"{ro / 't.csv'}: Read-only file system" in line and ".tmp-" not in line
+        assert list((tmp_path / "w").iterdir()) == []
+
+
+# --------------------------------------------------------------------------------------------
+# bounded work
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seeds", ["0:1180591620717411303424", "0:1000000000", "0:20000000", "-5:3",
+                                   "3:9223372036854775809", ",".join(["1"] * 100_001)])
+def test_huge_or_bad_seed_ranges_are_refused_before_they_are_expanded(tmp_path, capsys, seeds):
+    out = tmp_path / "s"
+    rc, _, err = run_cli(capsys, "sweep", PAPER, f"--seeds={seeds}", "--steps", "5", "--out", out)
+    assert rc == 2
+    assert one_line(err).startswith("pfarena: error: --seeds")
+    assert not out.exists()
+
+
+def test_a_plan_too_big_to_build_is_refused_before_it_is_built(tmp_path, capsys):
+    rc, _, err = run_cli(capsys, "sweep", PAPER, "--set", "field.beta=1:2:100000", "--set", "field.alpha=0.01:1:100",
+                         "--seeds", "0:10", "--steps", "5", "--out", tmp_path / "s")
+    assert rc == 2
+    assert "100,000,000 runs" in one_line(err)
+    assert not (tmp_path / "s").exists()
+
+
+def _fifo(tmp_path: Path) -> Path:
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no FIFOs here")
+    p = tmp_path / "pipe.json"
+    os.mkfifo(p)
+    return p
+
+
+@contextlib.contextmanager
+def never_blocks(seconds: int = 30):
+    """Fail instead of hanging if the block blocks (SIGALRM interrupts a blocking open)."""
+    def boom(signum, frame):
+        raise AssertionError("blocked")
+
+    old = signal.signal(signal.SIGALRM, boom)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+READERS = {
+    "play": ["play", "{f}", "--steps", "1"],
+    "check": ["check", "{f}"],
+    "validate": ["validate", "{f}"],
+    "figures": ["figures", "{f}", "--out", "{d}/o"],
+    "report": ["report", "{f}", "--out", "{d}/o"],
+    "sweep": ["sweep", "{f}", "--out", "{d}/o"],
+    "sweep --levels": ["sweep", "--levels", "{f}", "--out", "{d}/o"],
+    "level add": ["level", "add", "{f}", "robot", "--at", "1", "1"],
+    "level set": ["level", "set", "{f}", "r1", "--at", "1", "1"],
+    "level rm": ["level", "rm", "{f}", "r1"],
+    "level render": ["level", "render", "{f}", "--png", "{d}/p.png"],
+}
+
+
+@pytest.mark.skipif(os.name != "posix", reason="FIFOs and SIGALRM")
+@pytest.mark.parametrize("command", sorted(READERS))
+def test_a_fifo_with_no_writer_is_refused_not_waited_on(tmp_path, capsys, command):
+    f = _fifo(tmp_path)
+    argv = [a.format(f=f, d=tmp_path) for a in READERS[command]]
+    with never_blocks():
+        rc, out, err = run_cli(capsys, *argv)
+    assert rc == 2
+    line = one_line(out if command == "validate" else err)  # validate lists problems on stdout
+    assert "FIFO (named pipe), not a regular file" in line
+
+
+def test_editor_open_refuses_a_fifo(tmp_path):
+    from pfarena.editing import load_draft
+    from pfarena.level import LevelError
+
+    f = _fifo(tmp_path)
+    with never_blocks(), pytest.raises(LevelError, match="FIFO"):
+        load_draft(f)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/zero"), reason="no /dev/zero")
+def test_level_add_on_dev_zero_is_refused_without_reading_it(capsys):
+    with never_blocks():
+        rc, _, err = run_cli(capsys, "level", "add", "/dev/zero", "robot", "--at", "1", "1")
+    assert rc == 2
+    assert "character device, not a regular file" in one_line(err)
+
+
+def test_drafts_are_read_with_the_loaders_size_cap(tmp_path):
+    from pfarena.editing import load_draft
+    from pfarena.level import MAX_FILE_BYTES, LevelError
+
+    big = tmp_path / "big.json"
+    with open(big, "wb") as fh:
+        fh.truncate(MAX_FILE_BYTES + 1)  # sparse: nothing is really written
+    with pytest.raises(LevelError, match="over the"):
+        load_draft(big)
+
+
+def test_a_sweep_journal_that_is_a_fifo_is_refused(tmp_path, capsys):
+    out = tmp_path / "s"
+    out.mkdir()
+    os.mkfifo(out / "journal.jsonl")
+    with never_blocks():
+        rc, _, err = run_cli(capsys, *sweep_args(out))
+    assert rc == 2
+    assert "not a regular file" in one_line(err)
+
+
+# --------------------------------------------------------------------------------------------
+# two runs, one destination
+# --------------------------------------------------------------------------------------------
+
+
+def test_a_directory_filled_by_another_run_meanwhile_is_not_replaced(tmp_path):
+    d = tmp_path / "frames"
+    with pytest.raises(OutputConflict, match="another process wrote there"):
+        with Outputs() as outs:
+            with outs.file(tmp_path / "m.json") as fh:
+                fh.write("{}")
+            tmp = outs.dir(d)
+            (tmp / "frame_00000.png").write_bytes(b"mine")
+            d.mkdir()  # the other run commits first
+            (d / "frame_00000.png").write_bytes(b"theirs")
+    assert (d / "frame_00000.png").read_bytes() == b"theirs"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames"]  # m.json was rolled back
+
+
+def test_the_losing_play_into_the_same_new_frames_dir_exits_1(tmp_path, capsys, monkeypatch):
+    import pfarena.render.frames as frames_mod
+
+    real = frames_mod.save_png
+    target = tmp_path / "F"
+
+    def other_run_finishes_first(img, path):
+        if not target.exists():
+            target.mkdir()
+            real(img, target / "frame_00000.png")
+        return real(img, path)
+
+    monkeypatch.setattr(frames_mod, "save_png", other_run_finishes_first)
+    rc, out, err = run_cli(capsys, "play", PAPER, "--frames", target, "--steps", "6", "--every", "2", "--scale", "5")
+    assert rc == 1 and out == ""
+    assert "F: another process wrote there" in one_line(err)
+    assert [p.name for p in target.iterdir()] == ["frame_00000.png"]
+    assert hidden(tmp_path) == []
+
+
+# --------------------------------------------------------------------------------------------
+# level strings stay text: matplotlib, Markdown, spreadsheets
+# --------------------------------------------------------------------------------------------
+
+HOSTILE_NAME = "<script>alert(1)</script> [click](javascript:alert(1)) $\\q$ | `x`"
+
+
+@pytest.fixture(scope="module")
+def hostile_level(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("hostile")
+    data = level_dict(name=HOSTILE_NAME, description="# not a heading\n<img src=x onerror=alert(1)>",
+                      notes={"<b>key</b>": "<script>x</script>"})
+    data["robots"][0]["id"] = "$\\q$"
+    data["robots"][1]["id"] = "=1+1"
+    data["robots"][2]["id"] = "@SUM(A1)"
+    data["robots"][3]["id"] = "+cmd|calc!A0"
+    data["goals"][0]["id"] = "-2+3"
+    for r in data["robots"]:
+        r["goal"] = "-2+3"
+    return write_level(d / "hostile.json", data)
+
+
+def test_figures_draw_ids_with_dollars_as_text(hostile_level, tmp_path, capsys):
+    rc, _, err = run_cli(capsys, "figures", hostile_level, "--out", tmp_path / "f", "--steps", "60", "--dpi", "30")
+    assert rc == 0, err
+    assert len(list((tmp_path / "f").glob("*.png"))) >= 9
+
+
+def test_report_escapes_level_strings_in_markdown_as_in_html(hostile_level, tmp_path, capsys):
+    rc, _, err = run_cli(capsys, "report", hostile_level, "--out", tmp_path / "r", "--steps", "60", "--dpi", "30",
+                         "--no-compare")
+    assert rc == 0, err
+    md = (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
+    page = (tmp_path / "r" / "report.html").read_text(encoding="utf-8")
+    for text in (md, page):
+        assert "<script" not in text and "<img src=x" not in text
+    assert "<b>key</b>" not in md and "&lt;b&gt;key&lt;/b&gt;" in md
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;" in md
+    assert not re.search(r"(?<!\\)\]\(javascript:", md) and "\\[click\\](javascript:alert(1))" in md
+    assert "\n# not a heading" not in md and "\\# not a heading" in md
+
+
+def test_sweep_plot_titles_with_dollars(hostile_level, tmp_path, capsys):
+    rc, out, err = run_cli(capsys, "sweep", hostile_level, "--set", "controller.mode=sum,switch", "--steps", "5",
+                           "--workers", "1", "--out", tmp_path / "s")
+    assert rc == 0, err
+    assert "lines_trips_controller.mode.png" in out
+
+
+def _csv(path: Path) -> list[dict]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_trace_ids_never_become_spreadsheet_formulas(hostile_level, tmp_path, capsys):
+    rc, _, err = run_cli(capsys, "play", hostile_level, "--trace", tmp_path / "t.csv", "--steps", "20")
+    assert rc == 0, err
+    rows = _csv(tmp_path / "t.csv")
+    assert {r["robot"] for r in rows} >= {"$\\q$", "'=1+1", "'@SUM(A1)", "'+cmd|calc!A0"}
+    assert {r["target"] for r in rows} >= {"'-2+3"}
+    vx = [float(r["vx"]) for r in rows]  # numbers stay numbers, negative ones included
+    assert any(v < 0 for v in vx)
+
+
+def test_runs_csv_text_cells_never_become_formulas(tmp_path, capsys):
+    lv = write_level(tmp_path / "f.json", level_dict(name="=HYPERLINK(\"http://x\")"))
+    rc, _, err = run_cli(capsys, "sweep", lv, "--steps", "5", "--workers", "1", "--no-plots", "--out", tmp_path / "s")
+    assert rc == 0, err
+    (row,) = _csv(tmp_path / "s" / "runs.csv")
+    assert row["level"] == "'=HYPERLINK(\"http://x\")"
+    assert float(row["sim_time"]) > 0
+
+
+@pytest.mark.parametrize("text", ["=1+1", "+1", "-1", "@A1", "\tx", "\rx"])
+def test_formula_starts_are_neutralised(text):
+    from pfarena.escape import csv_text
+
+    assert csv_text(text) == "'" + text
+    assert csv_text("r" + text) == "r" + text
+
+
+# --------------------------------------------------------------------------------------------
+# error messages that help
+# --------------------------------------------------------------------------------------------
+
+
+def test_a_full_disk_names_the_output(tmp_path, capsys, monkeypatch):
+    real = os.fsync
+
+    def full(fd):
+        if os.readlink(f"/proc/self/fd/{fd}").rsplit("/", 1)[-1].startswith(".t.csv.tmp-"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))  # like the kernel: no file name
+        return real(fd)
+
+    if not Path("/proc/self/fd").exists():
+        pytest.skip("needs /proc")
+    monkeypatch.setattr(output.os, "fsync", full)
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = run_cli(capsys, "play", PAPER, "--trace", "t.csv", "--steps", "3")
+    assert rc == 1
+    assert one_line(err) == "pfarena: error: t.csv: No space left on device"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_really_full_disk_names_the_outputs(tmp_path, capsys):
+    with mounted_tmpfs(tmp_path / "tiny", "size=64k") as tiny:
+        rc, _, err = run_cli(capsys, "play", PAPER, "--frames", tiny / "F", "--steps", "200", "--every", "1",
+                             "--scale", "40")
+        assert rc == 1
+        line = one_line(err)
+        assert str(tiny / "F") in line and "No space left on device" in line
+        assert list(tiny.iterdir()) == []
+
+
+def test_figures_of_a_huge_world_need_no_scale_option(tmp_path, capsys):
+    data = level_dict(world={"width": 100000, "height": 100000})
+    rc, _, err = run_cli(capsys, "figures", write_level(tmp_path / "huge.json", data), "--out", tmp_path / "f",
+                         "--steps", "5", "--no-compare", "--dpi", "30")
+    assert rc == 0, err
+    fv = json.loads((tmp_path / "f" / "figures.json").read_text(encoding="utf-8"))["field_view"]
+    assert max(fv["width"], fv["height"]) <= 1300
+
+
+def test_a_world_too_thin_to_draw_says_so_without_naming_a_missing_option(tmp_path, capsys):
+    data = level_dict(world={"width": 100000, "height": 20})
+    rc, _, err = run_cli(capsys, "report", write_level(tmp_path / "thin.json", data), "--out", tmp_path / "r",
+                         "--steps", "5", "--no-compare", "--dpi", "30")
+    assert rc == 2
+    line = one_line(err)
+    assert "--scale" not in line and "world" in line
+    assert not (tmp_path / "r").exists()
