@@ -24,7 +24,7 @@ import pytest
 
 import pfarena.output as output
 from pfarena.cli import main
-from pfarena.output import AtomicDir, AtomicFile, OutputConflict, OutputError, Outputs
+from pfarena.output import AtomicDir, OutputConflict, OutputError, Outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "levels" / "paper.json"
