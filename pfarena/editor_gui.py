@@ -525,15 +525,20 @@ class LevelEditorApp:
             return
         import json
 
-        from .output import AtomicFile
+        from .output import AtomicFile, OutputError
 
         path = self.recovery_path()
-        try:
-            with AtomicFile(path, "w") as fh:
-                fh.write(json.dumps(self.ed.state, indent=2, allow_nan=False) + "\n")
-        except (OSError, ValueError):
+        text = json.dumps(self.ed.state, indent=2, allow_nan=False) + "\n"
+        for attempt in (path, path.with_name(f"{path.stem}-{os.getpid()}.json")):
+            try:  # a name pfarena chose: never written through a symbolic link (then the second name)
+                with AtomicFile(attempt, "w", confined=True) as fh:
+                    fh.write(text)
+            except OutputError:
+                continue
+            except (OSError, ValueError):
+                return
+            self.recovered = attempt
             return
-        self.recovered = path
 
     def delete(self, item_id: str) -> None:
         self._do(E.delete_item, item_id)

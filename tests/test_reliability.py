@@ -622,3 +622,28 @@ def test_a_world_too_thin_to_draw_says_so_without_naming_a_missing_option(tmp_pa
     line = one_line(err)
     assert "--scale" not in line and "world" in line
     assert not (tmp_path / "r").exists()
+
+
+def test_the_editors_recovery_file_is_never_written_through_a_link(tmp_path):
+    import shutil
+
+    import matplotlib.pyplot as plt
+    from matplotlib.backend_bases import CloseEvent
+
+    import pfarena.editing as E
+    import pfarena.editor_gui as G
+
+    path = tmp_path / "paper.json"
+    shutil.copy(PAPER, path)
+    victim = tmp_path / "victim.json"
+    victim.write_text("keep", encoding="utf-8")
+    (tmp_path / "paper.unsaved.json").symlink_to(victim)
+    app = G.LevelEditorApp(E.Editor.open(path), preview_steps=5)
+    try:
+        app.ed.do(E.move_item, "r1", 2.0, 2.0)
+        app.fig.canvas.callbacks.process("close_event", CloseEvent("close_event", app.fig.canvas))
+    finally:
+        plt.close(app.fig)
+    assert victim.read_text(encoding="utf-8") == "keep"
+    assert app.recovered is not None and not app.recovered.is_symlink()
+    assert E.get(E.load_draft(app.recovered), "r1")["x"] == 2.0
