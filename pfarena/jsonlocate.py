@@ -3,8 +3,9 @@ over the text, so that naming the place of an error costs well under a second ev
 16 MiB size limit.
 
 The loader (:mod:`pfarena.level`) first learns *where* a problem is (the offset of a syntax error
-from :mod:`json`, or the how-manieth number or object its strict hooks refused), and only then
-asks this module for the path there. Only the text before that offset is scanned for the path.
+from :mod:`json`, the n-th NaN/Infinity or object its strict hooks refused, or the offset of an
+overflowing literal), and only then asks this module for the path there. Only the text before
+that offset is scanned for the path.
 
 How: the real quotes (those not escaped by an odd run of backslashes) delimit the strings; the
 structural characters ``{ } [ ] , :`` outside them, with a running depth, give the chain of open
@@ -28,6 +29,7 @@ _OPEN = (ord("{"), ord("["))
 _LBRACE, _RBRACE, _LBRACK, _RBRACK = ord("{"), ord("}"), ord("["), ord("]")
 _COMMA, _COLON, _QUOTE, _BSLASH = ord(","), ord(":"), ord('"'), ord("\\")
 _NOT_WS = re.compile(r"[^ \t\n\r]")
+_CONSTANT = re.compile(r"NaN|-?Infinity")
 
 
 def _codes(text: str) -> np.ndarray:
@@ -114,28 +116,30 @@ def path_at(text: str | Doc, offset: int) -> str:
     if n == 0:
         return ""
     depth, ch, pos = doc.depth[:n], doc.ch[:n], doc.pos[:n]
-    opens = np.flatnonzero((ch == _LBRACE) | (ch == _LBRACK))
+    is_open = (ch == _LBRACE) | (ch == _LBRACK)
     top = int(depth[-1])
-    chain = []
-    for d in range(1, top + 1):
-        at = opens[depth[opens] == d]
-        chain.append(int(at[-1]))
-    commas = np.flatnonzero(ch == _COMMA)
+    chain: list[int] = []  # index (into pos) of the open container at each depth, outermost first
+    upper = n
+    for d in range(top, 0, -1):
+        at = np.flatnonzero(is_open[:upper] & (depth[:upper] == d))
+        upper = int(at[-1])
+        chain.append(upper)
+    chain.reverse()
     path = ""
     for lvl, i in enumerate(chain):
         d = lvl + 1
-        nxt = chain[lvl + 1] if lvl + 1 < len(chain) else pos.size
-        seg_end = int(pos[nxt]) if nxt < pos.size else offset
-        own = commas[(commas > i) & (commas < nxt)]
-        own = own[depth[own] == d]
+        nxt = chain[lvl + 1] if lvl + 1 < len(chain) else n
+        seg_end = int(pos[nxt]) if nxt < n else offset
+        own = (ch[i + 1:nxt] == _COMMA) & (depth[i + 1:nxt] == d)  # the commas of this container
         if ch[i] == _LBRACK:
-            path = join_path(path, int(own.size))
+            path = join_path(path, int(np.count_nonzero(own)))
             continue
-        after = int(pos[own[-1]]) if own.size else int(pos[i])
+        last = own.size - 1 - int(own[::-1].argmax()) if own.any() else -1
+        after = int(pos[i + 1 + last]) if last >= 0 else int(pos[i])
         j = int(np.searchsorted(q, after, side="right"))
         if j < k and q[j] < seg_end:
             key = _key(text, int(q[j]), int(q[j + 1]))
-        elif straddle is not None and nxt == pos.size and after < straddle[0]:
+        elif straddle is not None and nxt == n and after < straddle[0]:
             key = _key(text, *straddle)
         else:
             return path
@@ -162,19 +166,42 @@ def _next_non_ws(text: str, a: np.ndarray, starts: np.ndarray) -> np.ndarray:
     return p
 
 
-def nth_value_offset(text: str | Doc, n: int) -> int | None:
-    """Offset of the ``n``-th (1-based) number or bare-word value of a syntactically valid JSON
-    text, in document order: the literal that the ``n``-th call of the loader's number hooks saw
-    (``true``, ``false`` and ``null`` call no hook)."""
+def nth_value_offset(text: str | Doc, n: int, kind: str = "any") -> int | None:
+    """Offset of the ``n``-th (1-based) value of one kind in a syntactically valid JSON text, in
+    document order: ``"int"`` (a number without ``.``, ``e``, ``E``), ``"float"`` (one with),
+    ``"const"`` (NaN, Infinity, -Infinity) or ``"any"`` of these. This is the literal the ``n``-th
+    call of the loader's hook for that kind saw (``true``, ``false`` and ``null`` call none)."""
     sk = _doc(text)
     a = sk.a
+    if kind == "const":  # bare words are few: find them by regex, keep those outside strings
+        seen = 0
+        for m in _CONSTANT.finditer(sk.text):
+            if int(np.searchsorted(sk.q, m.start())) % 2 == 0:
+                seen += 1
+                if seen == n:
+                    return m.start()
+        return None
     after = sk.pos[(sk.ch == _LBRACK) | (sk.ch == _COMMA) | (sk.ch == _COLON)] + 1
     starts = np.concatenate(([0], after)).astype(np.int64)
     first = _next_non_ws(sk.text, a, starts)
     first = first[first < a.size]
     c = a[first]
-    num = (c == ord("-")) | ((c >= ord("0")) & (c <= ord("9"))) | (c == ord("N")) | (c == ord("I"))
-    hits = first[num]  # in document order (the starts are sorted)
+    second = a[np.minimum(first + 1, a.size - 1)]
+    const = (c == ord("N")) | (c == ord("I")) | ((c == ord("-")) & (second == ord("I")))
+    num = ((c == ord("-")) | ((c >= ord("0")) & (c <= ord("9")))) & ~const
+    if kind == "const":
+        hits = first[const]
+    elif kind == "any":
+        hits = first[const | num]
+    else:
+        starts = first[num]
+        # a number runs to the next structural character (whitespace after it has no . e E)
+        ends = sk.pos[np.minimum(np.searchsorted(sk.pos, starts, side="right"), sk.pos.size - 1)]
+        ends = np.where(ends > starts, ends, a.size)
+        marks = np.concatenate(([0], np.cumsum((a == ord(".")) | (a == ord("e")) | (a == ord("E")),
+                                               dtype=np.int64)))
+        is_float = marks[ends] - marks[starts] > 0
+        hits = starts[is_float] if kind == "float" else starts[~is_float]
     return int(hits[n - 1]) if 0 < n <= hits.size else None
 
 

@@ -379,69 +379,94 @@ def _clip(text: str, n: int = 24) -> str:
     return text if len(text) <= n else f"{text[:n]}... ({len(text)} characters)"
 
 
-class _Hooks:
-    """The strict hooks of one ``json.loads`` call. They count their calls, so a refused literal is
-    "the n-th number" (or "the n-th object to close"), which :mod:`pfarena.jsonlocate` turns into
-    an offset without a Python loop over the tokens."""
+#: Where a number literal could overflow a float: a run of 290+ digits, or a positive exponent of
+#: two or more significant digits. Every number is parsed by json's own C code; only the literals
+#: at these places (none in most files) are then checked one by one (:func:`_overflowing`).
+_RISKY = (re.compile(r"[0-9]{290}"), re.compile(r"[eE]\+?0*[1-9][0-9]"))
+_NUMBER = re.compile(r"-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?")
 
-    __slots__ = ("values", "objects", "kind")
+
+def _risky_at(text: str) -> list[int]:
+    """For each of the _RISKY patterns, the offset of its first match (len(text) for none)."""
+    out = []
+    for rx in _RISKY:
+        m = rx.search(text)
+        out.append(m.start() if m else len(text))
+    return out
+
+
+def _overflowing(doc, first: list[int], before: int | None = None) -> tuple[int, str, str] | None:
+    """``(offset, literal, problem)`` of the first number literal outside strings that overflows a
+    float (or has more than MAX_INT_DIGITS digits), before offset ``before`` if given; ``first``
+    is what :func:`_risky_at` found (the scan starts there)."""
+    import heapq
+
+    import numpy as np
+
+    text, q = doc.text, doc.q
+    end = len(text) if before is None else before
+    covered = -1
+    for at in heapq.merge(*(((m.start() for m in rx.finditer(text, f, end))) for rx, f in zip(_RISKY, first))):
+        if at < covered:
+            continue  # inside a literal already judged
+        start = at
+        while start > 0 and text[start - 1] in "0123456789-+.eE":
+            start -= 1
+            if start < covered:
+                break
+        tok = _NUMBER.match(text, start)
+        if tok is None or int(np.searchsorted(q, start)) % 2:  # not a number, or inside a string
+            covered = at + 1
+            continue
+        covered = tok.end()
+        problem = _number_problem(tok.group())
+        if problem:
+            return start, tok.group(), problem
+    return None
+
+
+class _Hooks:
+    """The strict hooks of one ``json.loads`` call. They count their calls, so a refused literal
+    is "the n-th NaN/Infinity" or "the n-th object to close", which :mod:`pfarena.jsonlocate`
+    turns into an offset without a Python loop over the tokens."""
+
+    __slots__ = ("counts", "kind")
 
     def __init__(self):
-        self.values = 0  # calls of the number hooks (numbers, NaN, Infinity)
-        self.objects = 0  # objects closed
+        self.counts = {"const": 0, "object": 0}
         self.kind = ""
 
-    def parse_float(self, text: str) -> float:
-        self.values += 1
-        value = float(text)
-        if not math.isfinite(value):
-            self.kind = "value"
-            raise _Literal(text)
-        return value
-
-    def parse_int(self, text: str) -> int:
-        self.values += 1
-        if _number_problem(text):
-            self.kind = "value"
-            raise _Literal(text)
-        return int(text)
-
     def parse_constant(self, name: str):
-        self.values += 1
-        self.kind = "value"
+        self.counts["const"] += 1
+        self.kind = "const"
         raise _Literal(name)
 
     def pairs(self, pairs: list[tuple[str, Any]]) -> dict:
-        self.objects += 1
+        self.counts["object"] += 1
         out: dict[str, Any] = {}
         for k, v in pairs:
             if k in out:
-                self.kind = "key"
+                self.kind = "object"
                 raise _Literal(k)
             out[k] = v
         return out
 
-    def locate(self, text, literal: str) -> tuple[str, int, str] | None:
-        """``(path, offset, problem)`` of the literal or key the hooks refused (``text``: a str or
-        an already made :class:`pfarena.jsonlocate.Doc`)."""
+    def locate(self, doc, literal: str) -> tuple[str, int, str] | None:
+        """``(path, offset, problem)`` of the literal or key the hooks refused."""
         from . import jsonlocate as JL
 
-        doc = text if isinstance(text, JL.Doc) else JL.Doc(text)
-        if self.kind == "key":
-            hit = JL.duplicate_key_offset(doc, self.objects)
+        n = self.counts[self.kind]
+        if self.kind == "object":
+            hit = JL.duplicate_key_offset(doc, n)
             if hit is None:
                 return None
             pos, key = hit
             return (join_path(JL.path_at(doc, pos), key), pos,
                     f"duplicate key {key!r} (JSON keeps only the last one)")
-        pos = JL.nth_value_offset(doc, self.values)
+        pos = JL.nth_value_offset(doc, n, "const")
         if pos is None:
             return None
-        if literal in ("NaN", "Infinity", "-Infinity"):
-            problem = f"invalid number literal {literal} (NaN and Infinity are not allowed)"
-        else:
-            problem = _number_problem(literal) or f"number literal {_clip(literal)} overflows a 64-bit float"
-        return JL.path_at(doc, pos), pos, problem
+        return JL.path_at(doc, pos), pos, f"invalid number literal {literal} (NaN and Infinity are not allowed)"
 
 
 def _located(text: str, path: str, pos: int, problem: str) -> LevelError:
@@ -517,20 +542,41 @@ def parse_json_text(text: str | bytes) -> Any:
         if pos is not None:
             raise _located(text, path_at(doc, pos), pos, f"nesting deeper than {MAX_NESTING} levels")
     hooks = _Hooks()
+    failure: tuple | None = None
     try:
-        return json.loads(text, parse_constant=hooks.parse_constant, parse_float=hooks.parse_float,
-                          parse_int=hooks.parse_int, object_pairs_hook=hooks.pairs)
+        value = json.loads(text, parse_constant=hooks.parse_constant, object_pairs_hook=hooks.pairs)
     except json.JSONDecodeError as e:
-        from .jsonlocate import path_at
-
-        raise _located(text, path_at(doc or text, e.pos), e.pos, f"malformed JSON: {e.msg}") from None
+        failure = (e.pos, f"malformed JSON: {e.msg}")
     except _Literal as e:
-        found = hooks.locate(doc or text, str(e))
-        if found is None:  # pragma: no cover - the locator and json disagree
-            raise LevelError("", f"invalid JSON literal or duplicate key {_clip(str(e))}") from None
-        raise _located(text, *found) from None
+        failure = ("literal", str(e))
+    except ValueError:  # an integer literal too long for int(): found below
+        failure = (len(text), "")
     except RecursionError:  # pragma: no cover - the bracket scan above bounds the depth
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels") from None
+    first = _risky_at(text)
+    risky = min(first) < len(text)
+    if failure is None and not risky:
+        return value
+    from . import jsonlocate as JL
+
+    doc = doc or JL.Doc(text)
+    if failure is not None and failure[0] == "literal":
+        found = hooks.locate(doc, failure[1])
+        if found is None:  # pragma: no cover - the locator and json disagree
+            raise LevelError("", f"invalid JSON literal or duplicate key {_clip(failure[1])}")
+    elif failure is not None:
+        found = (None, failure[0], failure[1])
+    else:
+        found = None
+    big = _overflowing(doc, first, None if found is None else found[1]) if risky else None
+    if big is not None:  # a number before the other problem (or the only problem)
+        found = (None, big[0], big[2])
+    if found is None:
+        return value
+    path, pos, problem = found
+    if not problem:  # pragma: no cover - json refused a number the scan did not find
+        raise LevelError("", "a number literal cannot be read")
+    raise _located(text, JL.path_at(doc, pos) if path is None else path, pos, problem) from None
 
 
 def _file_kind(mode: int) -> str:
