@@ -21,6 +21,7 @@ import json
 import math
 import os
 import re
+import stat
 from dataclasses import dataclass
 from dataclasses import field as dc_field
 from typing import Any, Iterable, Mapping
@@ -297,7 +298,6 @@ _IDENT_KEY = re.compile(r"[A-Za-z_$][A-Za-z0-9_$]*\Z")
 _TOKEN = re.compile(r'[ \t\n\r]*(?:("[^"\\]*(?:\\.[^"\\]*)*")|([{}\[\],:])'
                     r'|(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)|(-?[A-Za-z]+))', re.S)
 _STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
-_BRACKETS = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|[\[\]{}]', re.S)
 _SURROGATE = re.compile("[\ud800-\udfff]")
 _CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
 _CONTROL_TEXT = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")  # as _CONTROL, but tab, CR, LF are fine
@@ -327,6 +327,9 @@ class _Literal(Exception):
 
 def _scan(text: str, stop: int | None = None) -> tuple[str, int, str] | None:
     """Walk the JSON tokens of ``text`` in order, tracking the JSON path, without recursion.
+
+    The reference implementation, one Python step per token (tens of seconds on a 16 MiB file):
+    the loader uses :mod:`pfarena.jsonlocate` instead, and the tests check both agree.
 
     Returns ``(path, offset, problem)`` for the first duplicate key or non-finite, overflowing or
     over-long number literal; with ``stop``, ``(path, offset, "")`` for the value being read at
@@ -402,30 +405,94 @@ def _clip(text: str, n: int = 24) -> str:
     return text if len(text) <= n else f"{text[:n]}... ({len(text)} characters)"
 
 
-def _parse_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise _Literal(text)
-    return value
+#: Where a number literal could overflow a float: a run of 290+ digits, or a positive exponent of
+#: two or more significant digits. Every number is parsed by json's own C code; only the literals
+#: at these places (none in most files) are then checked one by one (:func:`_overflowing`).
+_RISKY = (re.compile(r"[0-9]{290}"), re.compile(r"[eE]\+?0*[1-9][0-9]"))
+_NUMBER = re.compile(r"-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?")
 
 
-def _parse_int(text: str) -> int:
-    if _number_problem(text):
-        raise _Literal(text)
-    return int(text)
-
-
-def _parse_constant(name: str):
-    raise _Literal(name)
-
-
-def _pairs_hook(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict[str, Any] = {}
-    for k, v in pairs:
-        if k in out:
-            raise _Literal(k)
-        out[k] = v
+def _risky_at(text: str) -> list[int]:
+    """For each of the _RISKY patterns, the offset of its first match (len(text) for none)."""
+    out = []
+    for rx in _RISKY:
+        m = rx.search(text)
+        out.append(m.start() if m else len(text))
     return out
+
+
+def _overflowing(doc, first: list[int], before: int | None = None) -> tuple[int, str, str] | None:
+    """``(offset, literal, problem)`` of the first number literal outside strings that overflows a
+    float (or has more than MAX_INT_DIGITS digits), before offset ``before`` if given; ``first``
+    is what :func:`_risky_at` found (the scan starts there)."""
+    import heapq
+
+    import numpy as np
+
+    text, q = doc.text, doc.q
+    end = len(text) if before is None else before
+    covered = -1
+    for at in heapq.merge(*(((m.start() for m in rx.finditer(text, f, end))) for rx, f in zip(_RISKY, first))):
+        if at < covered:
+            continue  # inside a literal already judged
+        start = at
+        while start > 0 and text[start - 1] in "0123456789-+.eE":
+            start -= 1
+            if start < covered:
+                break
+        tok = _NUMBER.match(text, start)
+        if tok is None or int(np.searchsorted(q, start)) % 2:  # not a number, or inside a string
+            covered = at + 1
+            continue
+        covered = tok.end()
+        problem = _number_problem(tok.group())
+        if problem:
+            return start, tok.group(), problem
+    return None
+
+
+class _Hooks:
+    """The strict hooks of one ``json.loads`` call. They count their calls, so a refused literal
+    is "the n-th NaN/Infinity" or "the n-th object to close", which :mod:`pfarena.jsonlocate`
+    turns into an offset without a Python loop over the tokens."""
+
+    __slots__ = ("counts", "kind")
+
+    def __init__(self):
+        self.counts = {"const": 0, "object": 0}
+        self.kind = ""
+
+    def parse_constant(self, name: str):
+        self.counts["const"] += 1
+        self.kind = "const"
+        raise _Literal(name)
+
+    def pairs(self, pairs: list[tuple[str, Any]]) -> dict:
+        self.counts["object"] += 1
+        out: dict[str, Any] = {}
+        for k, v in pairs:
+            if k in out:
+                self.kind = "object"
+                raise _Literal(k)
+            out[k] = v
+        return out
+
+    def locate(self, doc, literal: str) -> tuple[str, int, str] | None:
+        """``(path, offset, problem)`` of the literal or key the hooks refused."""
+        from . import jsonlocate as JL
+
+        n = self.counts[self.kind]
+        if self.kind == "object":
+            hit = JL.duplicate_key_offset(doc, n)
+            if hit is None:
+                return None
+            pos, key = hit
+            return (join_path(JL.path_at(doc, pos), key), pos,
+                    f"duplicate key {key!r} (JSON keeps only the last one)")
+        pos = JL.nth_value_offset(doc, n, "const")
+        if pos is None:
+            return None
+        return JL.path_at(doc, pos), pos, f"invalid number literal {literal} (NaN and Infinity are not allowed)"
 
 
 def _located(text: str, path: str, pos: int, problem: str) -> LevelError:
@@ -470,6 +537,10 @@ def _too_deep(text: str) -> bool:
     return bool(skeleton)
 
 
+#: Above this many characters the nesting check runs vectorised (numpy) rather than by regex passes.
+_BIG_TEXT = 1 << 20
+
+
 def parse_json_text(text: str | bytes) -> Any:
     """Strict JSON: UTF-8, no NaN/Infinity/overflowing literals, no duplicate keys, bounded size and
     nesting. Raises LevelError naming the JSON path and, for text-level problems, line and column."""
@@ -488,38 +559,95 @@ def parse_json_text(text: str | bytes) -> Any:
     if len(text) > MAX_FILE_BYTES:
         raise LevelError("", f"text is {len(text)} characters, over the {MAX_FILE_BYTES} limit")
     # Bound nesting before json recurses into it (a deep file would raise RecursionError).
-    if text.count("[") + text.count("{") > MAX_NESTING and _too_deep(text):
-        depth = 0  # find where, the slow way (only for a file that is too deep or broken)
-        for m in _BRACKETS.finditer(text):
-            ch = m.group()
-            if ch in "[{":
-                depth += 1
-                if depth > MAX_NESTING:
-                    path = (_scan(text, m.start()) or ("", 0, ""))[0]
-                    raise _located(text, path, m.start(), f"nesting deeper than {MAX_NESTING} levels")
-            elif ch in "]}":
-                depth -= 1
+    doc = None  # the vectorised analysis of the text, made at most once (pfarena.jsonlocate)
+    if text.count("[") + text.count("{") > MAX_NESTING and (len(text) > _BIG_TEXT or _too_deep(text)):
+        from .jsonlocate import Doc, first_too_deep, path_at
+
+        doc = Doc(text)
+        pos = first_too_deep(doc, MAX_NESTING)  # None: brackets unbalanced, json says where
+        if pos is not None:
+            raise _located(text, path_at(doc, pos), pos, f"nesting deeper than {MAX_NESTING} levels")
+    hooks = _Hooks()
+    failure: tuple | None = None
     try:
-        return json.loads(text, parse_constant=_parse_constant, parse_float=_parse_float, parse_int=_parse_int,
-                          object_pairs_hook=_pairs_hook)
+        value = json.loads(text, parse_constant=hooks.parse_constant, object_pairs_hook=hooks.pairs)
     except json.JSONDecodeError as e:
-        path = (_scan(text, e.pos) or ("", 0, ""))[0]
-        raise _located(text, path, e.pos, f"malformed JSON: {e.msg}") from None
+        failure = (e.pos, f"malformed JSON: {e.msg}")
     except _Literal as e:
-        found = _scan(text)
-        if found is None:  # pragma: no cover - the scanner and json disagree
-            raise LevelError("", f"invalid JSON literal or duplicate key {_clip(str(e))}") from None
-        raise _located(text, *found) from None
+        failure = ("literal", str(e))
+    except ValueError:  # an integer literal too long for int(): found below
+        failure = (len(text), "")
     except RecursionError:  # pragma: no cover - the bracket scan above bounds the depth
         raise LevelError("", f"nesting deeper than {MAX_NESTING} levels") from None
+    first = _risky_at(text)
+    risky = min(first) < len(text)
+    if failure is None and not risky:
+        return value
+    from . import jsonlocate as JL
+
+    doc = doc or JL.Doc(text)
+    if failure is not None and failure[0] == "literal":
+        found = hooks.locate(doc, failure[1])
+        if found is None:  # pragma: no cover - the locator and json disagree
+            raise LevelError("", f"invalid JSON literal or duplicate key {_clip(failure[1])}")
+    elif failure is not None:
+        found = (None, failure[0], failure[1])
+    else:
+        found = None
+    big = _overflowing(doc, first, None if found is None else found[1]) if risky else None
+    if big is not None:  # a number before the other problem (or the only problem)
+        found = (None, big[0], big[2])
+    if found is None:
+        return value
+    path, pos, problem = found
+    if not problem:  # pragma: no cover - json refused a number the scan did not find
+        raise LevelError("", "a number literal cannot be read")
+    raise _located(text, JL.path_at(doc, pos) if path is None else path, pos, problem) from None
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def read_file_capped(path: str | os.PathLike, limit: int = MAX_FILE_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes, for any reader of user files.
+
+    Never blocks and never reads without bound: the file is opened non-blocking (a FIFO with no
+    writer does not hang), must be a regular file (not a FIFO, device or socket: LevelError),
+    and is read to at most ``limit + 1`` bytes (a file that grows past the limit while read is
+    refused too). A directory raises IsADirectoryError; a missing file FileNotFoundError."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(21, "Is a directory", os.fspath(path))
+        if not stat.S_ISREG(st.st_mode):
+            raise LevelError("", f"is {_file_kind(st.st_mode)}, not a regular file; levels are read only "
+                             "from regular files")
+        if st.st_size > limit:
+            raise LevelError("", f"file is {st.st_size} bytes, over the {limit}-byte limit")
+        if hasattr(os, "set_blocking"):
+            os.set_blocking(fd, True)
+        chunks, total = [], 0
+        while total <= limit:
+            chunk = os.read(fd, min(1 << 20, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+        if total > limit:
+            raise LevelError("", f"file is over the {limit}-byte limit")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
 
 
 def _read_level_file(path: str | os.PathLike) -> Any:
-    size = os.path.getsize(path)
-    if size > MAX_FILE_BYTES:
-        raise LevelError("", f"file is {size} bytes, over the {MAX_FILE_BYTES}-byte limit")
-    with open(path, "rb") as fh:
-        return parse_json_text(fh.read(MAX_FILE_BYTES + 1))
+    return parse_json_text(read_file_capped(path))
 
 
 def load_level(path: str | os.PathLike) -> Level:
@@ -1018,17 +1146,10 @@ def save_level(level: Level, path: str | os.PathLike) -> None:
     """Atomically write a level: a temporary sibling file, fsync, then os.replace."""
     text = dumps_level(level)
     parse_level(json.loads(text))  # never write what would not load back
-    path = os.fspath(path)
-    tmp = f"{path}.tmp-{os.getpid()}"
-    try:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    from .output import AtomicFile  # a hidden, exclusive-create temporary sibling, fsync, os.replace
+
+    with AtomicFile(path, "w") as fh:
+        fh.write(text)
 
 
 def _fmt_num(v: float) -> str:
