@@ -1085,7 +1085,7 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
     if not ok:
         return []
     swept = [k for k in param_keys if len(param_values(ok, k)) > 1]
-    fixed = fixed_settings(ok, param_keys)
+    fixed = mpl_text(fixed_settings(ok, param_keys))
     floor = 0.0 if all((_fnum(r.get(metric)) or 0.0) >= 0 for r in ok) else None  # counts, distances, %
     n_reps = len({(r.get("level_hash"), r.get("seed")) for r in ok})
     n_levels = len({r.get("level_hash") for r in ok})
