@@ -51,6 +51,8 @@ BRAKE_FRACTION = 0.5
 BRAKE_MARGIN = 0.25
 #: The brake looks no further than this (world units), however weak the drive.
 BRAKE_REACH_MAX = 50.0
+#: Up to this many robot x (obstacle + wall + robot) pairs, the field and the brake use dense matrices.
+MATRIX_LIMIT = 4096
 
 
 class Controller:
@@ -104,10 +106,14 @@ class Controller:
         self.rob_search = max(self.rob_cut, (2 * r_max + self.brake_reach_rr) if self.brake else 0.0)
         self.dense_obs = n * m <= F.DENSE_PAIR_LIMIT
         self.dense_rob = n * n <= F.DENSE_PAIR_LIMIT
+        #: Small teams: every robot against every obstacle, wall and robot as (N, K) matrices, in
+        #: fewer numpy calls than pair lists (the same field; sums in another order).
+        self.matrix = n * (n + m + 4) <= MATRIX_LIMIT
         self._obs_tree = None
         self._alpha_col = None
         self._well_cache: dict[tuple[int, int], np.ndarray] = {}
         self._pairs = None
+        self._matrix = None
 
     # -- the terms -----------------------------------------------------------------------------
 
@@ -193,7 +199,9 @@ class Controller:
     def gradients(self, positions: np.ndarray, att_pos, att_k, att_w):
         """``(grad, repulsion)``: grad U_i at p_i for every robot ``(N, 2)`` (the robot-robot part
         turned by ``keep_right``), and its repulsive part alone (obstacles, walls, robots), which the
-        escape and the brake use. Also keeps this step's neighbour pairs for :meth:`command`."""
+        escape and the brake use. Also keeps this step's neighbours for :meth:`safe_velocity`."""
+        if self.matrix:
+            return self._gradients_matrix(positions, att_pos, att_k, att_w)
         n = len(positions)
         stat = np.zeros((n, 2))  # obstacles and walls: gradient ...
         stat_u = np.zeros(n)  # ... and potential (for the fade near the target)
@@ -241,6 +249,103 @@ class Controller:
         self._pairs = (oi, onorm, oclear, wclear, ri, rj, rdiff, rd)
         return grad, rep
 
+    def _matrix_setup(self, n: int) -> None:
+        """Buffers of the matrix path: columns are the M obstacles, the 4 walls, then the N robots."""
+        m = len(self.obstacles)
+        k = m + 4 + n
+        self._mx_n = n
+        self._out = np.zeros((n, k, 2))  # unit normals from each thing toward each robot
+        self._out[:, m:m + 4] = F.WALL_NORMALS
+        self._clear = np.zeros((n, k))
+        self._share = np.concatenate([np.ones(m + 4), np.full(n, 0.5)])
+        amp = np.concatenate([np.full(m, self.obs_amp if self.form == "clearance" else 0.0),
+                              np.full(4, self.wall_amp)])
+        self._amp_static = amp
+        self._radii = np.concatenate([self.obs_r, self.robot_r])
+        self._diag = (np.arange(n), m + 4 + np.arange(n))
+
+    def _gradients_matrix(self, positions: np.ndarray, att_pos, att_k, att_w):
+        """:meth:`gradients` for small teams: every robot against every obstacle, wall and robot."""
+        n = len(positions)
+        if getattr(self, "_mx_n", None) != n:
+            self._matrix_setup(n)
+        m = len(self.obstacles)
+        r = self.robot_r
+        out, clear = self._out, self._clear
+        centres = np.concatenate([self.obstacles, positions]) if m else positions
+        diff = positions[:, None, :] - centres[None, :, :]  # (N, M+N, 2)
+        d2 = np.einsum("nkj,nkj->nk", diff, diff)
+        d = np.sqrt(d2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = diff / d[..., None]
+        unit[d == 0.0] = 0.0  # a robot's own column, or a robot exactly on a centre
+        out[:, :m] = unit[:, :m]
+        out[:, m + 4:] = unit[:, m:]
+        cc = d - self._radii[None, :] - r[:, None]
+        clear[:, :m] = cc[:, :m]
+        clear[:, m:m + 4] = F.wall_clearance(positions, self.width, self.height, r)
+        clear[:, m + 4:] = cc[:, m:]
+        clear[self._diag] = np.inf
+        # obstacles (clearance form) and walls: one profile over the static columns
+        cs = clear[:, :m + 4]
+        sig2 = self.sigma * self.sigma
+        u = np.maximum(cs, 0.0) + self.sigma
+        e = np.exp(u * u * (-0.5 / sig2)) * self._amp_static
+        slope = e * u * (-1.0 / sig2)
+        inside = cs < 0.0
+        if inside.any():
+            u0 = self._amp_static * math.exp(-0.5)
+            e = np.where(inside, u0 - (u0 / self.sigma) * cs, e)
+            slope = np.where(inside, -u0 / self.sigma, slope)
+        far = cs > self.clear_cut
+        e[far] = 0.0
+        slope[far] = 0.0
+        stat = np.einsum("nk,nkj->nj", slope, out[:, :m + 4])
+        stat_u = e.sum(1)
+        if self.form == "centre" and m and self.obs_amp != 0.0:
+            uo = self.obs_amp * np.exp(d2[:, :m] * (-1.0 / self.obs_denom))
+            uo[d2[:, :m] > self.obs_cut * self.obs_cut] = 0.0
+            stat += np.einsum("nm,nmj->nj", uo * (-2.0 / self.obs_denom), diff[:, :m])
+            stat_u += uo.sum(1)
+        if self.zone > 0:
+            fade, dfade = F.target_fade(positions, att_pos[:, 0], self.zone)
+            rep = stat * fade[:, None] + stat_u[:, None] * dfade
+        else:
+            rep = stat
+        if n > 1 and self.rob_amp != 0.0:
+            dr2 = d2[:, m:]
+            w = np.exp(dr2 * (-1.0 / self.rob_denom))
+            w *= -2.0 * self.rob_amp / self.rob_denom
+            w[dr2 > self.rob_cut * self.rob_cut] = 0.0
+            rep += F.rotate(np.einsum("nm,nmj->nj", w, diff[:, m:]), self.keep_right)
+        grad = rep.copy()
+        for t in range(att_pos.shape[1]):
+            grad += F.attractor_gradient(positions, att_pos[:, t], att_k[:, t], att_w[:, t], self.eps)
+        self._pairs = None
+        if self.brake:
+            share = self._share
+            c = np.maximum(clear - self.margin, 0.0)
+            allowed = np.minimum(c * (BRAKE_FRACTION / self.dt), np.sqrt(c * share * (2.0 * self.accel)))
+            allowed *= share
+            self._matrix = allowed
+        return grad, rep
+
+    def _brake_matrix(self, velocity: np.ndarray) -> np.ndarray:
+        out, allowed = self._out, self._matrix
+        approach = -np.einsum("nj,nkj->nk", velocity, out)  # speed toward each thing
+        excess = approach - allowed
+        if not (excess > 0).any():
+            return velocity
+        np.maximum(excess, 0.0, out=excess)
+        v = velocity + np.einsum("nk,nkj->nj", excess, out)
+        approach = -np.einsum("nj,nkj->nk", v, out)
+        over = approach > allowed * (1.0 + 1e-9)
+        if over.any():
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ratio = np.where(over, allowed / approach, 1.0).min(1)
+            v *= ratio[:, None]
+        return v
+
     def team_gradient(self, positions: np.ndarray, att_pos, att_k, att_w) -> np.ndarray:
         """grad U_i at p_i for every robot, ``(N, 2)`` (see :meth:`gradients`)."""
         return self.gradients(positions, att_pos, att_k, att_w)[0]
@@ -278,7 +383,11 @@ class Controller:
         """Stage 4: ``velocity`` ``(N, 2)`` units/s with every approach component limited (module
         docstring), using the neighbour pairs of the last :meth:`gradients` call. A no-op with
         ``safety = none``."""
-        if not self.brake or self._pairs is None:
+        if not self.brake:
+            return velocity
+        if self.matrix:
+            return self._brake_matrix(velocity) if self._matrix is not None else velocity
+        if self._pairs is None:
             return velocity
         oi, onorm, oclear, wclear, ri, rj, rdiff, rd = self._pairs
         n = len(velocity)

@@ -4,13 +4,14 @@ The world is rasterised into square cells (side ``h``, at least :data:`MIN_CELL`
 worlds so that there are at most :data:`MAX_CELLS`); a cell is blocked when a robot of the level's
 largest radius centred there would be within one cell of an obstacle or a wall
 (:func:`pfarena.generate.occupancy`). :meth:`NavGrid.distance_to` gives the 8-connected
-shortest-path length (world units) from every free cell to a point, computed once per point with
-scipy's Dijkstra and cached; :meth:`NavGrid.downhill` turns it into a heading per robot: toward the
+shortest-path length (world units) from every free cell to a point, with scipy's Dijkstra; :meth:`NavGrid.downhill` turns it into a heading per robot: toward the
 lowest-distance free cell within two cells, which is where the shortest path goes.
 
 The ``path`` escape (:mod:`pfarena.escape`) follows these headings; because a shortest-path distance
 has no local minimum but the target, a robot following it cannot be trapped. Work grows with the
-number of distinct targets asked for, never with the number of robots.
+number of distinct targets asked for, never with the number of robots: each target's field is
+computed once, the first time a robot needs it, and kept (float32, at most ``MAX_CELLS`` cells
+each) in one stacked array that a single gather reads for every robot.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 from .level import Level
 
 MIN_CELL = 0.25
-MAX_CELLS = 250_000
+MAX_CELLS = 100_000
 #: Cells looked at around a robot's cell, per side, when choosing its heading.
 LOOKAHEAD = 2
 
@@ -41,7 +42,8 @@ class NavGrid:
         self.ny, self.nx = self.blocked.shape
         self.free = np.flatnonzero(~self.blocked.ravel())
         self._graph = None
-        self._cache: dict[tuple[float, float], np.ndarray] = {}
+        self._row: dict[tuple[float, float], int] = {}  # point -> row of the stacked fields
+        self._stack = np.empty((0, self.ny, self.nx), dtype=np.float32)
 
     def cell_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row and column ``(K,)`` of the cells holding ``points`` ``(K, 2)`` (clipped to the grid)."""
@@ -79,8 +81,6 @@ class NavGrid:
         """Shortest-path length ``(ny, nx)`` from every cell to ``point`` (``inf`` where blocked or
         cut off). The path starts from the free cell nearest to ``point``."""
         key = (float(point[0]), float(point[1]))
-        if key in self._cache:
-            return self._cache[key]
         from scipy.sparse.csgraph import dijkstra
 
         if self._graph is None:
@@ -92,9 +92,24 @@ class NavGrid:
             src = int(self.free[int(np.argmin(d2))])
             dist = dijkstra(self._graph, directed=False, indices=src)
             dist[self.blocked.ravel()] = np.inf
-        out = dist.reshape(self.ny, self.nx)
-        self._cache[key] = out
-        return out
+        return dist.reshape(self.ny, self.nx)
+
+    def _rows_for(self, targets: np.ndarray) -> np.ndarray:
+        """Row of each target's distance field in the stacked array, computing new ones."""
+        uniq, inv = np.unique(targets, axis=0, return_inverse=True)
+        rows = np.empty(len(uniq), dtype=np.intp)
+        new = []
+        for k, tp in enumerate(uniq.tolist()):  # one look-up per distinct target, not per robot
+            key = (float(tp[0]), float(tp[1]))
+            row = self._row.get(key)
+            if row is None:
+                row = len(self._stack) + len(new)
+                new.append(self.distance_to(key).astype(np.float32))
+                self._row[key] = row
+            rows[k] = row
+        if new:
+            self._stack = np.concatenate([self._stack, np.stack(new)])
+        return rows[inv.ravel()]
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Unit headings ``(K, 2)`` along the shortest paths from ``positions`` to ``targets``
@@ -104,23 +119,18 @@ class NavGrid:
         out = np.zeros((len(p), 2))
         if not len(p):
             return out
+        field = self._rows_for(t)
         j, i = self.cell_of(p)
         offs = np.arange(-LOOKAHEAD, LOOKAHEAD + 1)
         dj, di = np.meshgrid(offs, offs, indexing="ij")
-        dj, di = dj.ravel(), di.ravel()
-        uniq, inv = np.unique(t, axis=0, return_inverse=True)
-        for k, tp in enumerate(uniq):  # one pass per distinct target, not per robot
-            rows = np.flatnonzero(inv.ravel() == k)
-            dist = self.distance_to(tp)
-            jj = np.clip(j[rows, None] + dj[None, :], 0, self.ny - 1)
-            ii = np.clip(i[rows, None] + di[None, :], 0, self.nx - 1)
-            d = dist[jj, ii]  # (R, 25)
-            best = np.argmin(d, axis=1)
-            finite = np.isfinite(d[np.arange(len(rows)), best])
-            cx = (ii[np.arange(len(rows)), best] + 0.5) * self.h
-            cy = (jj[np.arange(len(rows)), best] + 0.5) * self.h
-            vec = np.column_stack([cx, cy]) - p[rows]
-            norm = np.hypot(vec[:, 0], vec[:, 1])
-            ok = finite & (norm > 1e-9)
-            out[rows[ok]] = vec[ok] / norm[ok, None]
+        jj = np.clip(j[:, None] + dj.ravel()[None, :], 0, self.ny - 1)
+        ii = np.clip(i[:, None] + di.ravel()[None, :], 0, self.nx - 1)
+        d = self._stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
+        best = np.argmin(d, axis=1)
+        k = np.arange(len(p))
+        finite = np.isfinite(d[k, best])
+        vec = np.column_stack([(ii[k, best] + 0.5) * self.h, (jj[k, best] + 0.5) * self.h]) - p
+        norm = np.hypot(vec[:, 0], vec[:, 1])
+        ok = finite & (norm > 1e-9)
+        out[ok] = vec[ok] / norm[ok, None]
         return out

@@ -168,6 +168,9 @@ def test_team_gradient_dense_and_sparse_paths_agree(make_level, form):
     c.dense_rob = c.dense_obs = True
     dense = c.team_gradient(pos, a_pos, k, w)
     np.testing.assert_allclose(sparse, dense, rtol=1e-10, atol=1e-12)
+    c.matrix = True  # the small-team matrix path
+    np.testing.assert_allclose(c.team_gradient(pos, a_pos, k, w), dense, rtol=1e-10, atol=1e-12)
+    c.matrix = False
     # ... and both are each robot's own field, as Simulation.gradient / view computes it.
     for i in (0, n // 2, n - 1):
         others = np.delete(pos, i, axis=0)
