@@ -324,11 +324,17 @@ class Controller:
         self._pairs = None
         if self.brake:
             share = self._share
-            c = np.maximum(clear - self.margin, 0.0)
-            allowed = np.minimum(c * (BRAKE_FRACTION / self.dt), np.sqrt(c * share * (2.0 * self.accel)))
-            allowed *= share
-            self._matrix = allowed
+            self._matrix = self._allowed(np.maximum(clear - self.margin, 0.0), share)
         return grad, rep
+
+    def _allowed(self, c: np.ndarray, share: np.ndarray) -> np.ndarray:
+        """Largest approach speed toward things at clearance ``c`` (beyond the margin), of which this
+        robot may use ``share``: ``share * min(BRAKE_FRACTION c / dt, sqrt(2 a share c))``."""
+        allowed = c * (BRAKE_FRACTION / self.dt)
+        if math.isfinite(self.accel):
+            np.minimum(allowed, np.sqrt(c * share * (2.0 * self.accel)), out=allowed)
+        allowed *= share
+        return allowed
 
     def _brake_matrix(self, velocity: np.ndarray) -> np.ndarray:
         out, allowed = self._out, self._matrix
@@ -422,7 +428,7 @@ class Controller:
         nv = np.concatenate(nrm)
         c = np.maximum(np.concatenate(clr) - self.margin, 0.0)
         s = np.concatenate(share)
-        allowed = s * np.minimum(BRAKE_FRACTION * c / self.dt, np.sqrt(2.0 * self.accel * s * c))
+        allowed = self._allowed(c, s)
         v = velocity.copy()
         # Remove the excess approach along each normal (exact for one constraint or orthogonal ones) ...
         approach = np.einsum("pj,pj->p", np.take(v, i, axis=0), nv)
