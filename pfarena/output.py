@@ -403,7 +403,9 @@ class AtomicFile(_Staged):
                     fh.close()
             self.fh = None
         if exc_type is not None:
-            if isinstance(exc, OSError) and exc.filename is None and _is_space_error(exc):
+            # A full disk inside a standalone block was this file's; inside an Outputs transaction
+            # the block may span other writers, so Outputs names the candidates instead.
+            if not self._deferred and isinstance(exc, OSError) and exc.filename is None and _is_space_error(exc):
                 self.retarget(exc, own=True)
             self._fail(exc)
         return False
