@@ -7,7 +7,8 @@ pfarena writes, so that a string is always shown as the text it is and never act
   are never passed here: a negative velocity stays ``-0.5``.
 * :func:`mpl_text` -- matplotlib text: ``$`` would start mathtext (``$\\q$`` even fails to parse).
 * :func:`md_text` -- Markdown: raw HTML (``<script>``), links and images (``[x](...)``), code
-  spans and table pipes are escaped; the text reads the same when rendered.
+  spans, table pipes and ``$`` (math on some renderers) are escaped; the text reads the same
+  when rendered.
 
 Standard library only.
 """
@@ -32,7 +33,7 @@ def mpl_text(s: str) -> str:
     return str(s).replace("$", r"\$")
 
 
-_MD = str.maketrans({"\\": "\\\\", "`": "\\`", "[": "\\[", "]": "\\]", "|": "\\|"})
+_MD = str.maketrans({"\\": "\\\\", "`": "\\`", "[": "\\[", "]": "\\]", "|": "\\|", "$": "\\$"})
 
 
 def md_text(s: str) -> str:

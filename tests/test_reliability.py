@@ -531,6 +531,7 @@ def test_report_escapes_level_strings_in_markdown_as_in_html(hostile_level, tmp_
     assert "&lt;script&gt;alert(1)&lt;/script&gt;" in md
     assert not re.search(r"(?<!\\)\]\(javascript:", md) and "\\[click\\](javascript:alert(1))" in md
     assert "\n# not a heading" not in md and "\\# not a heading" in md
+    assert "\\$\\\\q\\$" in md  # no math on renderers that read $...$
 
 
 def test_sweep_plot_titles_with_dollars(hostile_level, tmp_path, capsys):
