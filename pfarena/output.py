@@ -266,6 +266,9 @@ class _Staged:
         if not self.ready:
             raise RuntimeError(f"{self.given}: output was declared but never written")
         t = self.target
+        if not self.overwrite and self.kind == "file":
+            self._link_in(t)
+            return
         if not self.overwrite:
             # No old output to keep: rename straight in. The kernel refuses (ENOTEMPTY/EEXIST) if a
             # directory appeared there and was filled since the check, so two runs cannot both win.
@@ -282,6 +285,24 @@ class _Staged:
             self._old = _hidden_sibling(t, "old")
             os.replace(t, self._old)
         os.replace(self.tmp, t)
+        self._swapped = True
+
+    def _link_in(self, t: Path) -> None:
+        """Put a new file in place only if nothing is there: ``link`` fails with EEXIST when another
+        process created the file since the check (``rename`` would silently replace it)."""
+        try:
+            os.link(self.tmp, t)
+        except FileExistsError:
+            raise OutputConflict(f"{self.given}: another process wrote it while this run worked; this run's "
+                                 "outputs were not kept (pass --overwrite to replace it)") from None
+        except OSError:  # no hard links here (some file systems): check, then rename
+            if os.path.lexists(t):
+                raise OutputConflict(f"{self.given}: another process wrote it while this run worked; this "
+                                     "run's outputs were not kept (pass --overwrite to replace it)") from None
+            os.replace(self.tmp, t)
+        else:
+            with contextlib.suppress(OSError):
+                os.unlink(self.tmp)
         self._swapped = True
 
     def rollback(self) -> None:
@@ -482,9 +503,13 @@ class Outputs:
         # here every output is in place, in declaration order; on any exception, none is.
     """
 
-    def __init__(self):
+    def __init__(self, overwrite: bool = True):
+        """``overwrite=False``: a file output that another process creates while the run works
+        is not replaced; the commit fails with :class:`OutputConflict` (the command checked at
+        the start that the file did not exist)."""
         self._items: list[_Staged] = []
         self._protected: list[Path] = []
+        self.overwrite = overwrite
 
     def __enter__(self) -> Outputs:
         return self
@@ -527,6 +552,7 @@ class Outputs:
         """Declare an output file; write it later with ``with outs.file(...) as fh`` (or keep the
         returned object and ``with`` it when the content is ready)."""
         f = AtomicFile(target, mode, newline, confined=confined, _deferred=True)
+        f.overwrite = self.overwrite
         self._check(f)
         self._items.append(f)
         return f

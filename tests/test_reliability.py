@@ -648,3 +648,33 @@ def test_the_editors_recovery_file_is_never_written_through_a_link(tmp_path):
     assert victim.read_text(encoding="utf-8") == "keep"
     assert app.recovered is not None and not app.recovered.is_symlink()
     assert E.get(E.load_draft(app.recovered), "r1")["x"] == 2.0
+
+
+def test_a_file_created_by_another_run_meanwhile_is_not_replaced(tmp_path):
+    with pytest.raises(OutputConflict, match="another process wrote it"):
+        with Outputs(overwrite=False) as outs:
+            with outs.file(tmp_path / "t.csv") as fh:
+                fh.write("mine")
+            (tmp_path / "m.json").write_text("theirs", encoding="utf-8")  # the other run commits first
+            with outs.file(tmp_path / "m.json") as fh:
+                fh.write("mine")
+    assert (tmp_path / "m.json").read_text(encoding="utf-8") == "theirs"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]  # t.csv was rolled back
+
+
+def test_the_losing_play_writing_the_same_new_metrics_file_exits_1(tmp_path, capsys, monkeypatch):
+    from pfarena.sim import Simulation
+
+    real = Simulation.metrics
+    target = tmp_path / "m.json"
+
+    def other_run_finishes_first(self):
+        target.write_text("{}\n", encoding="utf-8")
+        return real(self)
+
+    monkeypatch.setattr(Simulation, "metrics", other_run_finishes_first)
+    rc, out, err = run_cli(capsys, "play", PAPER, "--metrics", target, "--trace", tmp_path / "t.csv", "--steps", "3")
+    assert rc == 1 and out == ""
+    assert "m.json: another process wrote it" in one_line(err)
+    assert target.read_text(encoding="utf-8") == "{}\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]

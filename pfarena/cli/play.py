@@ -89,7 +89,7 @@ def run(args) -> int:
     with contextlib.ExitStack() as stack:
         # All outputs are declared (and their paths checked) here, before the run; they are moved
         # into place together, metrics last, only if everything succeeded (pfarena.output.Outputs).
-        outs = stack.enter_context(Outputs())
+        outs = stack.enter_context(Outputs(overwrite=args.overwrite))
         outs.protect(args.level)
         frames_dir = None
         if args.frames:
