@@ -678,3 +678,25 @@ def test_the_losing_play_writing_the_same_new_metrics_file_exits_1(tmp_path, cap
     assert "m.json: another process wrote it" in one_line(err)
     assert target.read_text(encoding="utf-8") == "{}\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.json"]
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_a_sigterm_swallowed_by_a_finaliser_is_delivered_again():
+    """Python ignores an exception raised inside ``__del__``; a SIGTERM that lands there must
+    still stop the command."""
+    from pfarena.cli import _terminate_like_ctrl_c
+    from pfarena.errors import Terminated
+
+    class Finaliser:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler runs inside this finaliser
+            sum(range(1000))
+
+    seen: list[int] = []
+    with pytest.raises(Terminated):
+        with _terminate_like_ctrl_c(seen):
+            Finaliser()
+            end = time.monotonic() + 30
+            while time.monotonic() < end:  # a long run that only the signal should end
+                sum(range(1000))
+    assert seen[0] == signal.SIGTERM

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -61,13 +62,28 @@ def _terminate_like_ctrl_c(seen: list[int]):
         seen.append(signum)
         raise Terminated(signum)
 
+    old_hook = sys.unraisablehook
+
+    def redeliver(unraisable):
+        """A signal's exception raised inside a finaliser (``__del__``, a weakref callback) is
+        swallowed by Python; deliver the signal again so the command still stops."""
+        exc = unraisable.exc_value
+        if isinstance(exc, KeyboardInterrupt):  # Terminated included
+            signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
+            # from another thread, a moment later: the handler then runs outside the finaliser
+            threading.Timer(0.01, os.kill, (os.getpid(), signum)).start()
+        else:
+            old_hook(unraisable)
+
     old = {}
     for s in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if s is not None and signal.getsignal(s) in (signal.SIG_DFL, signal.default_int_handler):
             old[s] = signal.signal(s, handler)
+    sys.unraisablehook = redeliver
     try:
         yield
     finally:
+        sys.unraisablehook = old_hook
         for s, h in old.items():
             signal.signal(s, h)
 
