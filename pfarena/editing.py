@@ -4,7 +4,7 @@ inline validation through the loader, and atomic saving.
 This module is the model behind the level editor (:mod:`pfarena.editor_gui`) and the scripted
 ``pfarena level`` commands. It imports no GUI library, prints nothing and picks no exit codes.
 
-The state is a *draft*: a plain ``dict`` in level format v1 (what :meth:`Level.to_dict` returns),
+The state is a *draft*: a plain ``dict`` in level format v1 (what :meth:`pfarena.level.Level.to_dict` returns),
 which may be invalid while someone is building it (a robot dragged into an obstacle, a level with
 no goal yet). Every operation is a pure function ``draft -> new draft`` that never mutates its
 input (unchanged lists are shared, changed ones copied), so undo is a stack of earlier drafts.
@@ -29,9 +29,11 @@ from typing import Any, Callable
 
 from .level import (
     FORMAT,
+    PARAM_INDEX,
     VERSION,
     Level,
     LevelError,
+    check_param,
     parse_json_text,
     parse_level,
     read_file_capped,
@@ -378,6 +380,69 @@ def set_name(data: dict, name: str) -> dict:
 
 
 # --------------------------------------------------------------------------------------------
+# Parameters (the sections field, controller, battery, physics, run)
+# --------------------------------------------------------------------------------------------
+
+
+def param_value(data: dict, dotted: str) -> Any:
+    """The draft's value of ``section.key``, or the parameter's default where the draft has none."""
+    p = PARAM_INDEX[dotted]
+    sec = data.get(p.section)
+    if isinstance(sec, dict) and p.key in sec:
+        return sec[p.key]
+    return p.default
+
+
+def param_is_set(data: dict, dotted: str) -> bool:
+    """True when the draft states ``section.key`` itself (rather than leaving the default)."""
+    p = PARAM_INDEX[dotted]
+    sec = data.get(p.section)
+    return isinstance(sec, dict) and p.key in sec
+
+
+def param_from_text(dotted: str, text: str) -> Any:
+    """A typed value for ``section.key`` (``"3"`` -> 3, ``"0.5"`` -> 0.5, a choice as typed),
+    checked by the loader: LevelError with its message (``field.beta: must be > 1e-09, got -1``)."""
+    p = PARAM_INDEX.get(dotted)
+    t = str(text).strip()
+    value: Any = t
+    if p is not None and p.kind != "choice":
+        for conv in (int, float):
+            try:
+                value = conv(t)
+                break
+            except ValueError:
+                continue
+    return check_param(dotted, value)
+
+
+def set_param(data: dict, dotted: str, value: Any) -> dict:
+    """Set ``section.key`` (checked by the loader first; LevelError names the key). ``None``
+    removes the key, so the default applies again. Returns the new draft (the same object if
+    nothing changed)."""
+    if dotted not in PARAM_INDEX:
+        check_param(dotted, value)  # raises: unknown parameter (did you mean ...?)
+    p = PARAM_INDEX[dotted]
+    sec = data.get(p.section)
+    sec = dict(sec) if isinstance(sec, dict) else {}
+    if value is None:
+        if p.key not in sec:
+            return data
+        del sec[p.key]
+    else:
+        value = check_param(dotted, value)
+        if p.key in sec and type(sec[p.key]) is type(value) and sec[p.key] == value:
+            return data
+        sec[p.key] = value
+    out = dict(data)
+    if sec:
+        out[p.section] = sec
+    else:
+        out.pop(p.section, None)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
 # Validation
 # --------------------------------------------------------------------------------------------
 
@@ -388,7 +453,7 @@ class Validation:
 
     ``message`` is the loader's one-line message (``""`` when valid); ``path`` its JSON path;
     ``faults`` maps each offending item id to a short reason (the loader's for the item it
-    named); ``level`` is the parsed :class:`Level` when valid. ``incomplete`` is true when the
+    named); ``level`` is the parsed :class:`pfarena.level.Level` when valid. ``incomplete`` is true when the
     only thing the loader objects to is a missing robot, home or goal (a draft in progress).
     ``problems``: every problem the loader lists, one line each (``message`` is the first).
     """
@@ -413,7 +478,7 @@ _QUOTED = re.compile(r"'([^']*)'")
 def validate(data: dict) -> Validation:
     """Validate a draft with the loader, and find every item at fault (see module docstring).
 
-    ``message`` is what :func:`parse_level` raises; ``problems`` lists every problem the loader
+    ``message`` is what :func:`pfarena.level.parse_level` raises; ``problems`` lists every problem the loader
     finds (:func:`pfarena.level.validate_level`, same words)."""
     faults = geometry_faults(data)
     errors = validate_level(copy.deepcopy(data), limit=200)
@@ -516,7 +581,7 @@ def _as_error(v: Validation) -> LevelError:
 def save(data: dict, path: str | os.PathLike) -> Level:
     """Validate and atomically write a draft with :func:`pfarena.level.save_level` (temporary
     sibling, fsync, ``os.replace``). An invalid draft is not written: LevelError with the
-    loader's message. Returns the saved Level (which :func:`load_level` reads back equal)."""
+    loader's message. Returns the saved Level (which :func:`pfarena.level.load_level` reads back equal)."""
     v = validate(data)
     if not v.ok:
         raise _as_error(v)
@@ -555,7 +620,7 @@ class Editor:
     """A draft with an undo/redo history.
 
     ``editor.do(add_item, "robots", 3, 4)`` applies an operation (any function ``draft, *args ->
-    draft`` or ``-> (draft, value)``), records the previous draft for :meth:`undo`, clears the
+    draft`` or ``-> (draft, value)``), records the previous draft for :meth:`Editor.undo`, clears the
     redo stack and returns the operation's value (or None). Consecutive operations that pass the
     same ``merge`` key (a drag, a run of scroll-wheel steps) become one undo step.
     """

@@ -1,64 +1,140 @@
-"""Escaping strings from a level (ids, names, descriptions, notes, file names) for the formats
-pfarena writes, so that a string is always shown as the text it is and never acts as markup.
+"""Escape from traps: what a robot does once the stall detector fires (``controller.escape``).
 
-* :func:`csv_text` -- a spreadsheet cell: text that begins with ``=``, ``+``, ``-``, ``@``, a tab
-  or a carriage return would be run as a formula by Excel, LibreOffice or Google Sheets (CSV
-  formula injection), so it gets a leading apostrophe (the OWASP advice). Numbers are not text and
-  are never passed here: a negative velocity stays ``-0.5``.
-* :func:`mpl_text` -- matplotlib text: ``$`` would start mathtext (``$\\q$`` even fails to parse).
-* :func:`md_text` -- Markdown: raw HTML (``<script>``), links and images (``[x](...)``), code
-  spans, table pipes and ``$`` (math on some renderers) are escaped; the text reads the same
-  when rendered.
+A potential field has local minima (a robot in front of an obstacle, the goal behind it) and
+limit cycles (two robots nudging each other to and fro); gradient descent alone stays in them. When
+the simulation's stall detector fires for a robot, its escape runs for ``escape_steps`` control
+steps, and again if the robot is still stalled when it ends:
 
-Standard library only.
+* ``vortex``: the robot circles the strongest repulsor it feels: the step gains a component of
+  ``max_step`` along the repulsion turned by 90 degrees, on alternating sides at each new escape
+  (first counter-clockwise), so a robot that cannot get round one way tries the other;
+* ``random``: the robot heads in a seeded random direction at ``max_step``;
+* ``virtual``: a repulsor (a Gaussian of the obstacles' amplitude and sigma, seen by this robot
+  only) is left close to the trap, offset in a seeded random direction, for ``10 x escape_steps``
+  steps, filling the local minimum; up to :data:`VIRTUAL_SLOTS` per robot;
+* ``path``: the robot follows the shortest path on the level's free-space grid toward its active
+  target (:class:`pfarena.navgrid.NavGrid`), which has no local minimum to be caught in; every
+  second escape of the same robot backs off in a seeded random direction instead, which breaks
+  the deadlock of two robots whose paths run into each other;
+* ``none``: nothing (the paper).
+
+The safety brake (:meth:`pfarena.controller.Controller.safe_velocity`) still applies to an escaping
+robot. State is arrays over robots; there is no Python loop over robots.
 """
 
 from __future__ import annotations
 
-import html
+import numpy as np
 
-__all__ = ["csv_text", "mpl_text", "md_text", "md_block", "md_code"]
+from .level import Level
 
-#: First characters that make a spreadsheet treat a cell as a formula.
-FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
-
-
-def csv_text(s: str) -> str:
-    """``"=1+1"`` -> ``"'=1+1"``; any other text unchanged."""
-    return "'" + s if s.startswith(FORMULA_START) else s
+STRATEGIES = ("path", "vortex", "random", "virtual", "none")
+#: Virtual repulsors kept per robot (the oldest is replaced first).
+VIRTUAL_SLOTS = 4
+#: A virtual repulsor lives this many times escape_steps.
+VIRTUAL_LIFE = 10
 
 
-def mpl_text(s: str) -> str:
-    """``"$\\q$"`` -> ``"\\$\\q\\$"``: matplotlib shows the dollars instead of parsing mathtext."""
-    return str(s).replace("$", r"\$")
+class Escape:
+    """Escape state for the robots of one run; ``rng`` is the run's generator."""
 
+    def __init__(self, level: Level, rng: np.random.Generator):
+        c, fp = level.controller, level.field
+        n = len(level.robots)
+        self.kind = c.escape
+        self.steps = c.escape_steps
+        self.max_step = c.max_step
+        self.rng = rng
+        self.left = np.zeros(n, dtype=np.int64)  # steps of escape left
+        self.count = np.zeros(n, dtype=np.int64)  # escapes started, per robot
+        self.heading = np.zeros((n, 2))
+        self.amp = fp.obstacle_amplitude
+        self.denom = 2.0 * fp.obstacle_sigma**2
+        self.offset = 0.3 * fp.obstacle_sigma
+        self.vpos = np.zeros((n, VIRTUAL_SLOTS, 2))
+        self.vlife = np.zeros((n, VIRTUAL_SLOTS), dtype=np.int64)
+        self.started = 0
+        self._level = level
+        self._grid = None
 
-_MD = str.maketrans({"\\": "\\\\", "`": "\\`", "[": "\\[", "]": "\\]", "|": "\\|", "$": "\\$"})
+    @property
+    def active(self) -> np.ndarray:
+        """Robots escaping now, ``(N,)`` bool."""
+        return self.left > 0
 
+    def start(self, rows: np.ndarray, positions: np.ndarray) -> None:
+        """Begin an escape for the robots in ``rows`` (bool ``(N,)``: stalled, not escaping)."""
+        if self.kind == "none" or not np.count_nonzero(rows):
+            return
+        k = int(np.count_nonzero(rows))
+        self.started += k
+        self.left[rows] = self.steps
+        self.count[rows] += 1
+        if self.kind in ("random", "virtual", "path"):
+            a = self.rng.uniform(0.0, 2.0 * np.pi, k)
+            self.heading[rows] = np.column_stack([np.cos(a), np.sin(a)])
+        if self.kind == "virtual":
+            idx = np.flatnonzero(rows)
+            slot = (self.count[idx] - 1) % VIRTUAL_SLOTS
+            self.vpos[idx, slot] = positions[idx] - self.offset * self.heading[idx]
+            self.vlife[idx, slot] = VIRTUAL_LIFE * self.steps
 
-def md_text(s: str) -> str:
-    """Plain text for a Markdown paragraph, heading or table cell (one line)."""
-    one = " ".join(str(s).splitlines())
-    return html.escape(one, quote=False).translate(_MD)
+    def gradient(self, positions: np.ndarray) -> np.ndarray | None:
+        """Gradient ``(N, 2)`` of each robot's own virtual repulsors, or None when there are none."""
+        if self.kind != "virtual" or not np.count_nonzero(self.vlife):
+            return None
+        diff = positions[:, None, :] - self.vpos  # (N, S, 2)
+        d2 = np.einsum("nsj,nsj->ns", diff, diff)
+        w = (-2.0 * self.amp / self.denom) * np.exp(-d2 / self.denom) * (self.vlife > 0)
+        return np.einsum("ns,nsj->nj", w, diff)
 
+    @property
+    def grid(self):
+        """The level's free-space grid (built on first use)."""
+        if self._grid is None:
+            from .navgrid import NavGrid
 
-def md_block(s: str) -> str:
-    """Plain text of several lines (a description): each line as :func:`md_text`, and a line
-    that would open a heading starts with a backslash."""
-    out = []
-    for line in str(s).splitlines():
-        t = md_text(line)
-        out.append("\\" + t if t.lstrip().startswith("#") else t)
-    return "\n".join(out)
+            self._grid = NavGrid(self._level)
+        return self._grid
 
+    def steer(self, step: np.ndarray, repulsion: np.ndarray, positions: np.ndarray | None = None,
+              targets: np.ndarray | None = None) -> np.ndarray:
+        """The step ``(N, 2)`` (world units) with the escaping robots' steps replaced or bent.
+        ``positions`` and active ``targets`` ``(N, 2)`` are needed by ``path``."""
+        act = self.active
+        if self.kind in ("none", "virtual") or not np.count_nonzero(act):
+            return step
+        step = step.copy()
+        if self.kind == "path":
+            heading = self.grid.downhill(positions[act], targets[act])
+            # Every other escape of a robot backs off at random instead: two robots whose shortest
+            # paths run into each other (a head-on pair in a corridor) would otherwise push forever.
+            back = (self.count[act] % 2 == 0) | ~np.any(heading != 0.0, axis=1)
+            heading[back] = self.heading[act][back]
+            step[act] = self.max_step * heading
+            return step
+        if self.kind == "random":
+            step[act] = self.max_step * self.heading[act]
+            return step
+        # vortex: along the repulsion turned by +-90 degrees, on top of the field's own step
+        rep = -repulsion[act]
+        norm = np.hypot(rep[:, 0], rep[:, 1])
+        sign = np.where(self.count[act] % 2 == 1, 1.0, -1.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            tangent = np.column_stack([-rep[:, 1], rep[:, 0]]) * (sign / norm)[:, None]
+        lone = ~(norm > 1e-9)  # nothing repels: head off at random instead
+        if np.count_nonzero(lone):
+            a = self.rng.uniform(0.0, 2.0 * np.pi, int(np.count_nonzero(lone)))
+            tangent[lone] = np.column_stack([np.cos(a), np.sin(a)])
+        s = step[act] + self.max_step * tangent
+        n2 = np.hypot(s[:, 0], s[:, 1])
+        step[act] = s * np.minimum(1.0, self.max_step / np.maximum(n2, 1e-300))[:, None]
+        return step
 
-def md_code(s: str) -> str:
-    """An inline code span that holds ``s`` verbatim whatever backticks it contains."""
-    one = " ".join(str(s).splitlines())
-    run, longest = 0, 0
-    for c in one:
-        run = run + 1 if c == "`" else 0
-        longest = max(longest, run)
-    fence = "`" * (longest + 1)
-    pad = " " if one.startswith("`") or one.endswith("`") else ""
-    return f"{fence}{pad}{one}{pad}{fence}"
+    def tick(self) -> None:
+        """One control step has passed."""
+        if self.kind == "none":
+            return
+        np.maximum(self.left - 1, 0, out=self.left)
+        if self.kind == "virtual":
+            np.maximum(self.vlife - 1, 0, out=self.vlife)

@@ -3,7 +3,7 @@ over the text, so that naming the place of an error costs well under a second ev
 16 MiB size limit.
 
 The loader (:mod:`pfarena.level`) first learns *where* a problem is (the offset of a syntax error
-from :mod:`json`, the n-th NaN/Infinity or object its strict hooks refused, or the offset of an
+from ``json``, the n-th NaN/Infinity or object its strict hooks refused, or the offset of an
 overflowing literal), and only then asks this module for the path there. Only the text before
 that offset is scanned for the path.
 
@@ -98,7 +98,7 @@ def path_at(text: str | Doc, offset: int) -> str:
     """The JSON path (as :func:`pfarena.level.join_path` spells it, root ``""``) of the value being
     read at character ``offset``: ``robots[2].x`` for an offset at the value of ``x``; the
     container's path where no key is read yet. ``text[:offset]`` should be a valid JSON prefix (it
-    is, up to the offset :mod:`json` reports)."""
+    is, up to the offset ``json`` reports)."""
     from .level import join_path
 
     doc = _doc(text)

@@ -57,9 +57,11 @@ METRICS: tuple[str, ...] = (
     "contacts_robot_wall",
     "stalled_steps",  # robot-steps spent stalled
     "time_stalled",  # stalled_steps * dt, robot-seconds
-    "path_length",  # distance travelled, summed over robots, world units
+    "distance",  # distance travelled, summed over robots, world units (as in `play --metrics`)
     "sim_time",  # simulated seconds
 )
+#: Metric columns renamed since a journal may have been written: new name -> old name.
+RENAMED_FROM = {"distance": "path_length"}
 #: Columns before the parameter columns.
 ID_COLUMNS = ("key", "level", "level_file", "level_hash", "n_robots", "seed", "steps")
 STATUS_COLUMNS = ("status", "error")
@@ -304,7 +306,7 @@ def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], s
     with the last ``--set`` varying fastest, then seeds).
 
     Every combination is applied to every level with ``Level.with_overrides`` first, so an unknown
-    key ("did you mean ...?") or a value out of range raises :class:`LevelError` (with ``.file``
+    key ("did you mean ...?") or a value out of range raises :class:`pfarena.level.LevelError` (with ``.file``
     naming the offending ``--set``) before any run starts. ``seeds=None`` uses each level's
     ``run.seed``; ``steps=None`` each (overridden) level's ``run.steps``.
     """
@@ -381,7 +383,7 @@ def run_task(task: Task) -> dict:
                "contacts_robot_obstacle": con["robot_obstacle"], "contacts_robot_wall": con["robot_wall"],
                "stalled_steps": tot["stalled_steps"],
                "time_stalled": round(tot["stalled_steps"] * level.run.dt, 9),
-               "path_length": tot["distance"], "sim_time": m["time"]}
+               "distance": tot["distance"], "sim_time": m["time"]}
     except Exception as e:  # a failed run is recorded, the sweep goes on
         row = {"key": task.key, "status": "error", "error": _one_line(e), **{k: None for k in METRICS}}
     row["wall_s"] = round(time.perf_counter() - t0, 4)
@@ -447,11 +449,11 @@ def run_inline(tasks: Sequence[Task], runner: Runner = run_task) -> Iterator[tup
 
 def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_task,
                      max_restarts: int = 3) -> Iterator[tuple[Task, dict]]:
-    """On a local :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes
+    """On a local ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` processes
     (forkserver start method where available), at most ``2 * workers`` runs submitted at a time.
 
     Workers ignore SIGINT and exit by themselves when this process dies (even by SIGKILL, see
-    :func:`_exit_with_parent`); when the consumer stops (Ctrl-C, an error) queued runs are cancelled
+    ``_exit_with_parent``); when the consumer stops (Ctrl-C, an error) queued runs are cancelled
     and the workers terminated. A worker process that dies (a crash in native code, the OOM
     killer) breaks the pool: the runs in flight at that moment get error rows (the culprit cannot
     be told from its neighbours; ``--retry-errors`` runs them again) and a new pool takes the rest,
@@ -672,7 +674,7 @@ def table_rows(tasks: Sequence[Task], done: Mapping[str, dict]) -> list[dict]:
         row["status"] = r.get("status", "error")
         row["error"] = r.get("error", "")
         for k in METRICS:
-            row[k] = r.get(k)
+            row[k] = r.get(k, r.get(RENAMED_FROM.get(k, "")))  # journals of older versions
         out.append(row)
     return out
 
@@ -683,8 +685,8 @@ def columns(param_keys: Sequence[str]) -> list[str]:
 
 def _csv_cell(v: Any) -> str:
     """Numbers as ``repr``; text (level names, file names, ids, errors) through
-    :func:`pfarena.escape.csv_text`, so a spreadsheet never runs it as a formula."""
-    from .escape import csv_text
+    :func:`pfarena.textsafe.csv_text`, so a spreadsheet never runs it as a formula."""
+    from .textsafe import csv_text
 
     if v is None:
         return ""
@@ -1045,6 +1047,22 @@ def _label(v: Any) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
+def fixed_settings(rows: Sequence[dict], param_keys: Sequence[str]) -> str:
+    """The settings every plotted run shares, as one line for the plots' footer: the level, the
+    step count and each ``--set`` parameter with a single value; the rest are the level's own."""
+    parts = []
+    levels = sorted({str(r.get("level")) for r in rows})
+    parts.append(f"level {levels[0]}" if len(levels) == 1 else f"{len(levels)} levels")
+    steps = sorted({r.get("steps") for r in rows}, key=str)
+    if len(steps) == 1:
+        parts.append(f"{steps[0]} steps")
+    for k in param_keys:
+        vals = param_values(rows, k)
+        if len(vals) == 1:
+            parts.append(f"{k}={_label(vals[0])}")
+    return "fixed: " + ", ".join(parts) + "; every other parameter as in the level file"
+
+
 def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, out_dir: str | os.PathLike,
                  heatmap: tuple[str, str] | None = None, title: str = "") -> list[Path]:
     """Draw ``heatmap_<metric>.png`` (mean over replicates, two swept parameters) and, for every
@@ -1058,8 +1076,8 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from .escape import mpl_text
     from .output import AtomicFile
+    from .textsafe import mpl_text
 
     out = Path(out_dir)
     title = mpl_text(title)  # a level name is shown as written, never parsed as mathtext
@@ -1067,6 +1085,8 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
     if not ok:
         return []
     swept = [k for k in param_keys if len(param_values(ok, k)) > 1]
+    fixed = mpl_text(fixed_settings(ok, param_keys))
+    floor = 0.0 if all((_fnum(r.get(metric)) or 0.0) >= 0 for r in ok) else None  # counts, distances, %
     n_reps = len({(r.get("level_hash"), r.get("seed")) for r in ok})
     n_levels = len({r.get("level_hash") for r in ok})
     rep_word = (f"{n_reps} seed{'s' if n_reps != 1 else ''}" if n_levels == 1
@@ -1113,10 +1133,11 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
                         ax.text(i, j, f"{v:.3g}", ha="center", va="center", fontsize=8,
                                 color="black" if v > mid else "white")
         fig.colorbar(im, ax=ax, label=f"{metric} (mean)")
+        fig.text(0.01, 0.005, fixed, fontsize=7, color="#444", va="bottom", wrap=True)
         rest = [k for k in swept if k not in pair]
         also = f"\n(averaged over {', '.join(rest)})" if rest else ""
         ax.set_title(f"{title + ': ' if title else ''}{metric}, mean over {rep_word}{also}", fontsize=10)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         save(fig, f"heatmap_{metric}.png")
 
     # lines -----------------------------------------------------------------------------------
@@ -1152,6 +1173,8 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
                 continue
             px, mean = [p[0] for p in pts], [p[1] for p in pts]
             lo_sd, hi_sd = [p[1] - p[2] for p in pts], [p[1] + p[2] for p in pts]
+            if floor is not None:  # a metric that cannot be negative: the band stops at 0
+                lo_sd = [max(floor, v) for v in lo_sd]
             lo, hi = [p[3] for p in pts], [p[4] for p in pts]
             c = colors(gi % 10)
             label = f"{kl} = {_label(gv)}" if kl else "mean"
@@ -1172,14 +1195,16 @@ def plot_summary(rows: Sequence[dict], param_keys: Sequence[str], metric: str, o
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
+        clip = " (not below 0)" if floor is not None else ""
         if numeric:
-            spread = "bands: ± std and min–max" if one else "bands: ± std"
+            spread = f"bands: ± std{clip} and min–max" if one else f"bands: ± std{clip}"
         else:
-            spread = "thick bar: ± std, thin line: min–max"
+            spread = f"thick bar: ± std{clip}, thin line: min–max"
         rest = [k for k in swept if k not in (kx, kl)]
         also = f"; averaged over {', '.join(rest)}" if rest else ""
         ax.set_title(f"{title + ': ' if title else ''}{metric} vs {kx}\nmean, {spread} over {rep_word}{also}",
                      fontsize=9)
-        fig.tight_layout()
+        fig.text(0.01, 0.005, fixed, fontsize=7, color="#444", va="bottom", wrap=True)
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         save(fig, f"lines_{metric}_{kx}.png")
     return written

@@ -567,7 +567,7 @@ def test_runs_csv_text_cells_never_become_formulas(tmp_path, capsys):
 
 @pytest.mark.parametrize("text", ["=1+1", "+1", "-1", "@A1", "\tx", "\rx"])
 def test_formula_starts_are_neutralised(text):
-    from pfarena.escape import csv_text
+    from pfarena.textsafe import csv_text
 
     assert csv_text(text) == "'" + text
     assert csv_text("r" + text) == "r" + text

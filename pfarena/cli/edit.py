@@ -12,11 +12,16 @@ from .common import UsageError
 
 
 def register(sub) -> None:
+    import argparse
+
+    from ..editor_keys import controls_text
     from .level_cmd import _positive
 
     p = sub.add_parser("edit", help="open a level in the interactive editor (needs a display)",
                        description="Open LEVEL in the interactive level editor; a missing file is created "
-                       "when you first save.")
+                       "when you first save. Every parameter is edited in the Parameters tab.",
+                       epilog=f"controls:\n{controls_text()}\n\nSee docs/editor.md.",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("level", help="level JSON file to open or create")
     p.add_argument("--size", nargs=2, type=_positive, metavar=("W", "H"),
                    help="world size of a new level (default 20 20); only for a file that does not exist")
@@ -31,6 +36,10 @@ def run(args) -> int:
     path = Path(args.level)
     if path.is_dir():
         raise UsageError(f"{args.level}: is a directory, not a level file")
+    if not path.exists():
+        from .common import check_extension
+
+        check_extension("edit", args.level, (".json",), "a level (JSON)")
     if path.exists() and args.size:
         raise UsageError(f"{args.level}: exists; --size is only for a new level (resize it in the editor)")
     if args.preview_steps < 1:
