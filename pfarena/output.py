@@ -197,7 +197,7 @@ def _fsync_dir(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def _signals_deferred():
+def signals_deferred():
     """Hold SIGINT/SIGTERM while outputs are moved or cleaned up, so a second Ctrl-C cannot leave
     a half-committed or half-removed output. A held signal is re-raised when the block ends (so
     Ctrl-C still ends in KeyboardInterrupt). Only the main thread can install handlers; elsewhere
@@ -227,6 +227,9 @@ def _signals_deferred():
             signal.raise_signal(held[0])
 
 
+_signals_deferred = signals_deferred  # the earlier private name
+
+
 class _Staged:
     """One output built at ``tmp`` and moved to ``target`` on commit (two phases, with rollback)."""
 
@@ -237,7 +240,7 @@ class _Staged:
         (with Ctrl-C held off until the cleanup is done)."""
         if exc is not None:
             self.retarget(exc)
-        with _signals_deferred():
+        with signals_deferred():
             self.abort()
 
     def __init__(self, target: str | os.PathLike, confined: bool = False):
@@ -364,7 +367,7 @@ def _commit_all(items: list[_Staged]) -> None:
 class AtomicFile(_Staged):
     """``with AtomicFile(path, "w") as fh:`` -- the file appears only if the block succeeds.
 
-    ``mode`` is ``"w"`` (UTF-8 text, ``newline`` as for :func:`open`) or ``"wb"``. Inside an
+    ``mode`` is ``"w"`` (UTF-8 text, ``newline`` as for ``open()``) or ``"wb"``. Inside an
     :class:`Outputs` transaction (``outs.file(...)``) the block only finishes the temporary file;
     the transaction moves it into place.
     """
@@ -412,7 +415,7 @@ class AtomicFile(_Staged):
             if exc_type is None:
                 self._finish()
                 if not self._deferred:
-                    with _signals_deferred():
+                    with signals_deferred():
                         _commit_all([self])
         except BaseException as e:
             self.retarget(e, own=not self.ready)
@@ -480,7 +483,7 @@ class AtomicDir(_Staged):
         self.ready = True
         if not self._deferred:
             try:
-                with _signals_deferred():
+                with signals_deferred():
                     _commit_all([self])
             except BaseException:
                 self._fail()
@@ -572,19 +575,19 @@ class Outputs:
                 for item in items:
                     if isinstance(item, AtomicDir):
                         item.ready = True
-                with _signals_deferred():
+                with signals_deferred():
                     _commit_all(items)
                 return False
             except BaseException as e:
                 exc = e
                 self._name(e)
-                with _signals_deferred():
+                with signals_deferred():
                     for item in reversed(items):
                         item.abort()
                 raise
         if exc is not None:
             self._name(exc)
-        with _signals_deferred():
+        with signals_deferred():
             for item in reversed(items):
                 item.abort()
         return False

@@ -639,6 +639,14 @@ class Journal:
         self._fh = None
 
     def append(self, row: dict) -> None:
+        from .output import signals_deferred
+
+        # Ctrl-C between the write and the bookkeeping would leave a row on disk that the final
+        # table leaves out: the signal waits until both are done.
+        with signals_deferred():
+            self._append(row)
+
+    def _append(self, row: dict) -> None:
         try:
             if self._fh is None:
                 self._fh = _open_own(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, "a+b")
