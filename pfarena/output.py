@@ -197,7 +197,7 @@ def _fsync_dir(path: Path) -> None:
 
 
 @contextlib.contextmanager
-def _signals_deferred():
+def signals_deferred():
     """Hold SIGINT/SIGTERM while outputs are moved or cleaned up, so a second Ctrl-C cannot leave
     a half-committed or half-removed output. A held signal is re-raised when the block ends (so
     Ctrl-C still ends in KeyboardInterrupt). Only the main thread can install handlers; elsewhere
@@ -227,6 +227,9 @@ def _signals_deferred():
             signal.raise_signal(held[0])
 
 
+_signals_deferred = signals_deferred  # the earlier private name
+
+
 class _Staged:
     """One output built at ``tmp`` and moved to ``target`` on commit (two phases, with rollback)."""
 
@@ -237,7 +240,7 @@ class _Staged:
         (with Ctrl-C held off until the cleanup is done)."""
         if exc is not None:
             self.retarget(exc)
-        with _signals_deferred():
+        with signals_deferred():
             self.abort()
 
     def __init__(self, target: str | os.PathLike, confined: bool = False):
@@ -266,6 +269,9 @@ class _Staged:
         if not self.ready:
             raise RuntimeError(f"{self.given}: output was declared but never written")
         t = self.target
+        if not self.overwrite and self.kind == "file":
+            self._link_in(t)
+            return
         if not self.overwrite:
             # No old output to keep: rename straight in. The kernel refuses (ENOTEMPTY/EEXIST) if a
             # directory appeared there and was filled since the check, so two runs cannot both win.
@@ -282,6 +288,24 @@ class _Staged:
             self._old = _hidden_sibling(t, "old")
             os.replace(t, self._old)
         os.replace(self.tmp, t)
+        self._swapped = True
+
+    def _link_in(self, t: Path) -> None:
+        """Put a new file in place only if nothing is there: ``link`` fails with EEXIST when another
+        process created the file since the check (``rename`` would silently replace it)."""
+        try:
+            os.link(self.tmp, t)
+        except FileExistsError:
+            raise OutputConflict(f"{self.given}: another process wrote it while this run worked; this run's "
+                                 "outputs were not kept (pass --overwrite to replace it)") from None
+        except OSError:  # no hard links here (some file systems): check, then rename
+            if os.path.lexists(t):
+                raise OutputConflict(f"{self.given}: another process wrote it while this run worked; this "
+                                     "run's outputs were not kept (pass --overwrite to replace it)") from None
+            os.replace(self.tmp, t)
+        else:
+            with contextlib.suppress(OSError):
+                os.unlink(self.tmp)
         self._swapped = True
 
     def rollback(self) -> None:
@@ -391,7 +415,7 @@ class AtomicFile(_Staged):
             if exc_type is None:
                 self._finish()
                 if not self._deferred:
-                    with _signals_deferred():
+                    with signals_deferred():
                         _commit_all([self])
         except BaseException as e:
             self.retarget(e, own=not self.ready)
@@ -403,7 +427,9 @@ class AtomicFile(_Staged):
                     fh.close()
             self.fh = None
         if exc_type is not None:
-            if isinstance(exc, OSError) and exc.filename is None and _is_space_error(exc):
+            # A full disk inside a standalone block was this file's; inside an Outputs transaction
+            # the block may span other writers, so Outputs names the candidates instead.
+            if not self._deferred and isinstance(exc, OSError) and exc.filename is None and _is_space_error(exc):
                 self.retarget(exc, own=True)
             self._fail(exc)
         return False
@@ -457,7 +483,7 @@ class AtomicDir(_Staged):
         self.ready = True
         if not self._deferred:
             try:
-                with _signals_deferred():
+                with signals_deferred():
                     _commit_all([self])
             except BaseException:
                 self._fail()
@@ -480,9 +506,13 @@ class Outputs:
         # here every output is in place, in declaration order; on any exception, none is.
     """
 
-    def __init__(self):
+    def __init__(self, overwrite: bool = True):
+        """``overwrite=False``: a file output that another process creates while the run works
+        is not replaced; the commit fails with :class:`OutputConflict` (the command checked at
+        the start that the file did not exist)."""
         self._items: list[_Staged] = []
         self._protected: list[Path] = []
+        self.overwrite = overwrite
 
     def __enter__(self) -> Outputs:
         return self
@@ -525,6 +555,7 @@ class Outputs:
         """Declare an output file; write it later with ``with outs.file(...) as fh`` (or keep the
         returned object and ``with`` it when the content is ready)."""
         f = AtomicFile(target, mode, newline, confined=confined, _deferred=True)
+        f.overwrite = self.overwrite
         self._check(f)
         self._items.append(f)
         return f
@@ -544,19 +575,19 @@ class Outputs:
                 for item in items:
                     if isinstance(item, AtomicDir):
                         item.ready = True
-                with _signals_deferred():
+                with signals_deferred():
                     _commit_all(items)
                 return False
             except BaseException as e:
                 exc = e
                 self._name(e)
-                with _signals_deferred():
+                with signals_deferred():
                     for item in reversed(items):
                         item.abort()
                 raise
         if exc is not None:
             self._name(exc)
-        with _signals_deferred():
+        with signals_deferred():
             for item in reversed(items):
                 item.abort()
         return False

@@ -277,7 +277,7 @@ def _entities(level: Level) -> list[tuple[str, str, str]]:
 
 
 def _md_table(header, rows) -> str:
-    """A Markdown table; every cell through :func:`pfarena.escape.md_text` (no raw HTML, links or
+    """A Markdown table; every cell through :func:`pfarena.textsafe.md_text` (no raw HTML, links or
     pipes from a level's strings)."""
     cell = md_text
     out = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "---|" * len(header)]

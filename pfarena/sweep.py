@@ -639,6 +639,14 @@ class Journal:
         self._fh = None
 
     def append(self, row: dict) -> None:
+        from .output import signals_deferred
+
+        # Ctrl-C between the write and the bookkeeping would leave a row on disk that the final
+        # table leaves out: the signal waits until both are done.
+        with signals_deferred():
+            self._append(row)
+
+    def _append(self, row: dict) -> None:
         try:
             if self._fh is None:
                 self._fh = _open_own(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, "a+b")
@@ -685,7 +693,7 @@ def columns(param_keys: Sequence[str]) -> list[str]:
 
 def _csv_cell(v: Any) -> str:
     """Numbers as ``repr``; text (level names, file names, ids, errors) through
-    :func:`pfarena.escape.csv_text`, so a spreadsheet never runs it as a formula."""
+    :func:`pfarena.textsafe.csv_text`, so a spreadsheet never runs it as a formula."""
     from .textsafe import csv_text
 
     if v is None:
