@@ -22,10 +22,10 @@ import threading
 
 from ..errors import InputError, Terminated
 from ..level import LevelError
-from . import check, edit, figures, level_cmd, play, report, sweep, validate
+from . import check, convert, edit, figures, level_cmd, play, report, sweep, validate
 from .common import UsageError
 
-COMMANDS = (play, check, sweep, validate, figures, report, edit, level_cmd)
+COMMANDS = (play, check, sweep, validate, figures, report, edit, level_cmd, convert)
 
 
 class _Parser(argparse.ArgumentParser):
