@@ -1,0 +1,5 @@
+world:
+  width: 10
+  height: [10
+robot:
+  - state: [1, 1, 0]

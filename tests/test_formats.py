@@ -1,0 +1,384 @@
+"""pfarena.formats and `pfarena import`/`pfarena export`: IR-SIM worlds and Tiled maps in, Tiled maps out.
+
+The sample files under tests/formats/ were written for these tests from IR-SIM's YAML documentation
+and Tiled's JSON map format reference. Levels with polygon or segment obstacles are checked by
+pfarena's loader and played when the loader knows those shapes; before that, at the dict level.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pfarena.level as level_mod
+from pfarena.cli import main
+from pfarena.formats import FormatError, import_file, import_text
+from pfarena.formats.irsim import random_polygon, read_irsim
+from pfarena.formats.tiled import read_tiled, to_tiled
+from pfarena.level import load_level, parse_level
+
+HERE = Path(__file__).resolve().parent / "formats"
+IRSIM = HERE / "irsim"
+TILED = HERE / "tiled"
+BAD = HERE / "bad"
+EXPECTED = json.loads((BAD / "expected.json").read_text(encoding="utf-8"))["files"]
+PAPER = Path(__file__).resolve().parent.parent / "levels" / "paper.json"
+#: Whether pfarena's loader knows polygon and segment obstacles yet.
+SHAPES = hasattr(level_mod, "OBSTACLE_SHAPES")
+needs_shapes = pytest.mark.skipif(not SHAPES, reason="the loader has no polygon/segment obstacles yet")
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def irsim(name: str, **kw):
+    """Import a sample world; validated by the loader unless it holds shapes the loader lacks."""
+    data = (IRSIM / name).read_bytes()
+    r = read_irsim(data, name=Path(name).stem, validate=False, **kw)
+    if SHAPES or all("shape" not in o for o in r.level["obstacles"]):
+        r = read_irsim(data, name=Path(name).stem, **kw)
+    return r
+
+
+def tiled(name: str, **kw):
+    data = (TILED / name).read_bytes()
+    r = read_tiled(data, name=Path(name).stem, validate=False, **kw)
+    if SHAPES or all("shape" not in o for o in r.level["obstacles"]):
+        r = read_tiled(data, name=Path(name).stem, **kw)
+    return r
+
+
+def warned(result, path: str) -> list[str]:
+    return [w for w in result.warnings if w.startswith(path + ":")]
+
+
+# ------------------------------------------------------------------------------------------------
+# IR-SIM
+# ------------------------------------------------------------------------------------------------
+
+
+def test_irsim_obstacle_world_shapes_are_placed_as_irsim_places_them():
+    r = irsim("obstacle_world.yaml")
+    lv = r.level
+    circle, rect, line = lv["obstacles"]
+    assert circle == {"id": "o1", "x": 5.0, "y": 5.0, "radius": 1.0}
+    # the 1.5 x 1.2 rectangle turned by theta = 1 rad about its state (6, 5)
+    c, s = math.cos(1.0), math.sin(1.0)
+    want = [(6 + dx * c - dy * s, 5 + dx * s + dy * c) for dx, dy in
+            ((-0.75, -0.6), (0.75, -0.6), (0.75, 0.6), (-0.75, 0.6))]
+    assert rect["shape"] == "polygon"
+    assert np.allclose(rect["points"], want, atol=1e-9)
+    assert line == {"id": "w1", "shape": "segment", "points": [[5.0, 5.0], [4.0, 0.0], [1.0, 6.0]], "thickness": 0.1}
+    assert lv["robots"] == [{"id": "r1", "x": 1.0, "y": 1.0, "radius": 0.2, "battery": 100.0, "goal": "g1", "home": "h1"}]
+    assert lv["homes"] == [{"id": "h1", "x": 1.0, "y": 1.0}] and lv["goals"] == [{"id": "g1", "x": 9.0, "y": 9.0}]
+    # vel_max defaults to IR-SIM's 1 unit/s; step_time 0.1 s
+    assert lv["controller"] == {"max_step": 0.1} and lv["run"] == {"dt": 0.1, "frame_every": 1}
+    assert warned(r, "robot[0].kinematics") == ["robot[0].kinematics: 'diff' becomes holonomic (pfarena robots "
+                                                "are omnidirectional discs)"]
+    for key in ("robot[0].behavior", "obstacle[2].unobstructed", "world.collision_mode"):
+        assert len(warned(r, key)) == 1, key
+
+
+def test_irsim_circle_distribution_goals_opposite_and_every_key_accounted_for():
+    r = irsim("collision_avoidance.yaml")
+    lv = r.level
+    assert len(lv["robots"]) == len(lv["homes"]) == len(lv["goals"]) == 10
+    for k, (rob, home, goal) in enumerate(zip(lv["robots"], lv["homes"], lv["goals"])):
+        th = 2 * math.pi * k / 10
+        assert (rob["x"], rob["y"]) == pytest.approx((5 + 4 * math.cos(th), 5 + 4 * math.sin(th)), abs=1e-9)
+        assert (home["x"], home["y"]) == (rob["x"], rob["y"])
+        assert (goal["x"], goal["y"]) == pytest.approx((5 - 4 * math.cos(th), 5 - 4 * math.sin(th)), abs=1e-9)
+        assert rob["goal"] == goal["id"] == f"g{k + 1}" and rob["home"] == home["id"] == f"h{k + 1}"
+    # diff drive: vel_max[0] = 3 units/s x 0.1 s; goal_threshold -> arrival radius
+    assert lv["controller"] == {"max_step": 0.3, "arrival_radius": 0.15}
+    # every key of the group is either mapped or named in exactly one warning line
+    mapped = {"number", "distribution", "shape", "vel_max", "goal_threshold"}
+    group = ("kinematics", "behavior", "vel_min", "color", "arrive_mode", "plot")
+    for key in group:
+        assert len(warned(r, f"robot[0].{key}")) == 1, key
+    assert len(r.warnings) == len(group) + 2  # + world.collision_mode, world.control_mode
+    assert not mapped & {w.split(":")[0].split(".")[-1] for w in r.warnings}
+
+
+def test_irsim_single_robot_mapping_and_unknown_keys():
+    r = irsim("robot_world.yaml")
+    assert [w.split(":")[0] for w in r.warnings] == ["robot.kinematics", "robot.color", "robot.plot"]
+    doc = b"world: {width: 8, height: 6}\nrobot:\n  kinematics: {name: omni}\n  state: [1, 1]\n  goal: [7, 5]\n" \
+          b"  sensor: [{name: lidar2d}]\nplanner: {name: astar}\n"
+    r = read_irsim(doc)
+    assert "robot.sensor: not an IR-SIM key (did you mean 'sensors'?), ignored" in r.warnings
+    assert "planner: not an IR-SIM key, ignored" in r.warnings
+    assert r.level["world"] == {"width": 8.0, "height": 6.0}
+    assert not warned(r, "robot.kinematics")  # omni is pfarena's own kinematics
+
+
+def test_irsim_offset_moves_the_origin():
+    doc = (b"world: {width: 10, height: 8, offset: [-5, 2]}\n"
+           b"robot:\n  - kinematics: {name: omni}\n    state: [-4, 3, 0]\n    goal: [4, 9, 0]\n"
+           b"obstacle:\n  - shape: {name: circle, radius: 1}\n    state: [0, 6, 0]\n")
+    lv = read_irsim(doc).level
+    assert (lv["robots"][0]["x"], lv["robots"][0]["y"]) == (1.0, 1.0)
+    assert (lv["goals"][0]["x"], lv["goals"][0]["y"]) == (9.0, 7.0)
+    assert (lv["obstacles"][0]["x"], lv["obstacles"][0]["y"]) == (5.0, 4.0)
+
+
+def test_irsim_multi_objects_world_outside_obstacles_and_seeded_random_robots():
+    r = irsim("multi_objects_world.yaml")
+    lv = r.level
+    assert lv["obstacles"] == [{"id": "o1", "x": 4.0, "y": 8.0, "radius": 0.4}]
+    left_out = [w for w in r.warnings if w.endswith("lies outside the 10 x 10 world, left out")]
+    assert len(left_out) == 9
+    assert warned(r, "obstacle[0].state") == ["obstacle[0].state: 11 values for 10 objects: the last one is "
+                                              "ignored (as in IR-SIM)"]
+    assert len(lv["robots"]) == 6
+    random = lv["robots"][2:]
+    for rob in random:  # IR-SIM's default range: the world inset by 0.5
+        assert 0.5 <= rob["x"] <= 9.5 and 0.5 <= rob["y"] <= 9.5
+    pts = np.array([[rob["x"], rob["y"]] for rob in random])
+    d = np.hypot(*(pts[:, None] - pts[None]).transpose(2, 0, 1))
+    assert d[np.triu_indices(4, 1)].min() >= 1.0  # min_distance
+    again = irsim("multi_objects_world.yaml").level
+    other = irsim("multi_objects_world.yaml", seed=1).level
+    assert again == lv
+    assert other["robots"][:2] == lv["robots"][:2] and other["robots"][2:] != lv["robots"][2:]
+
+
+def test_irsim_random_obstacles_are_seeded_and_clear_of_the_robot():
+    r = irsim("random_obstacle.yaml")
+    lv = r.level
+    assert [o.get("shape", "circle") for o in lv["obstacles"]] == ["polygon"] * 10 + ["circle"] * 10
+    import shapely.geometry as sg
+
+    robot = lv["robots"][0]
+    assert robot["radius"] == pytest.approx(math.hypot(3.8, 0.8), abs=1e-9)  # car rectangle about its rear axle
+    assert len(warned(r, "robot[0].shape")) == 1 and len(warned(r, "robot[0].sensors")) == 1
+    for o in lv["obstacles"]:
+        if o.get("shape") == "polygon":
+            poly = sg.Polygon(o["points"])
+            assert poly.is_valid and poly.area > 0 and 4 <= len(o["points"]) <= 5
+            assert poly.distance(sg.Point(robot["x"], robot["y"])) >= robot["radius"]
+        else:
+            assert 10 <= o["x"] <= 40 and 10 <= o["y"] <= 40 and o["radius"] == 0.4
+    assert irsim("random_obstacle.yaml").level == lv
+    assert irsim("random_obstacle.yaml", seed=7).level["obstacles"] != lv["obstacles"]
+
+
+def test_random_polygon_is_simple_and_within_twice_the_average_radius():
+    import shapely.geometry as sg
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        pts = random_polygon(rng, [0, 0, 10, 10], [0.5, 2], [0, 1], [0, 1], [3, 9])
+        poly = sg.Polygon(pts)
+        assert poly.is_valid and 3 <= len(pts) <= 8
+        c = poly.centroid
+        assert max(math.hypot(x - c.x, y - c.y) for x, y in pts) < 2 * 2 * 2
+
+
+def test_irsim_parts_outside_the_world_are_cut_off_with_a_warning():
+    doc = (b"world: {width: 10, height: 10}\nrobot: {kinematics: {name: omni}, state: [1, 1], goal: [2, 2]}\n"
+           b"obstacle:\n  - shape: {name: rectangle, length: 4, width: 2}\n    state: [9, 5, 0]\n"
+           b"  - shape: {name: linestring, vertices: [[-2, 8], [12, 8]]}\n    state: [0, 0, 0]\n"
+           b"  - shape: {name: circle, radius: 1}\n    state: [10.5, 2, 0]\n")
+    r = read_irsim(doc, validate=False)
+    rect, line, cap = r.level["obstacles"]
+    assert sorted(map(tuple, rect["points"])) == [(7.0, 4.0), (7.0, 6.0), (10.0, 4.0), (10.0, 6.0)]
+    assert line["points"] == [[0.0, 8.0], [10.0, 8.0]]
+    assert cap["shape"] == "polygon" and max(p[0] for p in cap["points"]) == 10.0
+    assert len(r.warnings) == 3 and all("obstacle[" in w for w in r.warnings)
+
+
+# ------------------------------------------------------------------------------------------------
+# Tiled
+# ------------------------------------------------------------------------------------------------
+
+
+def test_tiled_circles_map_y_down_top_left_rotation_class_and_type():
+    r = tiled("circles.tmj")
+    lv = r.level
+    assert lv["world"] == {"width": 20.0, "height": 15.0}  # 20 x 15 tiles, one unit per tile
+    assert lv["name"] == "warehouse-circles" and lv["field"] == {"beta": 1.5} and lv["controller"] == {"mode": "switch"}
+    pillar, turned, post = lv["obstacles"]
+    assert pillar == {"id": "pillar", "x": 10.0, "y": 9.0, "radius": 1.0}  # top-left (144, 80) px, 32 px wide
+    assert turned == {"id": "turned", "x": 3.0, "y": 4.0, "radius": 1.0}  # turned 90 deg clockwise about its corner
+    assert post == {"id": "post", "x": 15.0, "y": 3.0, "radius": 0.5}
+    scout, carrier = lv["robots"]
+    assert scout == {"id": "scout", "x": 2.0, "y": 2.5, "radius": 0.25, "battery": 80.0, "goal": "dock", "home": "base"}
+    assert carrier["radius"] == 0.3 and (carrier["x"], carrier["y"]) == (2.0, 9.0)  # "class": "robot" (Tiled 1.9)
+    assert [p["id"] for p in lv["goals"]] == ["dock", "shelf"]
+    assert lv["chargers"] == [{"id": "plug", "x": 9.0, "y": 2.0}]  # a rectangle's centre
+    assert [w.split(":")[0] for w in r.warnings] == ["properties[3]", "layers[0]", "layers[1].layers[2].objects[4]",
+                                                     "layers[1].layers[1].objects[1]"]
+    assert read_tiled((TILED / "circles.tmj").read_bytes(), units_per_pixel=0.5).level["world"] == \
+        {"width": 160.0, "height": 120.0}
+
+
+def test_tiled_walls_map_polygons_segments_and_clipping():
+    r = tiled("walls.tmj")
+    obs = {o["id"]: o for o in r.level["obstacles"]}
+    assert obs["corner"]["points"] == [[3.0, 13.0], [6.0, 13.0], [6.0, 12.0], [4.0, 12.0], [4.0, 10.0], [3.0, 10.0]]
+    assert obs["fence"] == {"id": "fence", "shape": "segment", "points": [[14.0, 15.0], [14.0, 9.0], [17.0, 9.0]],
+                            "thickness": 0.2}
+    assert obs["kerb"]["thickness"] == 0.1
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    want = [(10 + (dx * c - dy * s) / 32, 11 - (dx * s + dy * c) / 32) for dx, dy in ((0, 0), (64, 0), (64, 32), (0, 32))]
+    assert np.allclose(obs["crate"]["points"], want, atol=1e-9)
+    assert len(obs["pond"]["points"]) == 32 and len(warned(r, "layers[0].objects[4]")) == 1
+    assert max(p[0] for p in obs["ledge"]["points"]) == 24.0 and len(warned(r, "layers[0].objects[5]")) == 1
+    assert r.level["description"].startswith("Walls")
+
+
+# ------------------------------------------------------------------------------------------------
+# round trips
+# ------------------------------------------------------------------------------------------------
+
+
+def test_tiled_round_trip_gives_the_same_level(paper_level):
+    for ppu in (32, 10):
+        doc = to_tiled(paper_level, pixels_per_unit=ppu)
+        back = read_tiled(json.dumps(doc).encode())
+        assert not back.warnings
+        assert parse_level(back.level) == paper_level
+    imported = parse_level(irsim("collision_avoidance.yaml").level)
+    assert parse_level(read_tiled(json.dumps(to_tiled(imported)).encode()).level) == imported
+
+
+def test_tiled_round_trip_of_polygons_and_segments_at_the_dict_level(paper_level):
+    shapes = [
+        {"id": "p1", "shape": "polygon", "points": [[2.0, 2.0], [5.5, 2.0], [5.5, 3.25], [3.0, 3.25], [3.0, 6.1]]},
+        {"id": "w1", "shape": "segment", "points": [[10.0, 1.0], [10.0, 4.5], [12.3, 4.5]], "thickness": 0.25},
+    ]
+    fake = [dataclasses.make_dataclass("O", ["id", "shape", "points", "thickness"])(
+        s["id"], s["shape"], [tuple(p) for p in s["points"]], s.get("thickness", 0.0)) for s in shapes]
+    level = dataclasses.replace(paper_level, obstacles=tuple(fake))
+    back = read_tiled(json.dumps(to_tiled(level)).encode(), validate=False).level
+    assert back["obstacles"] == shapes
+    assert back["robots"] == [dataclasses.asdict(r) for r in paper_level.robots]
+
+
+@needs_shapes
+def test_tiled_round_trip_with_shapes_through_the_loader(tmp_path, capsys):
+    lv = parse_level(tiled("walls.tmj").level)
+    assert parse_level(read_tiled(json.dumps(to_tiled(lv)).encode()).level) == lv
+
+
+def test_exported_map_is_read_by_pytiled_parser(tmp_path, capsys):
+    pytiled_parser = pytest.importorskip("pytiled_parser")
+    out = tmp_path / "paper.tmj"
+    code, stdout, _ = run(capsys, "export", PAPER, "--to", "tiled", "-o", out)
+    assert code == 0 and "13 objects in 5 layers" in stdout
+    m = pytiled_parser.parse_map(out)
+    layers = {layer.name: layer for layer in m.layers}
+    assert [o.name for o in layers["robots"].tiled_objects] == ["r1", "r2", "r3", "r4", "r5"]
+    assert all(type(o).__name__ == "Ellipse" for o in layers["obstacles"].tiled_objects)
+    assert all(type(o).__name__ == "Point" for o in layers["goals"].tiled_objects)
+    assert m.properties["field.beta"] == 1.5
+
+
+@pytest.mark.skipif(shutil.which("tiled") is None, reason="Tiled is not installed (apt-get install tiled)")
+def test_tiled_itself_opens_and_resaves_the_exported_map(tmp_path, capsys):
+    """Tiled reads the map and writes it again; the re-saved map imports as the same level."""
+    out = tmp_path / "paper.tmj"
+    assert run(capsys, "export", PAPER, "--to", "tiled", "-o", out)[0] == 0
+    resaved = tmp_path / "resaved.tmj"
+    env = {**os.environ, "QT_QPA_PLATFORM": "offscreen"}
+    subprocess.run(["tiled", "--export-map", "json", str(out), str(resaved)], check=True, env=env,
+                   capture_output=True, timeout=60)
+    code, _, err = run(capsys, "import", resaved, "-o", tmp_path / "back.json")
+    assert code == 0 and err == ""
+    assert load_level(tmp_path / "back.json") == load_level(PAPER)
+
+
+# ------------------------------------------------------------------------------------------------
+# the command line
+# ------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_bad_sources_fail_with_one_line_naming_the_path(name, tmp_path, capsys):
+    out = tmp_path / "out.json"
+    code, stdout, err = run(capsys, "import", BAD / name, "-o", out)
+    assert code == 2 and stdout == "" and err.count("\n") == 1
+    assert err.startswith(f"pfarena: error: {BAD / name}: ") and EXPECTED[name] in err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_expected_lists_every_bad_source():
+    assert sorted(EXPECTED) == sorted(p.name for p in BAD.glob("bad_*"))
+
+
+def test_import_cli_writes_validated_level_and_warnings(tmp_path, capsys):
+    out = tmp_path / "ca.json"
+    code, stdout, err = run(capsys, "import", IRSIM / "collision_avoidance.yaml", "-o", out, "--seed", "3")
+    assert code == 0
+    assert stdout.startswith(f"{out}: imported from ") and "10 robots, 10 homes, 10 goals" in stdout
+    lines = err.splitlines()
+    assert len(lines) == 8 and all(line.startswith("pfarena: warning: irsim: ") for line in lines)
+    assert "pfarena: warning: irsim: robot[0].plot: no equivalent in pfarena, ignored" in lines
+    assert load_level(out).notes["import"].endswith("(seed 3).")
+    before = out.read_bytes()
+    code, _, err = run(capsys, "import", IRSIM / "robot_world.yaml", "-o", out)
+    assert code == 2 and "exists (pass --overwrite" in err and out.read_bytes() == before
+    assert run(capsys, "import", IRSIM / "robot_world.yaml", "-o", out, "--overwrite")[0] == 0
+    assert len(load_level(out).robots) == 1
+    code, _, err = run(capsys, "import", tmp_path / "map.tmx", "-o", tmp_path / "x.json")
+    assert code == 2 and "save it from Tiled as a JSON map" in err
+
+
+def test_imported_level_passes_through_every_command(tmp_path, capsys):
+    lvl = tmp_path / "circles.json"
+    assert run(capsys, "import", TILED / "circles.tmj", "-o", lvl)[0] == 0
+    assert run(capsys, "validate", lvl)[1] == f"{lvl}: ok\n"
+    steps = ("--steps", "30")
+    assert run(capsys, "play", lvl, *steps, "--frames", tmp_path / "frames", "--every", "10")[0] == 0
+    assert len(list((tmp_path / "frames").glob("*.png"))) >= 3
+    assert run(capsys, "check", lvl, *steps, "--no-progress")[0] in (0, 1)  # 1: no trip in 30 steps
+    assert run(capsys, "report", lvl, *steps, "--out", tmp_path / "rep", "--no-compare", "--no-progress")[0] == 0
+    assert run(capsys, "level", "render", lvl, "--png", tmp_path / "lv.png")[0] == 0
+    assert run(capsys, "level", "set", lvl, "field.beta", "2")[0] == 0
+    assert run(capsys, "sweep", lvl, "--set", "field.beta=1,2", "--steps", "20", "--out", tmp_path / "sw",
+               "--workers", "1", "--no-plots", "--no-progress")[0] == 0
+    assert run(capsys, "export", lvl, "--to", "tiled")[0] == 0 and lvl.with_suffix(".tmj").exists()
+
+
+@needs_shapes
+@pytest.mark.parametrize("source", [IRSIM / "obstacle_world.yaml", IRSIM / "random_obstacle.yaml",
+                                    TILED / "walls.tmj"], ids=lambda p: p.name)
+def test_imported_levels_with_shapes_validate_and_play(source, tmp_path, capsys):
+    from pfarena.sim import Simulation
+
+    out = tmp_path / "lv.json"
+    assert run(capsys, "import", source, "-o", out)[0] == 0
+    lv = load_level(out)
+    sim = Simulation(lv)
+    for snap in sim.run(100):
+        pass
+    assert np.isfinite(sim.positions).all()
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in IRSIM.glob("*.yaml")))
+def test_every_irsim_sample_imports(name):
+    r = irsim(name)
+    assert r.level["robots"] and len(r.level["homes"]) == len(r.level["robots"])
+    if SHAPES or all("shape" not in o for o in r.level["obstacles"]):
+        parse_level(r.level)
+
+
+def test_format_errors_from_python():
+    with pytest.raises(FormatError, match=r"^world.width: must be a number > 0, got 0$"):
+        import_text(b"world: {width: 0}\nrobot: {state: [1, 1]}\n", "irsim")
+    with pytest.raises(FormatError, match="unknown format"):
+        import_text(b"{}", "gazebo")
+    with pytest.raises(FormatError, match="YAML"):
+        import_file(BAD / "bad_syntax.yaml")
