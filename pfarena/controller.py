@@ -42,6 +42,7 @@ import math
 import numpy as np
 
 from . import field as F
+from . import shapes
 from .level import Level
 
 MODES = ("sum", "switch")
@@ -82,8 +83,11 @@ class Controller:
         self.zone = fp.target_zone
         self.arrival_gain = c.arrival_gain
         self.brake = c.safety == "brake"
-        self.obstacles = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
-        self.obs_r = np.array([o.radius for o in level.obstacles], dtype=np.float64)
+        circles = [o for o in level.obstacles if o.shape == "circle"]
+        #: Polygon and segment obstacles: clearance by :func:`pfarena.shapes.clearance`, one pass each.
+        self.shaped = [o for o in level.obstacles if o.shape != "circle"]
+        self.obstacles = np.array([[o.x, o.y] for o in circles], dtype=np.float64).reshape(-1, 2)
+        self.obs_r = np.array([o.radius for o in circles], dtype=np.float64)
         self.robot_r = np.array([r.radius for r in level.robots], dtype=np.float64)
         self.rob_cut = F.gaussian_cutoff(self.rob_denom, self.tol)
         self.obs_cut = F.gaussian_cutoff(self.obs_denom, self.tol)  # centre form: centre distance
@@ -108,7 +112,20 @@ class Controller:
         self.dense_rob = n * n <= F.DENSE_PAIR_LIMIT
         #: Small teams: every robot against every obstacle, wall and robot as (N, K) matrices, in
         #: fewer numpy calls than pair lists (the same field; sums in another order).
-        self.matrix = n * (n + m + 4) <= MATRIX_LIMIT
+        self.shaped_search = r_max + max(self.clear_cut, self.brake_reach if self.brake else 0.0)
+        # The brake constrains every edge of a polygon or segment obstacle on its own (one clearance
+        # per obstacle would leave a concave corner's second edge unguarded).
+        ea, eb, eh = [], [], []
+        for o in self.shaped:
+            pts = np.asarray(o.points, dtype=np.float64)
+            a, b = (pts, np.roll(pts, -1, axis=0)) if o.shape == "polygon" else (pts[:-1], pts[1:])
+            ea.append(a)
+            eb.append(b)
+            eh.append(np.full(len(a), 0.5 * o.thickness))
+        self._edge_a = np.concatenate(ea) if ea else np.empty((0, 2))
+        self._edge_b = np.concatenate(eb) if eb else np.empty((0, 2))
+        self._edge_half = np.concatenate(eh) if eh else np.empty(0)
+        self.matrix = n * (n + m + len(self._edge_half) + 4) <= MATRIX_LIMIT
         self._obs_tree = None
         self._alpha_col = None
         self._well_cache: dict[tuple[int, int], np.ndarray] = {}
@@ -176,6 +193,45 @@ class Controller:
         diff = np.take(positions, i, axis=0) - np.take(self.obstacles, j, axis=0)
         return i, j, diff, sdm["v"]
 
+    def _shaped_pairs(self, positions: np.ndarray):
+        """Robots near each polygon or segment obstacle (inside its bounding circle plus the field's
+        and the brake's reach): robot index, clearance and outward normal, ``(P,)``, ``(P,)``, ``(P, 2)``.
+        One pass per shaped obstacle, vectorised over robots."""
+        if not self.shaped:
+            return np.empty(0, np.intp), np.empty(0), np.empty((0, 2))
+        idx, clr, nrm = [], [], []
+        for o in self.shaped:
+            dx = positions[:, 0] - o.x
+            dy = positions[:, 1] - o.y
+            near = np.flatnonzero(dx * dx + dy * dy <= (o.radius + self.shaped_search) ** 2)
+            if len(near):
+                c, nv = shapes.clearance(o, positions[near], self.robot_r[near])
+                idx.append(near)
+                clr.append(c)
+                nrm.append(nv)
+        if not idx:
+            return np.empty(0, np.intp), np.empty(0), np.empty((0, 2))
+        return np.concatenate(idx), np.concatenate(clr), np.concatenate(nrm)
+
+    def _edge_pairs(self, positions: np.ndarray):
+        """Robots within the brake's reach of each edge of the shaped obstacles: robot index,
+        outward normal and clearance (dense over robots x edges, in chunks of robots)."""
+        idx, nrm, clr = [], [], []
+        reach = self.brake_reach
+        chunk = max(1, (1 << 18) // max(1, len(self._edge_half)))
+        for a in range(0, len(positions), chunk):
+            q = positions[a:a + chunk]
+            dist, near = shapes.segment_distance(q, self._edge_a, self._edge_b)
+            c = dist - self._edge_half[None, :] - self.robot_r[a:a + chunk, None]
+            i, e = np.nonzero(c <= reach)
+            diff = q[i] - near[i, e]
+            d = dist[i, e]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                nrm.append(np.where(d[:, None] > 0, diff / d[:, None], 0.0))
+            idx.append(i + a)
+            clr.append(c[i, e])
+        return np.concatenate(idx), np.concatenate(nrm), np.concatenate(clr)
+
     def _robot_pairs(self, positions: np.ndarray):
         """Ordered robot pairs (both orders, i != j) within ``rob_search``: ``(i, j, diff, d)``,
         ``diff = p_i - p_j``."""
@@ -222,6 +278,17 @@ class Controller:
                 u = self.obs_amp * np.exp(-od[near] ** 2 / self.obs_denom)
                 self._accumulate(stat, ii, odiff[near], self.obs_amp, self.obs_denom)
             stat_u += np.bincount(ii, weights=u, minlength=n)
+        si, sclear, snorm = self._shaped_pairs(positions)
+        if len(si) and self.obs_amp != 0.0:
+            near = sclear <= self.clear_cut
+            u, slope = F.clearance_profile(sclear[near], self.obs_amp, self.sigma)
+            ii, nn = si[near], snorm[near]
+            stat[:, 0] += np.bincount(ii, weights=slope * nn[:, 0], minlength=n)
+            stat[:, 1] += np.bincount(ii, weights=slope * nn[:, 1], minlength=n)
+            stat_u += np.bincount(ii, weights=u, minlength=n)
+        if self.brake and len(self._edge_half):  # the brake: every edge near a robot on its own
+            ei, enorm, eclear = self._edge_pairs(positions)
+            oi, onorm, oclear = np.concatenate([oi, ei]), np.concatenate([onorm, enorm]), np.concatenate([oclear, eclear])
         wclear = None
         if self.wall_amp != 0.0 or self.brake:
             wclear = F.wall_clearance(positions, self.width, self.height, self.robot_r)
@@ -250,19 +317,22 @@ class Controller:
         return grad, rep
 
     def _matrix_setup(self, n: int) -> None:
-        """Buffers of the matrix path: columns are the M obstacles, the 4 walls, then the N robots."""
-        m = len(self.obstacles)
-        k = m + 4 + n
+        """Buffers of the matrix path: columns are the M circle obstacles, the E edges of the polygon
+        and segment obstacles (for the brake only; their field is summed per obstacle), the 4 walls,
+        then the N robots."""
+        m, ns = len(self.obstacles), len(self._edge_half)
+        w0 = m + ns
+        rb = w0 + 4
         self._mx_n = n
-        self._out = np.zeros((n, k, 2))  # unit normals from each thing toward each robot
-        self._out[:, m:m + 4] = F.WALL_NORMALS
-        self._clear = np.zeros((n, k))
-        self._share = np.concatenate([np.ones(m + 4), np.full(n, 0.5)])
+        self._out = np.zeros((n, rb + n, 2))  # unit normals from each thing toward each robot
+        self._out[:, w0:rb] = F.WALL_NORMALS
+        self._clear = np.zeros((n, rb + n))
+        self._share = np.concatenate([np.ones(rb), np.full(n, 0.5)])
         amp = np.concatenate([np.full(m, self.obs_amp if self.form == "clearance" else 0.0),
-                              np.full(4, self.wall_amp)])
+                              np.zeros(ns), np.full(4, self.wall_amp)])
         self._amp_static = amp
         self._radii = np.concatenate([self.obs_r, self.robot_r])
-        self._diag = (np.arange(n), m + 4 + np.arange(n))
+        self._diag = (np.arange(n), rb + np.arange(n))
 
     def _gradients_matrix(self, positions: np.ndarray, att_pos, att_k, att_w):
         """:meth:`gradients` for small teams: every robot against every obstacle, wall and robot."""
@@ -270,6 +340,8 @@ class Controller:
         if getattr(self, "_mx_n", None) != n:
             self._matrix_setup(n)
         m = len(self.obstacles)
+        w0 = m + len(self._edge_half)
+        rb = w0 + 4
         r = self.robot_r
         out, clear = self._out, self._clear
         centres = np.concatenate([self.obstacles, positions]) if m else positions
@@ -280,14 +352,20 @@ class Controller:
             unit = diff / d[..., None]
         unit[d == 0.0] = 0.0  # a robot's own column, or a robot exactly on a centre
         out[:, :m] = unit[:, :m]
-        out[:, m + 4:] = unit[:, m:]
+        out[:, rb:] = unit[:, m:]
         cc = d - self._radii[None, :] - r[:, None]
         clear[:, :m] = cc[:, :m]
-        clear[:, m:m + 4] = F.wall_clearance(positions, self.width, self.height, r)
-        clear[:, m + 4:] = cc[:, m:]
+        if w0 > m:  # the shaped obstacles' edges
+            dist, near = shapes.segment_distance(positions, self._edge_a, self._edge_b)
+            ediff = positions[:, None, :] - near
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out[:, m:w0] = np.where(dist[..., None] > 0, ediff / dist[..., None], 0.0)
+            clear[:, m:w0] = dist - self._edge_half[None, :] - r[:, None]
+        clear[:, w0:rb] = F.wall_clearance(positions, self.width, self.height, r)
+        clear[:, rb:] = cc[:, m:]
         clear[self._diag] = np.inf
         # obstacles (clearance form) and walls: one profile over the static columns
-        cs = clear[:, :m + 4]
+        cs = clear[:, :rb]
         sig2 = self.sigma * self.sigma
         u = np.maximum(cs, 0.0) + self.sigma
         e = np.exp(u * u * (-0.5 / sig2)) * self._amp_static
@@ -300,8 +378,16 @@ class Controller:
         far = cs > self.clear_cut
         e[far] = 0.0
         slope[far] = 0.0
-        stat = np.einsum("nk,nkj->nj", slope, out[:, :m + 4])
+        stat = np.einsum("nk,nkj->nj", slope, out[:, :rb])
         stat_u = e.sum(1)
+        for o in self.shaped:  # the field of a polygon or segment: one clearance per obstacle
+            c, nv = shapes.clearance(o, positions, r)
+            u, sl = F.clearance_profile(c, self.obs_amp, self.sigma)
+            far = c > self.clear_cut
+            u[far] = 0.0
+            sl[far] = 0.0
+            stat += sl[:, None] * nv
+            stat_u += u
         if self.form == "centre" and m and self.obs_amp != 0.0:
             uo = self.obs_amp * np.exp(d2[:, :m] * (-1.0 / self.obs_denom))
             uo[d2[:, :m] > self.obs_cut * self.obs_cut] = 0.0
@@ -451,7 +537,7 @@ class Controller:
         """Potential ``(K,)`` and gradient ``(K, 2)`` of the obstacles and walls for a robot of
         ``robot_radius`` at ``pts`` ``(K, 2)``."""
         return F.static_field(pts, self.obstacles, self.obs_r, self.form, self.obs_amp, self.sigma, self.tol,
-                              self.wall_amp, self.width, self.height, robot_radius)
+                              self.wall_amp, self.width, self.height, robot_radius, self.shaped)
 
     def view(self, i: int, points, others: np.ndarray, att_pos, att_k, att_w):
         """Potential ``(K,)`` and gradient ``(K, 2)`` of U_i at ``points`` ``(K, 2)`` (the robot-robot

@@ -31,6 +31,8 @@ import math
 
 import numpy as np
 
+from . import shapes
+
 #: Above this many point-centre pairs the neighbour search uses a KD-tree instead of dense arrays.
 DENSE_PAIR_LIMIT = 1 << 14
 
@@ -330,10 +332,12 @@ def rotate(vectors: np.ndarray, degrees: float) -> np.ndarray:
 
 
 def static_field(points, centres, radii, form: str, amplitude: float, sigma: float, tol: float,
-                 wall_amplitude: float, width: float, height: float, robot_radius: float = 0.0):
+                 wall_amplitude: float, width: float, height: float, robot_radius: float = 0.0, shaped=()):
     """Potential ``(K,)`` and gradient ``(K, 2)`` of the obstacles and walls, as a robot of
-    ``robot_radius`` centred at each point feels them. ``form``: ``clearance`` or ``centre``
-    (eq. 1). Dense over points x obstacles, in chunks of points (renderers pass every pixel)."""
+    ``robot_radius`` centred at each point feels them. ``centres``/``radii``: the circle obstacles,
+    with ``form`` ``clearance`` or ``centre`` (eq. 1); ``shaped``: polygon and segment obstacles
+    (:class:`pfarena.level.Obstacle`), always in the clearance form. Dense over points x
+    obstacles, in chunks of points (renderers pass every pixel)."""
     p = _as_points(points)
     c = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
     pot = np.zeros(len(p))
@@ -354,6 +358,16 @@ def static_field(points, centres, radii, form: str, amplitude: float, sigma: flo
             u, g = wall_repulsion(q, width, height, wall_amplitude, sigma, robot_radius, tol)
             pot[a:a + chunk] += u
             grad[a:a + chunk] += g
+        if amplitude != 0.0:
+            for o in shaped:
+                clear, n = shapes.clearance(o, q, robot_radius)
+                u, slope = clearance_profile(clear, amplitude, sigma)
+                if tol > 0:
+                    far = clear > clearance_cutoff(sigma, tol)
+                    u[far] = 0.0
+                    slope[far] = 0.0
+                pot[a:a + chunk] += u
+                grad[a:a + chunk] += slope[:, None] * n
     return pot, grad
 
 
@@ -361,13 +375,14 @@ def level_static_potential(level, points, robot_radius: float | None = None) -> 
     """The obstacles' and walls' potential ``(K,)`` of a level at ``points`` ``(K, 2)``, for a robot
     of ``robot_radius`` (default: the level's smallest robot, 0 if it has none). Renderers draw it."""
     fp = level.field
-    obs = np.array([[o.x, o.y] for o in level.obstacles], dtype=np.float64).reshape(-1, 2)
-    radii = np.array([o.radius for o in level.obstacles], dtype=np.float64)
+    circles = [o for o in level.obstacles if o.shape == "circle"]
+    obs = np.array([[o.x, o.y] for o in circles], dtype=np.float64).reshape(-1, 2)
+    radii = np.array([o.radius for o in circles], dtype=np.float64)
     if robot_radius is None:
         robot_radius = min((r.radius for r in level.robots), default=0.0)
     return static_field(points, obs, radii, fp.obstacle_form, fp.obstacle_amplitude, fp.obstacle_sigma,
                         fp.cutoff_tolerance, fp.wall_factor * fp.obstacle_amplitude, level.width, level.height,
-                        robot_radius)[0]
+                        robot_radius, [o for o in level.obstacles if o.shape != "circle"])[0]
 
 
 def target_fade(points, targets, zone: float):

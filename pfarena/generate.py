@@ -62,10 +62,12 @@ def _grid(width: float, height: float, robot_r: float) -> tuple[float, int, int]
 
 
 def occupancy(width: float, height: float, obstacles: np.ndarray, robot_r: float,
-              cell: float | None = None) -> tuple[np.ndarray, float]:
+              cell: float | None = None, shaped=()) -> tuple[np.ndarray, float]:
     """Blocked-cell map ``(ny, nx)`` bool (row ``j`` = y, column ``i`` = x; cell centres at
     ``((i + 0.5) h, (j + 0.5) h)``) and the cell side ``h``. ``obstacles`` is ``(M, 3)``:
-    x, y, radius. See the module docstring for the inflation rule."""
+    x, y, radius of the circles; ``shaped``: polygon and segment obstacles
+    (:class:`pfarena.level.Obstacle`), blocked by their clearance. See the module docstring for
+    the inflation rule."""
     h, nx, ny = _grid(width, height, robot_r)
     if cell is not None:
         h = float(cell)
@@ -85,6 +87,18 @@ def occupancy(width: float, height: float, obstacles: np.ndarray, robot_r: float
         dx = xs[i0:i1] - x
         dy = ys[j0:j1, None] - y
         blocked[j0:j1, i0:i1] |= dx * dx + dy * dy <= rr * rr
+    if len(shaped):
+        from . import shapes
+
+        for o in shaped:
+            rr = o.radius + margin
+            i0, i1 = max(0, int((o.x - rr) / h) - 1), min(nx, int((o.x + rr) / h) + 2)
+            j0, j1 = max(0, int((o.y - rr) / h) - 1), min(ny, int((o.y + rr) / h) + 2)
+            if i0 >= i1 or j0 >= j1:
+                continue
+            gx, gy = np.meshgrid(xs[i0:i1], ys[j0:j1])
+            clear, _ = shapes.clearance(o, np.column_stack([gx.ravel(), gy.ravel()]), margin)
+            blocked[j0:j1, i0:i1] |= (clear <= 0).reshape(gx.shape)
     return blocked, h
 
 
@@ -117,8 +131,9 @@ def reachable_ids(level: Level) -> dict[str, bool]:
     """For every robot, home, goal and charger: is it on the largest free component of the
     level's occupancy map (obstacles inflated by the largest robot radius)? ``{id: bool}``."""
     robot_r = max(r.radius for r in level.robots)
-    obs = np.array([[o.x, o.y, o.radius] for o in level.obstacles]).reshape(-1, 3)
-    blocked, h = occupancy(level.width, level.height, obs, robot_r)
+    obs = np.array([[o.x, o.y, o.radius] for o in level.obstacles if o.shape == "circle"]).reshape(-1, 3)
+    blocked, h = occupancy(level.width, level.height, obs, robot_r,
+                           shaped=[o for o in level.obstacles if o.shape != "circle"])
     comp = largest_component(blocked)
     things = [*level.robots, *level.homes, *level.goals, *level.chargers]
     pts = np.array([[t.x, t.y] for t in things])

@@ -44,6 +44,9 @@ MAX_NOTES = 256
 MAX_SUBSTEPS = 10_000
 #: Fraction of the smallest radius a body may travel per substep (``pfarena.physics.TUNNEL_FRACTION``).
 SUBSTEP_TRAVEL = 0.5
+#: Obstacle shapes, and the most points a polygon or segment obstacle may have.
+OBSTACLE_SHAPES = ("circle", "polygon", "segment")
+MAX_POINTS = 1000
 #: Robots x controller.stall_window positions the stall detector keeps.
 MAX_STALL_HISTORY = 10_000_000
 
@@ -219,12 +222,28 @@ class Place:
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A static circle; centre and radius in world units."""
+    """A static obstacle, world units. ``shape`` is ``circle`` (centre ``x, y`` and ``radius``),
+    ``polygon`` (a simple polygon through ``points``) or ``segment`` (a polyline wall through
+    ``points``, ``thickness`` wide). For the last two, ``x, y`` and ``radius`` are the centre and
+    radius of a circle that encloses the shape (computed by the loader), so code that only needs a
+    bound can treat every obstacle as a circle."""
 
     id: str
     x: float
     y: float
     radius: float
+    shape: str = "circle"
+    points: tuple[tuple[float, float], ...] = ()
+    thickness: float = 0.0
+
+    def to_json(self) -> dict:
+        """The obstacle as its level-file object."""
+        if self.shape == "circle":
+            return {"id": self.id, "x": self.x, "y": self.y, "radius": self.radius}
+        out: dict[str, Any] = {"id": self.id, "shape": self.shape, "points": [list(q) for q in self.points]}
+        if self.shape == "segment":
+            out["thickness"] = self.thickness
+        return out
 
 
 @dataclass(frozen=True)
@@ -274,7 +293,7 @@ class Level:
         if self.description:
             out["description"] = self.description
         out["world"] = {"width": self.width, "height": self.height}
-        out["obstacles"] = [dataclasses.asdict(o) for o in self.obstacles]
+        out["obstacles"] = [o.to_json() for o in self.obstacles]
         out["robots"] = [dataclasses.asdict(r) for r in self.robots]
         for kind in ("homes", "goals", "chargers"):
             out[kind] = [dataclasses.asdict(p) for p in getattr(self, kind)]
@@ -918,12 +937,57 @@ def _build(data: Any, report: _Report, depth_known: bool = False) -> Level:
 
     def obstacle(i: int, item: Any) -> tuple[int, Obstacle]:
         p = f"obstacles[{i}]"
+        shape = item.get("shape", "circle") if isinstance(item, dict) else "circle"
+        if shape != "circle":
+            return i, shaped(p, item, shape)
         _obj(item, p, *ENTITY_FIELDS["obstacles"], report)
         oid = ident(item["id"], f"{p}.id")
         x, y = coord(item, p, "x"), coord(item, p, "y")
         r = _num(item["radius"], f"{p}.radius", minimum=MIN_RADIUS, maximum=MAX_WORLD)
         inside(p, x, y, what="centre")
         return i, Obstacle(oid, x, y, r)
+
+    def shaped(p: str, item: dict, shape: Any) -> Obstacle:
+        if shape not in OBSTACLE_SHAPES:
+            hint = difflib.get_close_matches(str(shape), OBSTACLE_SHAPES, n=1)
+            raise LevelError(f"{p}.shape", f"must be one of {', '.join(OBSTACLE_SHAPES)}; got {_clip(repr(shape), 40)}"
+                             + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        req = ("id", "shape", "points") + (("thickness",) if shape == "segment" else ())
+        _obj(item, p, req, (), report)
+        oid = ident(item["id"], f"{p}.id")
+        pts = item["points"]
+        least = 3 if shape == "polygon" else 2
+        if not isinstance(pts, list) or len(pts) < least:
+            raise LevelError(f"{p}.points", f"must be an array of at least {least} [x, y] points")
+        if len(pts) > MAX_POINTS:
+            raise LevelError(f"{p}.points", f"more than {MAX_POINTS} points")
+        out = []
+        for k, q in enumerate(pts):
+            qp = f"{p}.points[{k}]"
+            if not isinstance(q, list) or len(q) != 2:
+                raise LevelError(qp, f"must be an [x, y] pair, got {_tname(q)}")
+            x, y = _num(q[0], f"{qp}[0]", minimum=0, maximum=MAX_WORLD), _num(q[1], f"{qp}[1]", minimum=0, maximum=MAX_WORLD)
+            inside(qp, x, y)
+            out.append((x, y))
+        for k in range(1, len(out)):
+            if out[k] == out[k - 1]:
+                raise LevelError(f"{p}.points[{k}]", "repeats the point before it")
+        thick = 0.0
+        if shape == "segment":
+            thick = _num(item["thickness"], f"{p}.thickness", minimum=MIN_RADIUS, maximum=MAX_WORLD)
+        else:
+            from . import shapes  # numpy geometry, only for the rarer shapes
+
+            if out[0] == out[-1]:
+                raise LevelError(f"{p}.points[{len(out) - 1}]", "repeats the first point (a polygon closes by itself)")
+            if abs(shapes.polygon_area(out)) < MIN_RADIUS**2:
+                raise LevelError(f"{p}.points", "the polygon has no area")
+            if not shapes.is_simple(out):
+                raise LevelError(f"{p}.points", "the polygon's edges cross (it must be simple)")
+        xs, ys = [q[0] for q in out], [q[1] for q in out]
+        cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+        bound = max(math.hypot(x - cx, y - cy) for x, y in out) + 0.5 * thick
+        return Obstacle(oid, cx, cy, bound, shape, tuple(out), thick)
 
     def robot(i: int, item: Any) -> tuple:
         p = f"robots[{i}]"
@@ -1020,7 +1084,8 @@ def _check_costs(level: Level, report: _Report = _STRICT, index: dict | None = N
     """
     name = _namer(index)
     radii = [(r.radius, f"{name('robots', i)}.radius") for i, r in enumerate(level.robots)]
-    radii += [(o.radius, f"{name('obstacles', i)}.radius") for i, o in enumerate(level.obstacles)]
+    radii += [(_thin(o), f"{name('obstacles', i)}" + (".radius" if o.shape == "circle" else ""))
+              for i, o in enumerate(level.obstacles)]
     r_min, where = min(radii)
     if r_min > 1.0:
         r_min, where = 1.0, "the walls"
@@ -1038,6 +1103,22 @@ def _check_costs(level: Level, report: _Report = _STRICT, index: dict | None = N
     if history > MAX_STALL_HISTORY:
         report(LevelError("controller.stall_window", f"{level.controller.stall_window} steps x {len(level.robots)} "
                           f"robots of position history is over the limit of {MAX_STALL_HISTORY}"))
+
+
+def _thin(o: Obstacle) -> float:
+    """An obstacle's half thinnest size, for the substep rule (:func:`pfarena.shapes.thin_size`)."""
+    if o.shape == "circle":
+        return o.radius
+    from . import shapes
+
+    return shapes.thin_size(o)
+
+
+def _clear(o: Obstacle, x: float, y: float, r: float) -> float:
+    """Clearance of a disc of radius ``r`` at ``(x, y)`` from a polygon or segment obstacle."""
+    from . import shapes
+
+    return float(shapes.clearance(o, [[x, y]], r)[0][0])
 
 
 def _check_geometry(level: Level, report: _Report = _STRICT, index: dict | None = None) -> None:
@@ -1079,11 +1160,13 @@ def _check_geometry(level: Level, report: _Report = _STRICT, index: dict | None 
         for i in cand_r:
             r = robots[i]
             if i not in robot_hits and math.hypot(r.x - o.x, r.y - o.y) < r.radius + o.radius:
-                robot_hits[i] = j
+                if o.shape == "circle" or _clear(o, r.x, r.y, r.radius) < 0:
+                    robot_hits[i] = j
         for kp in cand_p:
             p = getattr(level, kinds[kp[0]])[kp[1]]
             if kp not in place_hits and math.hypot(p.x - o.x, p.y - o.y) < o.radius:
-                place_hits[kp] = j
+                if o.shape == "circle" or _clear(o, p.x, p.y, 0.0) < 0:
+                    place_hits[kp] = j
     for i in sorted(robot_hits):
         o = level.obstacles[robot_hits[i]]
         report(LevelError(name("robots", i), f"robot {robots[i].id!r} overlaps obstacle {o.id!r} "
@@ -1226,13 +1309,32 @@ def json_schema() -> dict:
         "goal": {"type": "string", "description": "Id of this robot's goal (default: the first goal)."},
         "home": {"type": "string", "description": "Id of this robot's home (default: the first home)."},
     }
-    what = {"obstacles": "A static circular obstacle.", "robots": "A robot's start state.",
+    what = {"obstacles": "A static circular obstacle: centre and radius.", "robots": "A robot's start state.",
             "homes": "A home: the robot's depot.", "goals": "A goal: where a robot delivers.",
             "chargers": "A charger: where a robot recharges."}
     defs: dict[str, Any] = {}
     for kind, (req, opt) in ENTITY_FIELDS.items():
         defs[kind[:-1]] = {"type": "object", "description": what[kind], "additionalProperties": False,
                            "required": list(req), "properties": {k: fields[k] for k in (*req, *opt)}}
+    circle = defs.pop("obstacle")
+    circle["properties"]["shape"] = {"const": "circle", "description": "Optional: the default shape."}
+    point = {"type": "array", "prefixItems": [coord, coord], "minItems": 2, "maxItems": 2,
+             "description": "[x, y], world units."}
+    defs["circle_obstacle"] = circle
+    defs["polygon_obstacle"] = {
+        "type": "object", "description": "A static simple polygon (either orientation, concave allowed).",
+        "additionalProperties": False, "required": ["id", "shape", "points"],
+        "properties": {"id": ident, "shape": {"const": "polygon"},
+                       "points": {"type": "array", "items": point, "minItems": 3, "maxItems": MAX_POINTS}}}
+    defs["segment_obstacle"] = {
+        "type": "object", "description": "A static polyline wall of full width thickness.",
+        "additionalProperties": False, "required": ["id", "shape", "points", "thickness"],
+        "properties": {"id": ident, "shape": {"const": "segment"},
+                       "points": {"type": "array", "items": point, "minItems": 2, "maxItems": MAX_POINTS},
+                       "thickness": {**radius, "description": "Full width of the wall, world units."}}}
+    defs["obstacle"] = {"description": "A static obstacle: a circle, a polygon or a segment wall.",
+                        "oneOf": [{"$ref": "#/$defs/circle_obstacle"}, {"$ref": "#/$defs/polygon_obstacle"},
+                                  {"$ref": "#/$defs/segment_obstacle"}]}
     for sec in SECTIONS:
         defs[sec] = {"type": "object", "description": f"The {sec} parameters (all optional, defaults below).",
                      "additionalProperties": False,

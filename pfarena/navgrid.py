@@ -37,8 +37,10 @@ class NavGrid:
         w, hgt = level.width, level.height
         self.h = max(MIN_CELL, math.sqrt(w * hgt / MAX_CELLS))
         robot_r = max((r.radius for r in level.robots), default=0.0)
-        obs = np.array([[o.x, o.y, o.radius] for o in level.obstacles], dtype=np.float64).reshape(-1, 3)
-        self.blocked, _ = occupancy(w, hgt, obs, robot_r, cell=self.h)
+        obs = np.array([[o.x, o.y, o.radius] for o in level.obstacles if o.shape == "circle"],
+                       dtype=np.float64).reshape(-1, 3)
+        self.blocked, _ = occupancy(w, hgt, obs, robot_r, cell=self.h,
+                                    shaped=[o for o in level.obstacles if o.shape != "circle"])
         self.ny, self.nx = self.blocked.shape
         self.free = np.flatnonzero(~self.blocked.ravel())
         self._graph = None

@@ -43,6 +43,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from . import shapes
 from .level import Level
 
 TUNNEL_FRACTION = 0.5
@@ -74,11 +75,16 @@ class Contact:
     substep: int
 
 
+def _sizes(level: Level) -> list[float]:
+    """Every body's thinnest half size: robot radii, obstacles' (:func:`pfarena.shapes.thin_size`:
+    a circle's radius, half a wall's thickness, a polygon's smallest triangle inradius), the walls'."""
+    return ([r.radius for r in level.robots] + [shapes.thin_size(o) for o in level.obstacles] + [WALL_RADIUS])
+
+
 def tunnel_substeps(level: Level) -> int:
     """Smallest substep count for which no body moving at up to ``max_step / dt`` travels more
     than TUNNEL_FRACTION * r_min in one substep (the level's geometry alone)."""
-    radii = [r.radius for r in level.robots] + [o.radius for o in level.obstacles] + [WALL_RADIUS]
-    r_min = min(radii)
+    r_min = min(_sizes(level))
     return max(1, math.ceil(level.controller.max_step / (TUNNEL_FRACTION * r_min) - 1e-12))
 
 
@@ -118,8 +124,7 @@ class World:
         space.damping = 1.0
         # pymunk's default slop (0.1 units) would let resting robots of radius 0.2 overlap by half a
         # radius; scale it to the smallest shape instead.
-        space.collision_slop = 0.05 * min([r.radius for r in level.robots] + [o.radius for o in level.obstacles]
-                                          + [WALL_RADIUS])
+        space.collision_slop = 0.05 * min(_sizes(level))
         self.space = space
 
         # Robots first (pymunk.batch then lists them first, in level order), then one static body per
@@ -150,14 +155,20 @@ class World:
             self.controls.append(ctrl)
         for j, o in enumerate(level.obstacles):
             body = pymunk.Body(body_type=pymunk.Body.STATIC)
-            body.position = (o.x, o.y)
-            self._static(body, pymunk.Circle(body, o.radius), OBSTACLE, j, ph)
+            if o.shape == "circle":
+                body.position = (o.x, o.y)
+                parts = [pymunk.Circle(body, o.radius)]
+            elif o.shape == "polygon":  # pymunk collides convex shapes: one Poly per triangle
+                parts = [pymunk.Poly(body, tri, radius=0.0) for tri in shapes.convex_parts(o.points)]
+            else:  # a polyline wall: one capsule per piece
+                parts = [pymunk.Segment(body, a, b, 0.5 * o.thickness) for a, b in zip(o.points, o.points[1:])]
+            self._static(body, parts, OBSTACLE, j, ph)
         w, hgt, r = level.width, level.height, WALL_RADIUS
         walls = [((-r, -r), (-r, hgt + r)), ((w + r, -r), (w + r, hgt + r)),
                  ((-r, -r), (w + r, -r)), ((-r, hgt + r), (w + r, hgt + r))]
         for j, (a, b) in enumerate(walls):
             body = pymunk.Body(body_type=pymunk.Body.STATIC)
-            self._static(body, pymunk.Segment(body, a, b, r), WALL, j, ph)
+            self._static(body, [pymunk.Segment(body, a, b, r)], WALL, j, ph)
 
         # Contacts: a collision handler's `begin` marks the substep; only then are the space's
         # arbiters read in bulk (ids, first-contact flag, impulse), so a step without new contacts
@@ -195,16 +206,17 @@ class World:
         assert (wlay.float_stride, wlay[pb.BodyFields.POSITION][0], wlay[pb.BodyFields.VELOCITY][0]) == (
             self._stride, self._pos_slice.start, self._vel_slice.start), "pymunk.batch layouts differ"
         self._ctrl_buf = pb.Buffer()
-        radii = [r.radius for r in level.robots] + [o.radius for o in level.obstacles] + [WALL_RADIUS]
+        radii = _sizes(level)
         #: Longest travel of any body in one substep (TUNNEL_FRACTION of the smallest radius).
         self.max_travel = TUNNEL_FRACTION * min(radii)
         self.last_substeps = self.substeps
         self._read()
 
-    def _static(self, body, shape, kind: int, index: int, ph) -> None:
-        shape.elasticity, shape.friction = ph.elasticity, ph.friction
-        shape.collision_type = kind
-        self.space.add(body, shape)
+    def _static(self, body, parts, kind: int, index: int, ph) -> None:
+        for shape in parts:
+            shape.elasticity, shape.friction = ph.elasticity, ph.friction
+            shape.collision_type = kind
+        self.space.add(body, *parts)
         self._who[body.id] = (kind, index)
 
     def _begin(self, arbiter, space, data) -> None:

@@ -272,7 +272,11 @@ def _entities(level: Level) -> list[tuple[str, str, str]]:
         for p in items:
             rows.append((p.id, kind, f"({p.x:g}, {p.y:g})"))
     for o in level.obstacles:
-        rows.append((o.id, "obstacle", f"centre ({o.x:g}, {o.y:g}), radius {o.radius:g}"))
+        if o.shape == "circle":
+            rows.append((o.id, "obstacle", f"centre ({o.x:g}, {o.y:g}), radius {o.radius:g}"))
+        else:
+            what = f"{len(o.points)} points" + (f", thickness {o.thickness:g}" if o.shape == "segment" else "")
+            rows.append((o.id, f"obstacle ({o.shape})", f"{what}, within ({o.x:g}, {o.y:g}) +- {o.radius:.3g}"))
     return rows
 
 

@@ -242,6 +242,28 @@ def _grid(level: Level, res: int = 160):
     return xs, ys, np.column_stack([gx.ravel(), gy.ravel()])
 
 
+def obstacle_patch(o, **style_kw):
+    """A matplotlib patch for an obstacle of any shape (circle, polygon, or a segment wall drawn as
+    the outline of its capsules)."""
+    from matplotlib.patches import Circle, PathPatch, Polygon
+    from matplotlib.path import Path
+
+    if o.shape == "polygon":
+        return Polygon(np.asarray(o.points), closed=True, **style_kw)
+    if o.shape == "segment":
+        pts = np.asarray(o.points)
+        r = 0.5 * o.thickness
+        verts, codes = [], []
+        for a, b in zip(pts[:-1], pts[1:]):
+            t = (b - a) / np.hypot(*(b - a))
+            nrm = np.array([-t[1], t[0]]) * r
+            quad = [a + nrm, b + nrm, b - nrm, a - nrm, a + nrm]
+            verts += quad
+            codes += [Path.MOVETO, Path.LINETO, Path.LINETO, Path.LINETO, Path.CLOSEPOLY]
+        return PathPatch(Path(verts, codes), **style_kw)
+    return Circle((o.x, o.y), o.radius, **style_kw)
+
+
 def obstacle_potential(level: Level, points) -> np.ndarray:
     """The obstacles' (and walls') potential at ``points`` (K, 2) -> (K,): eq. 1 with
     ``obstacle_form = centre``, the clearance form otherwise (:func:`pfarena.field.level_static_potential`)."""
@@ -270,7 +292,6 @@ def _heat(ax, level: Level, values_hw: np.ndarray, vmin: float, vmax: float, pow
 
 def _scene_background(ax, level: Level, cache: dict | None = None):
     """Obstacle heatmap (cached in ``cache``), obstacles and place markers, axes in world units."""
-    from matplotlib.patches import Circle
 
     key = "obstacle_hw"
     if cache is not None and key in cache:
@@ -284,8 +305,8 @@ def _scene_background(ax, level: Level, cache: dict | None = None):
     # Scale the obstacle heat to a pale range (cmap up to 70 %, as the frames do).
     _heat(ax, level, vals * 0.7, 0.0, max(fp.obstacle_amplitude, 1e-12))
     for o in level.obstacles:
-        ax.add_patch(Circle((o.x, o.y), o.radius, facecolor=_rgb(style.OBSTACLE), edgecolor=_rgb(style.OBSTACLE_EDGE),
-                            lw=0.8, zorder=3))
+        ax.add_patch(obstacle_patch(o, facecolor=_rgb(style.OBSTACLE), edgecolor=_rgb(style.OBSTACLE_EDGE),
+                                    lw=0.8, zorder=3))
     _places(ax, level)
     ax.set_xlim(0, level.width)
     ax.set_ylim(0, level.height)
@@ -436,7 +457,6 @@ def fig_goal_potential(level: Level, dpi: float = 100):
 
 def fig_obstacle_potential(level: Level, dpi: float = 100):
     """Fig. 2: the sum of the obstacle Gaussians ``A exp(-d^2/(2 sigma^2))`` (eq. 1)."""
-    from matplotlib.patches import Circle
 
     fig = _figure("fig2_obstacle_potential", dpi)
     xs, ys, pts = _grid(level, 160)
@@ -445,7 +465,7 @@ def fig_obstacle_potential(level: Level, dpi: float = 100):
 
     def overlay(ax):
         for o in level.obstacles:
-            ax.add_patch(Circle((o.x, o.y), o.radius, facecolor="none", edgecolor=_rgb(style.INK), lw=0.8, ls="--"))
+            ax.add_patch(obstacle_patch(o, facecolor="none", edgecolor=_rgb(style.INK), lw=0.8, ls="--"))
 
     vmax = max(float(vals.max()), 1e-12)
     _surface_and_heat(fig, level, vals, xs, ys, "obstacle potential", "U_obs", 0.6, 0.0, vmax, overlay)

@@ -247,6 +247,17 @@ class FrameRenderer:
         if self.legend:
             self._draw_legend(d)
         for o in lv.obstacles:
+            if o.shape == "polygon":
+                d.polygon([tuple(q) for q in self.to_px(o.points)], fill=c["OBSTACLE"], outline=c["OBSTACLE_EDGE"])
+                continue
+            if o.shape == "segment":
+                pts = [tuple(q) for q in self.to_px(o.points)]
+                w = max(1, int(round(o.thickness * s)))
+                d.line(pts, fill=c["OBSTACLE"], width=w, joint="curve")
+                rr = 0.5 * o.thickness * s
+                for px, py in (pts[0], pts[-1]):  # round caps, as the pymunk segments are
+                    d.ellipse([px - rr, py - rr, px + rr, py + rr], fill=c["OBSTACLE"])
+                continue
             (px, py), = self.to_px([[o.x, o.y]])
             r = o.radius * s
             d.ellipse([px - r, py - r, px + r, py + r], fill=c["OBSTACLE"], outline=c["OBSTACLE_EDGE"])
