@@ -50,6 +50,7 @@ ID_PREFIX = {"obstacles": "o", "robots": "r", "homes": "h", "goals": "g", "charg
 #: Kinds whose items are circles with a radius (the others are points).
 CIRCLES = ("obstacles", "robots")
 
+DEFAULT_WALL_THICKNESS = 0.2
 DEFAULT_OBSTACLE_RADIUS = 1.0
 DEFAULT_ROBOT_RADIUS = 0.2
 DEFAULT_BATTERY = 100.0
@@ -118,6 +119,14 @@ def check_shape(data: Any) -> dict:
                 raise LevelError(f"{kind}[{i}]", "must be an object")
             if not isinstance(item.get("id"), str):
                 raise LevelError(f"{kind}[{i}].id", "missing or not a string")
+            if kind == "obstacles" and item.get("shape", "circle") != "circle":
+                pts = item.get("points")
+                if not isinstance(pts, list) or not all(
+                        isinstance(q, list) and len(q) == 2 and all(
+                            isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in q)
+                        for q in pts):
+                    raise LevelError(f"{kind}[{i}].points", "must be an array of [x, y] number pairs")
+                continue  # a polygon or a wall: the loader checks the rest
             for k in ("x", "y") + (("radius",) if kind in CIRCLES else ()) + (("battery",) if kind == "robots" else ()):
                 v = item.get(k)
                 if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -191,6 +200,29 @@ def next_id(data: dict, kind: str) -> str:
     return f"{prefix}{n}"
 
 
+def is_shaped(item: dict) -> bool:
+    """A polygon or segment obstacle (it has points, not a centre and a radius)."""
+    return item.get("shape", "circle") != "circle"
+
+
+def anchor(item: dict) -> tuple[float, float]:
+    """Where an item is placed and labelled: its centre, or a polygon's or wall's bounding-box centre."""
+    if is_shaped(item):
+        xs = [float(q[0]) for q in item["points"]]
+        ys = [float(q[1]) for q in item["points"]]
+        return 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+    return float(item["x"]), float(item["y"])
+
+
+def _shape_clearance(item: dict, x: float, y: float) -> float:
+    from . import shapes
+    from .level import Obstacle
+
+    pts = tuple((float(a), float(b)) for a, b in item["points"])
+    ob = Obstacle(item["id"], 0.0, 0.0, 0.0, item["shape"], pts, float(item.get("thickness", 0.0)))
+    return float(shapes.clearance(ob, [[x, y]], 0.0)[0][0])
+
+
 def hit_test(data: dict, x: float, y: float, tolerance: float = 0.3) -> str | None:
     """Id of the item under ``(x, y)``: places and robots first (they are drawn on top), then
     obstacles; the nearest wins. ``tolerance`` (world units) is the pick radius of a point item and
@@ -199,8 +231,12 @@ def hit_test(data: dict, x: float, y: float, tolerance: float = 0.3) -> str | No
     for rank, kind in enumerate(("homes", "goals", "chargers", "robots", "obstacles")):
         group = 0 if kind != "obstacles" else 1
         for it in items(data, kind):
-            d = math.hypot(it["x"] - x, it["y"] - y)
-            reach = max(float(it.get("radius", 0.0)), tolerance) if kind in CIRCLES else tolerance
+            if kind == "obstacles" and is_shaped(it):
+                d = max(0.0, _shape_clearance(it, x, y))  # 0 inside it
+                reach = tolerance
+            else:
+                d = math.hypot(it["x"] - x, it["y"] - y)
+                reach = max(float(it.get("radius", 0.0)), tolerance) if kind in CIRCLES else tolerance
             if d <= reach:
                 key = (group, d, it["id"])
                 if best is None or key < best:
@@ -291,9 +327,37 @@ def add_item(data: dict, kind: str, x: float, y: float, *, item_id: str | None =
     return out, item_id
 
 
+def add_shape(data: dict, shape: str, points, *, thickness: float | None = None,
+              item_id: str | None = None) -> tuple[dict, str]:
+    """Add a ``polygon`` obstacle through ``points`` ``[(x, y), ...]``, or a ``segment`` wall
+    (``thickness`` wide, default 0.2); returns ``(new_draft, id)``. The loader checks the shape
+    (simple polygon, points inside the world) when the draft is saved or played."""
+    if shape not in ("polygon", "segment"):
+        raise EditError(f"shape must be polygon or segment, got {shape!r}")
+    pts = [[_number("x", x), _number("y", y)] for x, y in points]
+    least = 3 if shape == "polygon" else 2
+    if len(pts) < least:
+        raise EditError(f"a {shape} needs at least {least} points, got {len(pts)}")
+    item_id = _check_id(data, item_id) if item_id is not None else next_id(data, "obstacles")
+    item: dict[str, Any] = {"id": item_id, "shape": shape, "points": pts}
+    if shape == "segment":
+        item["thickness"] = _number("thickness", DEFAULT_WALL_THICKNESS if thickness is None else thickness,
+                                    positive=True)
+    elif thickness is not None:
+        raise EditError("a polygon has no thickness")
+    out = dict(data)
+    out["obstacles"] = [*items(data, "obstacles"), item]
+    return out, item_id
+
+
 def move_item(data: dict, item_id: str, x: float, y: float) -> dict:
-    """Move an item's centre to ``(x, y)``."""
+    """Move an item's centre (a polygon's or wall's :func:`anchor`) to ``(x, y)``."""
     kind, i = find(data, item_id)
+    if is_shaped(data[kind][i]):
+        ax_, ay_ = anchor(data[kind][i])
+        dx, dy = _number("x", x) - ax_, _number("y", y) - ay_
+        pts = [[round(float(a) + dx, 6), round(float(b) + dy, 6)] for a, b in data[kind][i]["points"]]
+        return _replace_item(data, kind, i, dict(data[kind][i], points=pts))
     item = dict(data[kind][i], x=_number("x", x), y=_number("y", y))
     return _replace_item(data, kind, i, item)
 
@@ -303,6 +367,8 @@ def resize_item(data: dict, item_id: str, radius: float | None = None, *, factor
     kind, i = find(data, item_id)
     if kind not in CIRCLES:
         raise EditError(f"{item_id!r} is a {kind[:-1]}, which has no radius")
+    if is_shaped(data[kind][i]):
+        raise EditError(f"{item_id!r} is a {data[kind][i]['shape']} obstacle, which has no radius")
     old = float(data[kind][i]["radius"])
     if factor is not None:
         new = old * _number("factor", factor, positive=True)
@@ -516,7 +582,7 @@ def geometry_faults(data: dict) -> dict[str, str]:
     Uses the loader's rules (strict ``<`` for overlaps) so that the two agree."""
     w, h = world_size(data)
     out: dict[str, str] = {}
-    obs = [o for o in items(data, "obstacles")]
+    obs = [o for o in items(data, "obstacles") if o.get("shape", "circle") == "circle"]
     robots = [r for r in items(data, "robots")]
     circles = [(o["id"], float(o["x"]), float(o["y"]), float(o["radius"]), True) for o in obs]
     circles += [(r["id"], float(r["x"]), float(r["y"]), float(r["radius"]), False) for r in robots]
@@ -563,7 +629,40 @@ def geometry_faults(data: dict) -> dict[str, str]:
                         if o_is_obs and math.hypot(px - ox, py - oy) < orad:
                             note(p["id"], f"{kind[:-1]} {p['id']!r} lies inside obstacle {oid!r}")
                             note(oid, f"obstacle {oid!r} covers {kind[:-1]} {p['id']!r}")
+    _shaped_faults(data, robots, note)
     return out
+
+
+def _shaped_faults(data: dict, robots: list, note) -> None:
+    """Robots overlapping, and places inside, the draft's polygon and segment obstacles (exact
+    clearance, one vectorised pass per shape)."""
+    import numpy as np
+
+    from . import shapes
+    from .level import Obstacle
+
+    shaped = [o for o in items(data, "obstacles") if o.get("shape", "circle") != "circle"]
+    if not shaped:
+        return
+    places = [(k[:-1], p) for k in ("homes", "goals", "chargers") for p in items(data, k)]
+    rpts = np.array([[float(r["x"]), float(r["y"])] for r in robots]).reshape(-1, 2)
+    rr = np.array([float(r["radius"]) for r in robots])
+    ppts = np.array([[float(p["x"]), float(p["y"])] for _, p in places]).reshape(-1, 2)
+    for o in shaped:
+        try:
+            pts = tuple((float(x), float(y)) for x, y in o["points"])
+            ob = Obstacle(o["id"], 0.0, 0.0, 0.0, o["shape"], pts, float(o.get("thickness", 0.0)))
+            rc = shapes.clearance(ob, rpts, rr)[0] if len(rpts) else np.empty(0)
+            pc = shapes.clearance(ob, ppts, 0.0)[0] if len(ppts) else np.empty(0)
+        except (KeyError, TypeError, ValueError):
+            continue  # a malformed shape: the loader's message says what is wrong with it
+        for k in np.flatnonzero(rc < 0):
+            note(robots[k]["id"], f"robot {robots[k]['id']!r} overlaps obstacle {o['id']!r}")
+            note(o["id"], f"obstacle {o['id']!r} overlaps robot {robots[k]['id']!r}")
+        for k in np.flatnonzero(pc < 0):
+            kind, p = places[k]
+            note(p["id"], f"{kind} {p['id']!r} lies inside obstacle {o['id']!r}")
+            note(o["id"], f"obstacle {o['id']!r} covers {kind} {p['id']!r}")
 
 
 # --------------------------------------------------------------------------------------------

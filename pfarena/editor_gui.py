@@ -538,7 +538,8 @@ class LevelEditorApp:
         if hit:
             self.selected = hit
             it = E.get(self.ed.state, hit)
-            self.drag = (hit, x - it["x"], y - it["y"], self._drag_count)
+            ax_, ay_ = E.anchor(it)
+            self.drag = (hit, x - ax_, y - ay_, self._drag_count)
             self.message = f"Selected {hit}: drag to move, scroll to resize, or edit its fields."
         elif self.tool in E.KIND_OF:
             x, y = self.snap_xy(x, y)
@@ -573,8 +574,9 @@ class LevelEditorApp:
     def on_scroll(self, event) -> None:
         if self.selected is None or self._navigating():
             return
-        if E.kind_of(self.ed.state, self.selected) not in E.CIRCLES:
-            self.message = f"{self.selected} is a point; only obstacles and robots have a radius."
+        if (E.kind_of(self.ed.state, self.selected) not in E.CIRCLES
+                or E.is_shaped(E.get(self.ed.state, self.selected))):
+            self.message = f"{self.selected} has no radius; only circle obstacles and robots do."
             self.refresh()
             return
         step = getattr(event, "step", 0) or (1 if event.button == "up" else -1)
@@ -616,8 +618,8 @@ class LevelEditorApp:
             d = snap_step(*E.world_size(self.ed.state)) if self.snap_on else 0.1
             d *= 10.0 if key.startswith("shift+") else 1.0
             dx, dy = {"left": (-d, 0), "right": (d, 0), "up": (0, d), "down": (0, -d)}[key.replace("shift+", "")]
-            it = E.get(self.ed.state, self.selected)
-            x, y = self.snap_xy(it["x"] + dx, it["y"] + dy)
+            ax_, ay_ = E.anchor(E.get(self.ed.state, self.selected))
+            x, y = self.snap_xy(ax_ + dx, ay_ + dy)
             self._do(E.move_item, self.selected, x, y, merge=("nudge", self.selected))
             self.refresh()
 

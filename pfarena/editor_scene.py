@@ -41,6 +41,11 @@ def field_params(data: dict) -> dict:
         ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
         out[key] = float(v) if ok else float(getattr(fp, key))
     out["cutoff_tolerance"] = min(out["cutoff_tolerance"], 0.5)
+    form = raw.get("obstacle_form", fp.obstacle_form)
+    out["obstacle_form"] = form if form in ("clearance", "centre") else fp.obstacle_form
+    wf = raw.get("wall_factor", fp.wall_factor)
+    ok = isinstance(wf, (int, float)) and not isinstance(wf, bool) and math.isfinite(wf) and wf >= 0
+    out["wall_factor"] = float(wf) if ok else float(fp.wall_factor)
     return out
 
 
@@ -71,13 +76,16 @@ class SceneView:
     def update_heat(self, data: dict) -> None:
         """The heatmap of the draft's obstacle field (recomputed only when obstacles or field change)."""
         fp = field_params(data)
-        obs = tuple((o["x"], o["y"]) for o in E.items(data, "obstacles"))
+        obs = tuple((o["x"], o["y"], o["radius"]) if not E.is_shaped(o)
+                    else (o["shape"], tuple(map(tuple, o["points"])), o.get("thickness", 0.0))
+                    for o in E.items(data, "obstacles"))
         w, h = E.world_size(data)
-        key = (obs, w, h, fp["obstacle_amplitude"], fp["obstacle_sigma"])
+        key = (obs, w, h, tuple(sorted(fp.items())))
         if key == self._heat_key:
             return
         self._heat_key = key
-        from .field import gaussian_potential
+        from .field import static_field
+        from .level import Obstacle
 
         nx = max(8, round(HEAT_SAMPLES * w / max(w, h)))
         ny = max(8, round(HEAT_SAMPLES * h / max(w, h)))
@@ -85,11 +93,14 @@ class SceneView:
         ys = (np.arange(ny) + 0.5) * h / ny
         gx, gy = np.meshgrid(xs, ys)
         pts = np.column_stack([gx.ravel(), gy.ravel()])
-        if obs:
-            pot = gaussian_potential(pts, np.array(obs), fp["obstacle_amplitude"], 2.0 * fp["obstacle_sigma"] ** 2,
-                                     fp["cutoff_tolerance"]).reshape(ny, nx)
-        else:
-            pot = np.zeros((ny, nx))
+        circles = np.array([o for o in obs if not isinstance(o[0], str)], dtype=np.float64).reshape(-1, 3)
+        shaped = [Obstacle(f"s{k}", 0.0, 0.0, 0.0, o[0], o[1], float(o[2])) for k, o in enumerate(obs)
+                  if isinstance(o[0], str)]
+        robot_r = min((float(r["radius"]) for r in E.items(data, "robots")), default=0.0)
+        # the field a robot of the smallest radius feels, as the simulator computes it
+        pot = static_field(pts, circles[:, :2], circles[:, 2], fp["obstacle_form"], fp["obstacle_amplitude"],
+                           fp["obstacle_sigma"], fp["cutoff_tolerance"], fp["wall_factor"] * fp["obstacle_amplitude"],
+                           w, h, robot_r, shaped)[0].reshape(ny, nx)
         self.heat.set_data(pot)
         self.heat.set_extent((0, w, 0, h))
         self.heat.norm.vmax = fp["obstacle_amplitude"]
@@ -120,7 +131,12 @@ class SceneView:
 
         obs = E.items(data, "obstacles")
         if obs:
-            circles = [Circle((o["x"], o["y"]), o["radius"]) for o in obs]
+            from .level import Obstacle
+            from .render.figures import obstacle_patch
+
+            circles = [Circle((o["x"], o["y"]), o["radius"]) if not E.is_shaped(o) else obstacle_patch(
+                Obstacle(o["id"], 0.0, 0.0, 0.0, o["shape"], tuple(map(tuple, o["points"])),
+                         float(o.get("thickness", 0.0)))) for o in obs]
             fc = [_BAD_OBSTACLE if o["id"] in bad else _hex(style.OBSTACLE) for o in obs]
             ec = [_RED if o["id"] in bad else _hex(style.OBSTACLE_EDGE) for o in obs]
             lw = [2.5 if o["id"] in bad else 1.0 for o in obs]
@@ -156,15 +172,20 @@ class SceneView:
             for kind in E.KINDS:
                 for it in E.items(data, kind):
                     off = it.get("radius", 0.0) if kind in E.CIRCLES else 0.25 * max(w, h) / 20
-                    arts.append(ax.text(it["x"] + off * 0.75 + 0.08, it["y"] + off * 0.75 + 0.08, it["id"],
+                    ix, iy = E.anchor(it)
+                    arts.append(ax.text(ix + off * 0.75 + 0.08, iy + off * 0.75 + 0.08, it["id"],
                                         fontsize=7.5, color=_RED if it["id"] in bad else "#222", zorder=6,
                                         clip_on=True))
         if selected is not None:
             it = E.get(data, selected)
             kind = E.kind_of(data, selected)
-            rr = (it.get("radius", 0.0) if kind in E.CIRCLES else 0.0) + 0.25 * max(w, h) / 20
-            arts.append(ax.add_patch(Circle((it["x"], it["y"]), rr, fill=False, ec=_SELECT, lw=2.0, ls="--",
-                                            zorder=7)))
+            if E.is_shaped(it):
+                ix, iy = E.anchor(it)
+                rr = max(np.hypot(float(a) - ix, float(b) - iy) for a, b in it["points"]) + 0.25 * max(w, h) / 20
+            else:
+                ix, iy = it["x"], it["y"]
+                rr = (it.get("radius", 0.0) if kind in E.CIRCLES else 0.0) + 0.25 * max(w, h) / 20
+            arts.append(ax.add_patch(Circle((ix, iy), rr, fill=False, ec=_SELECT, lw=2.0, ls="--", zorder=7)))
             if kind == "robots":  # show which goal and home this robot serves
                 for key, col in (("goal", _hex(style.GOAL)), ("home", _hex(style.HOME))):
                     tid = it.get(key) or (E.items(data, key + "s")[0]["id"] if E.items(data, key + "s") else None)

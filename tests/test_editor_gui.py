@@ -276,3 +276,33 @@ def test_tools_launcher_runs_the_same_command(tmp_path):
                        env=env, timeout=60)
     assert p.returncode == 1 and p.stderr.startswith("pfarena: error: no display") and p.stderr.count("\n") == 1
     assert not (tmp_path / "new.json").exists()
+
+
+def test_polygons_and_walls_are_drawn_selected_dragged_and_saved(tmp_path):
+    """A level with a polygon and a wall opens in the editor; clicking inside the polygon selects
+    it, dragging moves all its points, arrow keys nudge the wall, and the saved file loads."""
+    import matplotlib.pyplot as plt
+
+    d = load_level(LEVELS / "paper.json").to_dict()
+    d["obstacles"] += [{"id": "L", "shape": "polygon", "points": [[8, 6], [12, 6], [12, 7], [9, 7], [9, 12], [8, 12]]},
+                       {"id": "w", "shape": "segment", "points": [[13, 16], [16, 19]], "thickness": 0.3}]
+    path = tmp_path / "shapes.json"
+    path.write_text(json.dumps(d))
+    a = G.LevelEditorApp(E.Editor.open(path), preview_steps=20)
+    a.snap_on = False
+    try:
+        a.fig.canvas.draw()
+        assert E.hit_test(a.ed.state, 8.5, 10.0) == "L"  # inside the L
+        assert E.hit_test(a.ed.state, 10.5, 9.5) is None  # its open corner is not the L
+        drag(a, 8.5, 10.0, 9.5, 10.5)
+        pts = E.get(a.ed.state, "L")["points"]
+        assert pts[0] == pytest.approx([9.0, 6.5]) and pts[4] == pytest.approx([10.0, 12.5])
+        a.selected = "w"
+        key(a, "right")
+        assert E.get(a.ed.state, "w")["points"][0][0] > 13.0
+        key(a, "ctrl+s")
+        lv = load_level(path)
+        assert [o.shape for o in lv.obstacles[-2:]] == ["polygon", "segment"]
+        a.fig.savefig(tmp_path / "shot.png")
+    finally:
+        plt.close(a.fig)

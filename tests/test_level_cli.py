@@ -154,3 +154,27 @@ def test_set_moves_and_edits_and_can_fix_a_broken_file(tmp_path, capsys):
     assert code == 2 and "no field 'battery'" in err
     code, _, err = run(capsys, "level", "set", str(f), "o1")
     assert code == 2 and "nothing to change" in err
+
+
+def test_level_add_polygon_and_wall(tmp_path, capsys):
+    f = str(tmp_path / "lv.json")
+    run(capsys, "level", "new", f, "--size", "20", "20")
+    for kind, at in (("home", ("2", "2")), ("goal", ("18", "18")), ("robot", ("2", "5"))):
+        assert run(capsys, "level", "add", f, kind, "--at", *at)[0] == 0
+    code, out, _ = run(capsys, "level", "add", f, "polygon", "--points", "8", "8", "12", "8", "10", "12")
+    assert code == 0 and "added polygon o1 through 3 points" in out
+    code, out, _ = run(capsys, "level", "add", f, "wall", "--points", "4", "14", "9", "16", "--thickness", "0.3")
+    assert code == 0 and "added wall o2" in out
+    lv = load_level(f)
+    assert [(o.shape, len(o.points)) for o in lv.obstacles] == [("polygon", 3), ("segment", 2)]
+    assert lv.obstacles[1].thickness == 0.3
+    # bad calls: one line each, exit 2, the file unchanged
+    before = open(f).read()
+    for argv, msg in ((("polygon", "--points", "1", "2", "3"), "--points needs pairs X Y"),
+                      (("polygon", "--at", "3", "3"), "give --points"),
+                      (("obstacle", "--points", "1", "1", "2", "2"), "--at X Y is required"),
+                      (("polygon", "--points", "1", "1", "5", "3", "1", "3", "3", "1"), "the polygon's edges cross"),
+                      (("polygon", "--points", "1", "4", "4", "4", "3", "6"), "overlaps obstacle 'o3'")):
+        code, out, err = run(capsys, "level", "add", f, *argv)
+        assert code == 2 and msg in err and len(err.strip().splitlines()) == 1, err
+        assert open(f).read() == before

@@ -59,10 +59,16 @@ def register(sub) -> None:
     q.add_argument("--overwrite", action="store_true", help="replace an existing file")
     q.set_defaults(func=run_new)
 
-    q = lsub.add_parser("add", help="add an obstacle, robot, home, goal or charger")
+    q = lsub.add_parser("add", help="add an obstacle (circle, polygon or wall), robot, home, goal or charger",
+                        description="Add an item. A circle obstacle, robot or place goes --at X Y; a polygon "
+                                    "obstacle or a wall takes --points X1 Y1 X2 Y2 ... (a wall also --thickness).")
     q.add_argument("file", help="level JSON file to edit")
-    q.add_argument("kind", choices=("obstacle", "robot", "home", "goal", "charger"))
-    q.add_argument("--at", nargs=2, type=_float, metavar=("X", "Y"), required=True, help="position, world units")
+    q.add_argument("kind", choices=("obstacle", "polygon", "wall", "robot", "home", "goal", "charger"),
+                   help="obstacle: a circle; polygon: a polygon obstacle; wall: a segment wall (polyline)")
+    q.add_argument("--at", nargs=2, type=_float, metavar=("X", "Y"), help="position, world units")
+    q.add_argument("--points", nargs="+", type=_float, metavar="X Y",
+                   help="polygon corners or wall points, world units: X1 Y1 X2 Y2 ...")
+    q.add_argument("--thickness", type=_positive, help="wall width, world units (default 0.2)")
     q.add_argument("--radius", type=_positive, help="radius, world units (obstacle default 1, robot 0.2)")
     q.add_argument("--id", dest="item_id", help="item id (default: next free, e.g. r6)")
     q.add_argument("--battery", type=_positive, help="robot battery, percent in (0, 100] (default 100)")
@@ -165,8 +171,23 @@ def run_new(args) -> int:
 
 
 def run_add(args) -> int:
-    from ..editing import add_item
+    from ..editing import add_item, add_shape
 
+    if args.kind in ("polygon", "wall"):
+        if args.at is not None or args.radius is not None:
+            raise UsageError(f"level add {args.kind}: give --points X1 Y1 X2 Y2 ..., not --at or --radius")
+        if not args.points or len(args.points) % 2:
+            raise UsageError(f"level add {args.kind}: --points needs pairs X Y, got {len(args.points or [])} numbers")
+        pts = list(zip(args.points[::2], args.points[1::2]))
+        shape = "polygon" if args.kind == "polygon" else "segment"
+        new, item_id = _edit(args, add_shape, shape, pts, thickness=args.thickness, item_id=args.item_id)
+        note = _write(new, args.file)
+        print(f"{args.file}: added {args.kind} {item_id} through {len(pts)} points{note}")
+        return 0
+    if args.at is None:
+        raise UsageError(f"level add {args.kind}: --at X Y is required")
+    if args.points is not None or args.thickness is not None:
+        raise UsageError(f"level add {args.kind}: --points and --thickness are for polygons and walls")
     new, item_id = _edit(args, add_item, args.kind, args.at[0], args.at[1], item_id=args.item_id,
                          radius=args.radius, battery=args.battery, goal=args.goal, home=args.home)
     note = _write(new, args.file)
