@@ -1,13 +1,11 @@
 """pfarena.formats and `pfarena import`/`pfarena export`: IR-SIM worlds and Tiled maps in, Tiled maps out.
 
 The sample files under tests/formats/ were written for these tests from IR-SIM's YAML documentation
-and Tiled's JSON map format reference. Levels with polygon or segment obstacles are checked by
-pfarena's loader and played when the loader knows those shapes; before that, at the dict level.
+and Tiled's JSON map format reference. Every imported level is checked by pfarena's own loader.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -18,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pfarena.level as level_mod
 from pfarena.cli import main
 from pfarena.formats import FormatError, import_file, import_text
 from pfarena.formats.irsim import random_polygon, read_irsim
@@ -31,9 +28,6 @@ TILED = HERE / "tiled"
 BAD = HERE / "bad"
 EXPECTED = json.loads((BAD / "expected.json").read_text(encoding="utf-8"))["files"]
 PAPER = Path(__file__).resolve().parent.parent / "levels" / "paper.json"
-#: Whether pfarena's loader knows polygon and segment obstacles yet.
-SHAPES = hasattr(level_mod, "OBSTACLE_SHAPES")
-needs_shapes = pytest.mark.skipif(not SHAPES, reason="the loader has no polygon/segment obstacles yet")
 
 
 def run(capsys, *argv):
@@ -43,20 +37,12 @@ def run(capsys, *argv):
 
 
 def irsim(name: str, **kw):
-    """Import a sample world; validated by the loader unless it holds shapes the loader lacks."""
-    data = (IRSIM / name).read_bytes()
-    r = read_irsim(data, name=Path(name).stem, validate=False, **kw)
-    if SHAPES or all("shape" not in o for o in r.level["obstacles"]):
-        r = read_irsim(data, name=Path(name).stem, **kw)
-    return r
+    """Import a sample world (validated by the loader)."""
+    return read_irsim((IRSIM / name).read_bytes(), name=Path(name).stem, **kw)
 
 
 def tiled(name: str, **kw):
-    data = (TILED / name).read_bytes()
-    r = read_tiled(data, name=Path(name).stem, validate=False, **kw)
-    if SHAPES or all("shape" not in o for o in r.level["obstacles"]):
-        r = read_tiled(data, name=Path(name).stem, **kw)
-    return r
+    return read_tiled((TILED / name).read_bytes(), name=Path(name).stem, **kw)
 
 
 def warned(result, path: str) -> list[str]:
@@ -161,7 +147,10 @@ def test_irsim_random_obstacles_are_seeded_and_clear_of_the_robot():
     import shapely.geometry as sg
 
     robot = lv["robots"][0]
-    assert robot["radius"] == pytest.approx(math.hypot(3.8, 0.8), abs=1e-9)  # car rectangle about its rear axle
+    # the 4.6 x 1.6 car (wheelbase 3, rear axle at the state): a disc over it, at its centre 1.5 ahead
+    assert robot["radius"] == pytest.approx(math.hypot(2.3, 0.8), abs=1e-9)
+    assert (robot["x"], robot["y"]) == pytest.approx((6.5, 5.0), abs=1e-9)
+    assert (lv["homes"][0]["x"], lv["homes"][0]["y"]) == (robot["x"], robot["y"])
     assert len(warned(r, "robot[0].shape")) == 1 and len(warned(r, "robot[0].sensors")) == 1
     for o in lv["obstacles"]:
         if o.get("shape") == "polygon":
@@ -254,20 +243,17 @@ def test_tiled_round_trip_gives_the_same_level(paper_level):
     assert parse_level(read_tiled(json.dumps(to_tiled(imported)).encode()).level) == imported
 
 
-def test_tiled_round_trip_of_polygons_and_segments_at_the_dict_level(paper_level):
+def test_tiled_round_trip_of_polygons_and_segments(paper_level):
     shapes = [
         {"id": "p1", "shape": "polygon", "points": [[2.0, 2.0], [5.5, 2.0], [5.5, 3.25], [3.0, 3.25], [3.0, 6.1]]},
         {"id": "w1", "shape": "segment", "points": [[10.0, 1.0], [10.0, 4.5], [12.3, 4.5]], "thickness": 0.25},
     ]
-    fake = [dataclasses.make_dataclass("O", ["id", "shape", "points", "thickness"])(
-        s["id"], s["shape"], [tuple(p) for p in s["points"]], s.get("thickness", 0.0)) for s in shapes]
-    level = dataclasses.replace(paper_level, obstacles=tuple(fake))
-    back = read_tiled(json.dumps(to_tiled(level)).encode(), validate=False).level
-    assert back["obstacles"] == shapes
-    assert back["robots"] == [dataclasses.asdict(r) for r in paper_level.robots]
+    level = parse_level({**paper_level.to_dict(), "obstacles": shapes})
+    back = read_tiled(json.dumps(to_tiled(level, pixels_per_unit=7)).encode())
+    assert back.level["obstacles"] == shapes and not back.warnings
+    assert parse_level(back.level) == level
 
 
-@needs_shapes
 def test_tiled_round_trip_with_shapes_through_the_loader(tmp_path, capsys):
     lv = parse_level(tiled("walls.tmj").level)
     assert parse_level(read_tiled(json.dumps(to_tiled(lv)).encode()).level) == lv
@@ -352,7 +338,6 @@ def test_imported_level_passes_through_every_command(tmp_path, capsys):
     assert run(capsys, "export", lvl, "--to", "tiled")[0] == 0 and lvl.with_suffix(".tmj").exists()
 
 
-@needs_shapes
 @pytest.mark.parametrize("source", [IRSIM / "obstacle_world.yaml", IRSIM / "random_obstacle.yaml",
                                     TILED / "walls.tmj"], ids=lambda p: p.name)
 def test_imported_levels_with_shapes_validate_and_play(source, tmp_path, capsys):
@@ -371,8 +356,8 @@ def test_imported_levels_with_shapes_validate_and_play(source, tmp_path, capsys)
 def test_every_irsim_sample_imports(name):
     r = irsim(name)
     assert r.level["robots"] and len(r.level["homes"]) == len(r.level["robots"])
-    if SHAPES or all("shape" not in o for o in r.level["obstacles"]):
-        parse_level(r.level)
+    lv = parse_level(r.level)
+    assert [o.id for o in lv.obstacles] == [o["id"] for o in r.level["obstacles"]]
 
 
 def test_format_errors_from_python():

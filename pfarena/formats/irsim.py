@@ -567,18 +567,19 @@ class _Reader:
         for k in range(n):
             src = path if n == 1 else f"{path} #{k + 1}"
             shape, spath = grp["shapes"][k]
-            r, note = self._robot_radius(shape, spath)
+            r, (dx, dy), note = self._robot_radius(shape, spath)
             if note and not warned_shape:
                 self.b.warn(spath, note)
                 warned_shape = True
             if states[k] is None:
-                start = self._draw_robot(grp, taken_s, r, src)
+                start = self._draw_robot(grp, taken_s, r, (dx, dy), src)
                 goal = self._draw_goal(grp, taken_g, src)
             else:
                 start, goal = states[k][0], goals[k][0]
             taken_s.append(start[:2])
             taken_g.append(goal[:2])
-            sx, sy = start[0] - self.ox, start[1] - self.oy
+            c, sn = math.cos(start[2]), math.sin(start[2])
+            sx, sy = start[0] - self.ox + dx * c - dy * sn, start[1] - self.oy + dx * sn + dy * c
             gx, gy = goal[0] - self.ox, goal[1] - self.oy
             num_ = len(self.b.robots) + 1
             home_id = self.b.add_place("homes", f"{src}.state" if states[k] is not None else src, sx, sy, f"h{num_}")
@@ -587,25 +588,33 @@ class _Reader:
             self.robot_discs.append((sx, sy, r))
             self.points += [(sx, sy), (gx, gy)]
 
-    def _robot_radius(self, shape: Any, path: str) -> tuple[float, str]:
+    def _robot_radius(self, shape: Any, path: str) -> tuple[float, tuple[float, float], str]:
+        """A robot's disc: radius, centre in the robot's frame, and a warning for a shape that is
+        not a circle (the disc then covers it, centred on its bounding box, as IR-SIM's own
+        bounding radius does)."""
         nm, s = _named(shape, path, "circle")
         if nm == "circle":
             if s.get("random_shape"):
                 lo, hi = _range(s.get("radius_range"), f"{path}.radius_range", [0.1, 1.0])
-                return self.rng.uniform(lo, hi), ""
-            return num(s.get("radius", 0.2), f"{path}.radius", positive=True), ""
+                return self.rng.uniform(lo, hi), (0.0, 0.0), ""
+            return num(s.get("radius", 0.2), f"{path}.radius", positive=True), (0.0, 0.0), ""
         if nm in ("rectangle", "polygon"):
             kind, pts = self._shape(shape, path, (0.0 + self.ox, 0.0 + self.oy, 0.0), False)
-            r = max(math.hypot(x, y) for x, y in pts)
-            return r, (f"a {nm} robot becomes a disc of radius {r:.6g} around its point (pfarena robots are "
-                       "discs)")
+            xs, ys = [x for x, _ in pts], [y for _, y in pts]
+            cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+            r = max(math.hypot(x - cx, y - cy) for x, y in pts)
+            moved = f", whose centre is ({cx:.6g}, {cy:.6g}) from its state" if (cx, cy) != (0, 0) else ""
+            return r, (cx, cy), (f"a {nm} robot becomes a disc of radius {r:.6g} around the shape's centre"
+                                 f"{moved} (pfarena robots are discs)")
         raise FormatError(f"{path}.name", f"a robot must be a circle, rectangle or polygon, got {short(nm)}")
 
-    def _draw_robot(self, grp: dict, taken, r: float, src: str):
+    def _draw_robot(self, grp: dict, taken, r: float, centre: tuple[float, float], src: str):
         W, H = self.b.width, self.b.height
         for _ in range(MAX_TRIES):
             x, y, th = self._draw(grp, taken)
-            px, py = x - self.ox, y - self.oy
+            c, s = math.cos(th), math.sin(th)
+            px = x - self.ox + centre[0] * c - centre[1] * s
+            py = y - self.oy + centre[0] * s + centre[1] * c
             if not (r <= px <= W - r and r <= py <= H - r):
                 continue
             if self.b.clearance(px, py) < r:
