@@ -245,7 +245,7 @@ def test_tiled_round_trip_gives_the_same_level(paper_level):
 
 def test_tiled_round_trip_of_polygons_and_segments(paper_level):
     shapes = [
-        {"id": "p1", "shape": "polygon", "points": [[2.0, 2.0], [5.5, 2.0], [5.5, 3.25], [3.0, 3.25], [3.0, 6.1]]},
+        {"id": "p1", "shape": "polygon", "points": [[6.0, 6.0], [9.5, 6.0], [9.5, 7.25], [7.0, 7.25], [7.0, 10.1]]},
         {"id": "w1", "shape": "segment", "points": [[10.0, 1.0], [10.0, 4.5], [12.3, 4.5]], "thickness": 0.25},
     ]
     level = parse_level({**paper_level.to_dict(), "obstacles": shapes})
