@@ -338,9 +338,8 @@ def test_imported_level_passes_through_every_command(tmp_path, capsys):
     assert run(capsys, "export", lvl, "--to", "tiled")[0] == 0 and lvl.with_suffix(".tmj").exists()
 
 
-@pytest.mark.parametrize("source", [IRSIM / "obstacle_world.yaml", IRSIM / "random_obstacle.yaml",
-                                    TILED / "walls.tmj"], ids=lambda p: p.name)
-def test_imported_levels_with_shapes_validate_and_play(source, tmp_path, capsys):
+@pytest.mark.parametrize("source", sorted(IRSIM.glob("*.yaml")) + sorted(TILED.glob("*.tmj")), ids=lambda p: p.name)
+def test_imported_levels_validate_and_play(source, tmp_path, capsys):
     from pfarena.sim import Simulation
 
     out = tmp_path / "lv.json"
@@ -358,6 +357,18 @@ def test_every_irsim_sample_imports(name):
     assert r.level["robots"] and len(r.level["homes"]) == len(r.level["robots"])
     lv = parse_level(r.level)
     assert [o.id for o in lv.obstacles] == [o["id"] for o in r.level["obstacles"]]
+
+
+def test_a_bad_parameter_names_its_source():
+    doc = {"type": "map", "orientation": "orthogonal", "width": 10, "height": 10, "tilewidth": 8, "tileheight": 8,
+           "properties": [{"name": "field.beta", "type": "float", "value": -2}],
+           "layers": [{"type": "objectgroup", "name": kind + "s", "objects": [{"id": i, "x": 8 * i, "y": 8, "point": True}]}
+                      for i, kind in enumerate(("robot", "home", "goal"), start=1)]}
+    with pytest.raises(FormatError, match=r"^properties\[0\]\.value: must be >= 1e-9, got -2"):
+        read_tiled(json.dumps(doc).encode())
+    yaml = b"world: {step_time: 0.1}\nrobot: {kinematics: {name: omni}, state: [1, 1], goal: [2, 2], vel_max: [0, 0]}\n"
+    with pytest.raises(FormatError, match=r"^robot.vel_max: the robot's top speed must be > 0"):
+        read_irsim(yaml)
 
 
 def test_format_errors_from_python():

@@ -106,6 +106,8 @@ class LevelBuilder:
         self.warnings: list[str] = []
         self.used: set[str] = set()
         self.reserved: set[str] = set()  # names the source gives, kept free for their owners
+        #: where each parameter (``"field.beta"``) came from in the source, for error messages
+        self.param_sources: dict[str, str] = {}
         self._geoms: list[tuple[Any, float]] = []  # shapely geometry, padding (half a wall's thickness)
         self._box = None
 
@@ -312,4 +314,6 @@ class LevelBuilder:
         src = ""
         if m and int(m.group(2)) < len(self.sources[m.group(1)]):
             src = self.sources[m.group(1)][int(m.group(2))]
+        elif e.path in self.param_sources:
+            src = self.param_sources[e.path]
         raise FormatError(src, f"{e.message} (in the imported level: {e.path or '$'})")

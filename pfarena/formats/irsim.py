@@ -252,6 +252,7 @@ class _Reader:
         sections: dict[str, dict] = {"run": {}, "controller": {}}
         if dt is not None:
             sections["run"]["dt"] = dt
+            b.param_sources["run.dt"] = "world.step_time"
         if "sample_time" in world:
             sample = num(world["sample_time"], "world.sample_time", positive=True)
             sections["run"]["frame_every"] = max(1, round(sample / (dt or 0.1)))
@@ -295,6 +296,7 @@ class _Reader:
                 raise FormatError(where, f"the robot's top speed must be > 0, got {speed:g}")
             step = dt or 0.1
             sections["controller"]["max_step"] = q(speed * step)
+            b.param_sources["controller.max_step"] = where
             notes["controller.max_step"] = (f"IR-SIM top speed {speed:g} units/s (vel_max) x step_time "
                                             f"{step:g} s.")
         if self.thresholds:
@@ -303,6 +305,7 @@ class _Reader:
                 b.warn(where, f"robots have different goal_threshold values; pfarena has one "
                        f"controller.arrival_radius, the smallest, {thr:g}")
             sections["controller"]["arrival_radius"] = thr
+            b.param_sources["controller.arrival_radius"] = where
         if any(o.get("shape") == "segment" for o in b.obstacles):
             notes["segments"] = (f"IR-SIM linestrings have no width; they are walls {self.thickness:g} units "
                                  "thick (pfarena import --thickness).")

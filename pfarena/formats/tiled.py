@@ -204,6 +204,7 @@ def _map_settings(mprops: dict, b: LevelBuilder):
         elif key in PARAM_INDEX:
             sec, k = key.split(".", 1)
             sections.setdefault(sec, {})[k] = value
+            b.param_sources[key] = path
         else:
             close = difflib.get_close_matches(key, list(PARAM_INDEX) + list(MAP_PROPS), n=1)
             b.warn(path.rsplit(".value", 1)[0], f"map property {key!r} has no meaning for pfarena"
