@@ -7,7 +7,7 @@ one per key or object that has no pfarena equivalent, so nothing is dropped sile
     result.level        # {"format": "pfarena-level", "version": 1, ...}
     result.warnings     # ["robot[0].sensors: no equivalent in pfarena, ignored", ...]
 
-Bad input raises :class:`FormatError`, one line naming the path inside the source file
+Bad input raises :class:`pfarena.formats.common.FormatError`, one line naming the path inside the source file
 (``robot[0].shape.radius: must be a number > 0, got -1``). The readers depend on
 :mod:`pfarena.level`; the level module never imports them. This package never prints: the
 command line (``pfarena import``/``pfarena export``) shows the warnings.
@@ -20,10 +20,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import FORMATS, FormatError, ImportResult, missing_extra
-
-__all__ = ["FORMATS", "FormatError", "ImportResult", "detect_format", "export_tiled", "import_file",
-           "import_text", "missing_extra"]
+# re-exported (no ``__all__``, so that the API reference lists the submodules too)
+from .common import FORMATS as FORMATS
+from .common import FormatError as FormatError
+from .common import ImportResult as ImportResult
+from .common import missing_extra as missing_extra
 
 
 def detect_format(path: str | Path, text: bytes | None = None) -> str:

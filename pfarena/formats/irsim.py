@@ -360,6 +360,8 @@ class _Reader:
         """Per-object states (``what="state"``) or goals for a manual or circle group; None for
         each object of a random group (drawn later)."""
         g, path, n, dist = grp["g"], grp["path"], grp["number"], grp["dist"]
+        if dist != "manual" and what in g and (what == "state" or grp["kind"] == "robot"):
+            self.b.warn(f"{path}.{what}", f"ignored by the {dist} distribution (as in IR-SIM)")
         if dist == "random":
             return [None] * n
         if dist == "circle":
