@@ -57,7 +57,7 @@ def warned(result, path: str) -> list[str]:
 def test_irsim_obstacle_world_shapes_are_placed_as_irsim_places_them():
     r = irsim("obstacle_world.yaml")
     lv = r.level
-    circle, rect, line = lv["obstacles"]
+    circle, rect = lv["obstacles"]  # the linestring is unobstructed: robots pass through it in IR-SIM
     assert circle == {"id": "o1", "x": 5.0, "y": 5.0, "radius": 1.0}
     # the 1.5 x 1.2 rectangle turned by theta = 1 rad about its state (6, 5)
     c, s = math.cos(1.0), math.sin(1.0)
@@ -65,14 +65,19 @@ def test_irsim_obstacle_world_shapes_are_placed_as_irsim_places_them():
             ((-0.75, -0.6), (0.75, -0.6), (0.75, 0.6), (-0.75, 0.6))]
     assert rect["shape"] == "polygon"
     assert np.allclose(rect["points"], want, atol=1e-9)
-    assert line == {"id": "w1", "shape": "segment", "points": [[5.0, 5.0], [4.0, 0.0], [1.0, 6.0]], "thickness": 0.1}
+    assert warned(r, "obstacle[2].unobstructed") == ["obstacle[2].unobstructed: nothing collides with it in "
+                                                     "IR-SIM, and pfarena has no such obstacle: left out (1 object)"]
+    solid = read_irsim((IRSIM / "obstacle_world.yaml").read_bytes().replace(b"unobstructed: True", b""))
+    assert solid.level["obstacles"][2] == {"id": "w1", "shape": "segment", "points": [[5.0, 5.0], [4.0, 0.0],
+                                                                                     [1.0, 6.0]], "thickness": 0.1}
     assert lv["robots"] == [{"id": "r1", "x": 1.0, "y": 1.0, "radius": 0.2, "battery": 100.0, "goal": "g1", "home": "h1"}]
     assert lv["homes"] == [{"id": "h1", "x": 1.0, "y": 1.0}] and lv["goals"] == [{"id": "g1", "x": 9.0, "y": 9.0}]
     # vel_max defaults to IR-SIM's 1 unit/s; step_time 0.1 s
     assert lv["controller"] == {"max_step": 0.1} and lv["run"] == {"dt": 0.1, "frame_every": 1}
+    assert lv["battery"] == {"drain_per_unit": 0.0, "drain_per_second": 0.0}  # IR-SIM robots have no battery
     assert warned(r, "robot[0].kinematics") == ["robot[0].kinematics: 'diff' becomes holonomic (pfarena robots "
                                                 "are omnidirectional discs)"]
-    for key in ("robot[0].behavior", "obstacle[2].unobstructed", "world.collision_mode"):
+    for key in ("robot[0].behavior", "world.collision_mode"):
         assert len(warned(r, key)) == 1, key
 
 

@@ -13,7 +13,8 @@ What becomes what (IR-SIM coordinates minus ``world.offset`` are pfarena's; both
   covers a rectangle or polygon), its start ``state`` -> a home ``h<n>`` and its ``goal`` -> a
   goal ``g<n>``, one of each per robot; battery 100. Kinematics other than ``omni`` become
   holonomic, with a warning.
-* an obstacle -> ``circle`` -> circle; ``rectangle`` and ``polygon`` -> polygon (vertices in the
+* an obstacle (``unobstructed: true`` ones, which nothing collides with, are left out) ->
+  ``circle`` -> circle; ``rectangle`` and ``polygon`` -> polygon (vertices in the
   object's frame, turned by the state's theta and moved to its x, y, as IR-SIM does);
   ``linestring`` -> a segment wall (``thickness``, default 0.1 units, since IR-SIM lines have no
   width). Parts outside the world are cut off, with a warning.
@@ -249,7 +250,9 @@ class _Reader:
             if key not in ("world", "robot", "obstacle"):
                 b.warn(str(key), self._why(key, ("world", "robot", "obstacle")))
         dt = num(world["step_time"], "world.step_time", positive=True) if "step_time" in world else None
-        sections: dict[str, dict] = {"run": {}, "controller": {}}
+        # IR-SIM robots have no battery: nothing drains, so an imported world plays as it does there
+        sections: dict[str, dict] = {"run": {}, "controller": {},
+                                     "battery": {"drain_per_unit": 0.0, "drain_per_second": 0.0}}
         if dt is not None:
             sections["run"]["dt"] = dt
             b.param_sources["run.dt"] = "world.step_time"
@@ -286,7 +289,9 @@ class _Reader:
             if g["random"]:
                 self._robots(g)
 
-        notes = {"import": f"Imported from the IR-SIM world '{self.name}' by pfarena import (seed {self.seed})."}
+        notes = {"import": f"Imported from the IR-SIM world '{self.name}' by pfarena import (seed {self.seed}).",
+                 "battery": "IR-SIM robots have no battery: battery.drain_per_unit and drain_per_second are 0, so "
+                            "no robot runs flat. Set them (and add chargers) to study energy."}
         if self.speeds:
             speed, where = min(self.speeds)
             if len({s for s, _ in self.speeds}) > 1:
@@ -421,9 +426,13 @@ class _Reader:
 
     def _obstacles(self, grp: dict) -> None:
         g, path, n = grp["g"], grp["path"], grp["number"]
+        if n and g.get("unobstructed") is True:
+            self.b.warn(f"{path}.unobstructed", "nothing collides with it in IR-SIM, and pfarena has no such "
+                        f"obstacle: left out ({n} object{'s' * (n != 1)})")
+            return
         for key in g:
-            if key in ("number", "distribution", "shape", "state", "static", "name", "group", "role"):
-                continue
+            if key in ("number", "distribution", "shape", "state", "static", "unobstructed"):
+                continue  # static: pfarena obstacles are static; unobstructed: False
             if key == "goal":
                 self.b.warn(f"{path}.goal", "no equivalent in pfarena (obstacles do not move), ignored")
             elif key in ("behavior", "kinematics", "velocity"):
@@ -551,7 +560,7 @@ class _Reader:
                         "discs)")
         for key in g:
             if key in ("number", "distribution", "shape", "state", "goal", "kinematics", "vel_max",
-                       "goal_threshold", "name", "group", "role"):
+                       "goal_threshold"):
                 continue
             self.b.warn(f"{path}.{key}", self._why(key, OBJECT_KEYS))
         if n and "vel_max" in g:
