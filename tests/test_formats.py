@@ -6,6 +6,7 @@ and Tiled's JSON map format reference. Every imported level is checked by pfaren
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -262,6 +263,110 @@ def test_tiled_round_trip_of_polygons_and_segments(paper_level):
 def test_tiled_round_trip_with_shapes_through_the_loader(tmp_path, capsys):
     lv = parse_level(tiled("walls.tmj").level)
     assert parse_level(read_tiled(json.dumps(to_tiled(lv)).encode()).level) == lv
+
+
+def test_irsim_export_imports_back_to_the_same_robots_goals_and_obstacles(paper_level, tmp_path, capsys):
+    shapes = [{"id": "p1", "shape": "polygon", "points": [[6.0, 6.0], [9.5, 6.0], [9.5, 7.25], [7.0, 7.25]]},
+              {"id": "w1", "shape": "segment", "points": [[10.0, 1.0], [10.0, 4.5], [12.3, 4.5]], "thickness": 0.3}]
+    src = tmp_path / "lv.json"
+    src.write_text(json.dumps({**paper_level.to_dict(), "obstacles": paper_level.to_dict()["obstacles"] + shapes}))
+    code, out, err = run(capsys, "export", src, "--to", "irsim")
+    assert code == 0 and "5 robots, 7 obstacles" in out
+    assert "homes: IR-SIM robots have a start and a goal, not a home" in err and "chargers:" in err
+    code, _, err = run(capsys, "import", tmp_path / "lv.yaml", "-o", tmp_path / "back.json", "--thickness", "0.3")
+    assert code == 0 and err.count("behavior: no equivalent") == 5
+    a, b = load_level(src), load_level(tmp_path / "back.json")
+    assert b.obstacles == a.obstacles
+    assert [(r.x, r.y, r.radius) for r in b.robots] == [(r.x, r.y, r.radius) for r in a.robots]
+    assert {(g.x, g.y) for g in b.goals} == {(g.x, g.y) for g in a.goals}
+    assert (b.controller.max_step, b.controller.arrival_radius, b.run.dt, b.run.frame_every) == \
+        (a.controller.max_step, a.controller.arrival_radius, a.run.dt, a.run.frame_every)
+
+
+IRSIM_PROBE = """
+import json, sys, warnings
+warnings.filterwarnings("ignore")
+import matplotlib
+matplotlib.use("Agg")
+import numpy as np
+import irsim
+out = []
+for path in sys.argv[1:]:
+    env = irsim.make(path, display=False)
+    for _ in range(3):
+        env.step()
+    robots = [{"start": np.asarray(r._init_state).ravel()[:2].tolist(), "goal": np.asarray(r.goal).ravel()[:2].tolist()}
+              for r in env.robot_list]
+    obstacles = [np.asarray(o.geometry.exterior.coords if o.geometry.geom_type == "Polygon" else o.geometry.coords).tolist()
+                 for o in env.obstacle_list]
+    out.append({"robots": robots, "obstacles": obstacles})
+print("PROBE " + json.dumps(out))
+"""
+
+
+def irsim_itself(*paths) -> list[dict]:
+    """Load worlds in IR-SIM (in a subprocess: it sets up its own logging and plotting), step them,
+    and return where it put each robot's start and goal and each obstacle's outline."""
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", IRSIM_PROBE, *map(str, paths)], capture_output=True, text=True,
+                          timeout=120, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    line = next(x for x in proc.stdout.splitlines() if x.startswith("PROBE "))
+    return json.loads(line[len("PROBE "):])
+
+
+def same_obstacle(ours: dict, outline: list) -> bool:
+    pts = np.array(outline)
+    if "shape" not in ours:  # IR-SIM draws a circle as a buffered point
+        centre = pts[:-1].mean(axis=0)
+        return np.allclose(centre, [ours["x"], ours["y"]], atol=1e-6) and \
+            np.allclose(np.hypot(*(pts - centre).T), ours["radius"], atol=1e-6)
+    ring = pts[:-1] if ours["shape"] == "polygon" else pts
+    return ring.shape == np.shape(ours["points"]) and np.allclose(ring, ours["points"], atol=1e-8)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("irsim") is None, reason="IR-SIM is not installed (pip install ir-sim)")
+def test_irsim_itself_places_the_sample_worlds_where_the_import_does(tmp_path, paper_level, capsys):
+    """IR-SIM loads every sample world, and its robots, goals and fixed obstacles sit where the
+    import puts them (random placements differ: the generators are not the same)."""
+    quirk = tmp_path / "quirk.yaml"  # a polygon with no state: IR-SIM's default state moves it by (1, 1)
+    quirk.write_text("world: {width: 10, height: 10, offset: [2, -1]}\n"
+                     "robot: [{kinematics: {name: omni}, state: [3, 0, 0], goal: [11, 8, 0]}]\n"
+                     "obstacle:\n  - shape: {name: polygon, vertices: [[4.5, 4.5], [5.5, 4.5], [5.5, 5.5], [4.5, 5.5]]}\n"
+                     "  - {shape: {name: rectangle, length: 1.5, width: 1.2}, state: [8, 4, 1]}\n"
+                     "  - {number: 3, distribution: {name: circle, center: [7, 4], radius: 3}, shape: {name: circle, radius: 0.3}}\n")
+    samples = sorted(IRSIM.glob("*.yaml"))
+    theirs = irsim_itself(*samples, quirk)
+    assert len(theirs) == len(samples) + 1
+    for path, world in zip(samples + [quirk], theirs):
+        ours = read_irsim(path.read_bytes())
+        lv = ours.level
+        off = (2, -1) if path == quirk else (0, 0)
+        fixed = path.name not in ("multi_objects_world.yaml", "random_obstacle.yaml")
+        robots = world["robots"] if fixed else world["robots"][:2]
+        # the car's disc sits at its rectangle's centre, 1.5 ahead of IR-SIM's state (its rear axle)
+        ahead = (1.5, 0) if path.name == "random_obstacle.yaml" else (0, 0)
+        for home, goal, them in zip(lv["homes"], lv["goals"], robots):
+            assert np.allclose([home["x"] + off[0] - ahead[0], home["y"] + off[1]], them["start"], atol=1e-8), path.name
+            assert np.allclose([goal["x"] + off[0], goal["y"] + off[1]], them["goal"], atol=1e-8), path.name
+        if path.name == "random_obstacle.yaml":
+            continue
+        outlines = [[[x - off[0], y - off[1]] for x, y in o] for o in world["obstacles"]]
+        for o in lv["obstacles"]:
+            assert any(same_obstacle(o, outline) for outline in outlines), (path.name, o["id"])
+    # and a world pfarena exports runs in IR-SIM with the same obstacles and goals
+    shapes = [{"id": "p1", "shape": "polygon", "points": [[6.0, 6.0], [9.5, 6.0], [9.5, 7.25], [7.0, 7.25]]},
+              {"id": "w1", "shape": "segment", "points": [[10.0, 1.0], [10.0, 4.5], [12.3, 4.5]], "thickness": 0.3}]
+    src = tmp_path / "lv.json"
+    src.write_text(json.dumps({**paper_level.to_dict(), "obstacles": paper_level.to_dict()["obstacles"] + shapes}))
+    assert run(capsys, "export", src, "--to", "irsim")[0] == 0
+    (world,) = irsim_itself(tmp_path / "lv.yaml")
+    lv = load_level(src)
+    assert len(world["robots"]) == 5 and len(world["obstacles"]) == 7
+    for o, outline in zip(lv.obstacles, world["obstacles"]):
+        assert same_obstacle(o.to_json(), outline), o.id
+    assert all(np.allclose(r["start"], [rb.x, rb.y]) for r, rb in zip(world["robots"], lv.robots))
 
 
 def test_exported_map_is_read_by_pytiled_parser(tmp_path, capsys):

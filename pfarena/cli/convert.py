@@ -4,7 +4,8 @@
 prints one warning line on stderr for each key or object that has no pfarena equivalent, checks
 the result with the level loader and writes it atomically; a bad source is one error line naming
 its path in the source file, exit 2, and nothing written. ``export`` writes a level as a Tiled
-JSON map that Tiled opens and ``import`` reads back as the same level. See docs/import.md.
+JSON map that Tiled opens and ``import`` reads back as the same level, or (``--to irsim``) as an
+IR-SIM world of its robots, goals and obstacles. See docs/import.md.
 """
 
 from __future__ import annotations
@@ -45,12 +46,15 @@ def register(sub) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing level file")
     p.set_defaults(func=run_import)
 
-    q = sub.add_parser("export", help="write a level as a Tiled JSON map (edit it in Tiled, import it back)",
-                       description="Write a level as a Tiled JSON map: one object layer per kind, the "
-                       "parameters as map properties. `pfarena import` reads it back as the same level.")
+    q = sub.add_parser("export", help="write a level as a Tiled JSON map (edit it in Tiled, import it back) "
+                       "or an IR-SIM world", description="Write a level as a Tiled JSON map (one object layer per "
+                       "kind, the parameters as map properties; `pfarena import` reads it back as the same "
+                       "level) or as an IR-SIM YAML world (robots, goals and obstacles; what IR-SIM has no "
+                       "place for is listed on stderr).")
     q.add_argument("level", help="level JSON file")
-    q.add_argument("--to", required=True, choices=("tiled",), help="target format")
-    q.add_argument("-o", "--out", metavar="MAP.tmj", help="map file to write (default: LEVEL with .tmj)")
+    q.add_argument("--to", required=True, choices=("tiled", "irsim"), help="target format")
+    q.add_argument("-o", "--out", metavar="FILE", help="file to write (default: LEVEL with .tmj, or .yaml for "
+                   "irsim)")
     q.add_argument("--pixels-per-unit", type=int, default=32, metavar="PX",
                    help="pixels per world unit, also the tile size (default 32)")
     q.add_argument("--overwrite", action="store_true", help="replace an existing map file")
@@ -113,12 +117,31 @@ def run_export(args) -> int:
     from ..formats.tiled import dumps_tiled, to_tiled
     from ..output import AtomicFile
 
-    out = args.out or str(Path(args.level).with_suffix(".tmj"))
-    check_extension("-o", out, (".tmj", ".json"), "a Tiled JSON map")
+    irsim = args.to == "irsim"
+    out = args.out or str(Path(args.level).with_suffix(".yaml" if irsim else ".tmj"))
+    if irsim:
+        check_extension("-o", out, (".yaml", ".yml"), "an IR-SIM world (YAML)")
+    else:
+        check_extension("-o", out, (".tmj", ".json"), "a Tiled JSON map")
     if Path(out).resolve() == Path(args.level).resolve():
         raise UsageError(f"-o {out}: is the level itself")
     _refuse_existing(out, args.overwrite)
     level = load(args.level)
+    if irsim:
+        from ..formats.irsim import dumps_irsim, to_irsim
+
+        try:
+            doc, warnings = to_irsim(level)
+            text = dumps_irsim(doc, Path(args.level).name)
+        except FormatError as e:
+            raise UsageError(str(e)) from None
+        with AtomicFile(out, "w") as fh:
+            fh.write(text)
+        for line in warnings:
+            print(f"pfarena: warning: irsim: {line}", file=sys.stderr)
+        print(f"{out}: IR-SIM world of {args.level}: {_n(len(doc['robot']), 'robot')}, "
+              f"{_n(len(doc.get('obstacle', [])), 'obstacle')}, {level.width:g} x {level.height:g}")
+        return 0
     try:
         doc = to_tiled(level, pixels_per_unit=args.pixels_per_unit)
     except FormatError as e:

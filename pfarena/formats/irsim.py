@@ -650,3 +650,64 @@ class _Reader:
 
 def _fmt(v) -> str:
     return "[" + ", ".join(f"{x:g}" for x in v) + "]"
+
+
+# ------------------------------------------------------------------------------------------------
+# writing
+# ------------------------------------------------------------------------------------------------
+
+
+def to_irsim(level) -> tuple[dict, list[str]]:
+    """A :class:`pfarena.level.Level` as an IR-SIM world (a dict for YAML) and the warning lines
+    for what IR-SIM has no place for. Each robot is one ``omni`` robot with the ``dash``
+    behaviour, starting where the level starts it and heading for its goal, at the level's speed
+    (``controller.max_step / run.dt``); circles, polygons and segment walls become circles,
+    polygons and linestrings (IR-SIM lines have no width). Homes, chargers, batteries and the
+    field and controller parameters have no IR-SIM equivalent."""
+    warnings: list[str] = []
+    dt = level.run.dt
+    speed = level.controller.max_step / dt
+    goals = {g.id: g for g in level.goals}
+    # no world.name: IR-SIM 2.12 names the world after the file and refuses a second name
+    world = {"width": level.width, "height": level.height, "step_time": dt,
+             "sample_time": dt * level.run.frame_every, "offset": [0, 0]}
+    robots = []
+    for r in level.robots:
+        g = goals[r.goal]
+        robots.append({"kinematics": {"name": "omni"}, "shape": {"name": "circle", "radius": r.radius},
+                       "state": [r.x, r.y, 0], "goal": [g.x, g.y, 0], "vel_max": [speed, speed],
+                       "goal_threshold": level.controller.arrival_radius, "behavior": {"name": "dash"}})
+    obstacles = []
+    thick = False
+    for o in level.obstacles:
+        shape = getattr(o, "shape", "circle")
+        if shape == "circle":
+            obstacles.append({"shape": {"name": "circle", "radius": o.radius}, "state": [o.x, o.y, 0]})
+        else:
+            obstacles.append({"shape": {"name": "polygon" if shape == "polygon" else "linestring",
+                                        "vertices": [list(p) for p in o.points]}, "state": [0, 0, 0]})
+            thick = thick or shape == "segment"
+    if thick:
+        warnings.append("obstacles: segment walls become IR-SIM linestrings, which have no thickness")
+    homes = [h.id for h in level.homes]
+    warnings.append(f"homes: IR-SIM robots have a start and a goal, not a home: {len(homes)} home"
+                    f"{'s' * (len(homes) != 1)} not exported (robots start where the level starts them)")
+    if level.chargers:
+        warnings.append(f"chargers: IR-SIM has no batteries: {len(level.chargers)} charger"
+                        f"{'s' * (len(level.chargers) != 1)} not exported")
+    warnings.append("field, controller (except max_step and arrival_radius), battery, physics: no IR-SIM "
+                    "equivalent, not exported")
+    doc = {"world": world, "robot": robots}
+    if obstacles:
+        doc["obstacle"] = obstacles
+    return doc, warnings
+
+
+def dumps_irsim(doc: dict, source: str = "") -> str:
+    """An IR-SIM world dict as YAML text (PyYAML's safe dumper), with a one-line header."""
+    try:
+        import yaml
+    except ImportError:  # pragma: no cover - the import extra is part of the test extra
+        raise missing_extra("pyyaml") from None
+    head = f"# IR-SIM world written by pfarena export{f' from {source}' if source else ''}\n"
+    return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
