@@ -35,9 +35,12 @@ from .editor_preview import write_preview  # noqa: F401  (part of this module's 
 from .editor_widgets import snap, snap_step, text_box_class
 from .level import LevelError
 
-TOOLS = ("select", "obstacle", "robot", "home", "goal", "charger", "delete")
-TOOL_LABELS = {"select": "Select  v", "obstacle": "Obstacle  o", "robot": "Robot  r", "home": "Home  h",
-               "goal": "Goal  g", "charger": "Charger  c", "delete": "Delete  x"}
+TOOLS = ("select", "obstacle", "polygon", "wall", "robot", "home", "goal", "charger", "delete")
+TOOL_LABELS = {"select": "Select  v", "obstacle": "Obstacle  o", "polygon": "Polygon  y", "wall": "Wall  w",
+               "robot": "Robot  r", "home": "Home  h", "goal": "Goal  g", "charger": "Charger  c",
+               "delete": "Delete  x"}
+#: Tools that draw a shape point by point (Enter finishes it, Esc drops it) -> the obstacle shape.
+SHAPE_TOOLS = {"polygon": "polygon", "wall": "segment"}
 #: Pick radius of the mouse, in screen pixels.
 PICK_PX = 9.0
 
@@ -69,6 +72,8 @@ class LevelEditorApp:
 
         self.ed = editor
         self.tool = "select"
+        #: Points of the polygon or wall being drawn (world units).
+        self.pending: list[tuple[float, float]] = []
         self.selected: str | None = None
         self.drag: tuple[str, float, float, int] | None = None
         self._drag_count = 0
@@ -100,13 +105,13 @@ class LevelEditorApp:
         labels = [(t, TOOL_LABELS[t]) for t in TOOLS] + [("undo", "Undo  ^Z"), ("redo", "Redo  ^Y"),
                                                            ("save", "Save  ^S"), ("preview", "Preview  p"),
                                                            ("snap", f"Snap  {SNAP_KEY}")]
-        x, w, gap = 0.01, 0.0725, 0.0065
+        x, w, gap = 0.008, 0.0625, 0.0045
         for k, (name, label) in enumerate(labels):
             if k == len(TOOLS):
-                x += 0.02  # separate tools from actions
+                x += 0.012  # separate tools from actions
             bax = fig.add_axes([x, 0.935, w, 0.045])
             b = Button(bax, label, color=_BUTTON, hovercolor=_HOVER)
-            b.label.set_fontsize(9)
+            b.label.set_fontsize(8.5)
             for s in bax.spines.values():
                 s.set_edgecolor("#b9b9b4")
             b.on_clicked(lambda _ev, n=name: self._button(n))
@@ -194,7 +199,8 @@ class LevelEditorApp:
             self.selected = None
         w, h = E.world_size(data)
         self.scene.draw(data, v, self.selected, f"{data.get('name', 'untitled')}   —   {self.ed.path or '(unsaved)'}"
-                        f"{'  •  modified' if self.ed.dirty else ''}", snap_step(w, h) if self.snap_on else None)
+                        f"{'  •  modified' if self.ed.dirty else ''}", snap_step(w, h) if self.snap_on else None,
+                        self.pending)
 
         # status bar: the loader's verdict, in its words
         if v.ok:
@@ -276,7 +282,19 @@ class LevelEditorApp:
         if tool not in TOOLS:
             raise ValueError(f"unknown tool {tool!r}")
         self.tool = tool
-        self.message = f"Tool: {tool}."
+        self.pending = []
+        self.message = (f"Tool: {tool}. Click its points; Enter finishes it, Esc drops it." if tool in SHAPE_TOOLS
+                        else f"Tool: {tool}.")
+        self.refresh()
+
+    def finish_shape(self) -> None:
+        """Add the polygon or wall drawn so far (its points in :attr:`pending`)."""
+        shape, pts = SHAPE_TOOLS[self.tool], self.pending
+        self.pending = []
+        new_id = self._do(E.add_shape, shape, pts)
+        if new_id is not None:
+            self.selected = new_id
+            self.message = f"Added {self.tool} {new_id} through {len(pts)} points."
         self.refresh()
 
     def _do(self, op, *args, merge=None, **kw):
@@ -534,6 +552,13 @@ class LevelEditorApp:
                 self.message = "Nothing here to delete."
                 self.refresh()
             return
+        if self.tool in SHAPE_TOOLS:  # drawing: every click is a point, whatever lies under it
+            self.pending.append(self.snap_xy(x, y))
+            need = 3 if self.tool == "polygon" else 2
+            more = f"; {need - len(self.pending)} more to go" if len(self.pending) < need else "; Enter finishes it"
+            self.message = f"{self.tool.capitalize()}: {len(self.pending)} points{more}, Esc drops it."
+            self.refresh()
+            return
         self._drag_count += 1
         if hit:
             self.selected = hit
@@ -599,6 +624,14 @@ class LevelEditorApp:
             self._stop_typing()  # ctrl+s while typing: the typed value is applied first, then saved
         if self.player.playing and key in ("escape", "p"):
             self.stop_preview()
+            return
+        if self.pending and key in ("enter", "escape"):
+            if key == "enter":
+                self.finish_shape()
+            else:
+                self.pending = []
+                self.message = f"{self.tool.capitalize()} dropped."
+                self.refresh()
             return
         if key in ("ctrl+z", "cmd+z"):
             self.undo()

@@ -8,8 +8,8 @@ Imports nothing heavy: ``pfarena --help`` reads it.
 from __future__ import annotations
 
 #: Tool keys -> tool names.
-TOOL_KEYS = {"v": "select", "escape": "select", "o": "obstacle", "r": "robot", "h": "home", "g": "goal",
-             "c": "charger", "x": "delete"}
+TOOL_KEYS = {"v": "select", "escape": "select", "o": "obstacle", "y": "polygon", "w": "wall", "r": "robot",
+             "h": "home", "g": "goal", "c": "charger", "x": "delete"}
 #: Key that turns the grid snap on and off.
 SNAP_KEY = "n"
 
@@ -17,6 +17,7 @@ SNAP_KEY = "n"
 CONTROLS: tuple[tuple[str, str], ...] = (
     ("v / Esc", "select tool: click an item to select it, drag to move it"),
     ("o r h g c", "place an obstacle, robot, home, goal or charger with a click on empty ground"),
+    ("y / w", "draw a polygon obstacle / a wall: click its points, Enter finishes it, Esc drops it"),
     ("x", "delete tool: click an item to delete it"),
     ("right click", "delete the item under the mouse"),
     ("drag", "move an item (with any tool)"),

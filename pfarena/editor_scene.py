@@ -106,9 +106,11 @@ class SceneView:
         self.heat.norm.vmax = fp["obstacle_amplitude"]
 
 
-    def draw(self, data: dict, validation, selected: str | None, title: str, grid: float | None) -> None:
+    def draw(self, data: dict, validation, selected: str | None, title: str, grid: float | None,
+             pending=()) -> None:
         """Redraw the items of ``data``; ``validation`` is its :class:`pfarena.editing.Validation`,
-        ``grid`` the snap step to draw (None: no grid)."""
+        ``grid`` the snap step to draw (None: no grid), ``pending`` the points of a polygon or wall
+        being drawn."""
         from matplotlib.collections import PatchCollection
         from matplotlib.patches import Circle, Rectangle
 
@@ -193,6 +195,9 @@ class SceneView:
                         t = E.get(data, tid)
                         arts.extend(ax.plot([it["x"], t["x"]], [it["y"], t["y"]], ls=":", lw=1.4, color=col,
                                             zorder=3))
+        if pending:
+            pxy = np.asarray(pending, dtype=float)
+            arts.extend(ax.plot(pxy[:, 0], pxy[:, 1], ls="--", lw=1.6, marker="o", ms=5, color=_SELECT, zorder=8))
         ax.set_title(title, fontsize=10, loc="left")
         self.draw_grid(w, h, grid)
 

@@ -306,3 +306,30 @@ def test_polygons_and_walls_are_drawn_selected_dragged_and_saved(tmp_path):
         a.fig.savefig(tmp_path / "shot.png")
     finally:
         plt.close(a.fig)
+
+
+def test_drawing_a_polygon_and_a_wall_with_the_mouse(app):
+    """y: click three corners, Enter -> a polygon obstacle; w: two points, Enter -> a wall; Esc
+    drops a shape in progress."""
+    n0 = len(E.items(app.ed.state, "obstacles"))
+    key(app, "y")
+    for x, y in ((14.0, 16.0), (16.0, 16.0), (15.0, 18.5)):
+        mouse(app, "button_press_event", x, y)
+        mouse(app, "button_release_event", x, y)
+    assert len(app.pending) == 3
+    key(app, "enter")
+    obs = E.items(app.ed.state, "obstacles")
+    assert len(obs) == n0 + 1 and obs[-1]["shape"] == "polygon"
+    assert obs[-1]["points"] == [[14.0, 16.0], [16.0, 16.0], [15.0, 18.5]]
+    key(app, "w")
+    for x, y in ((2.0, 18.0), (8.0, 18.0)):
+        mouse(app, "button_press_event", x, y)
+    key(app, "enter")
+    assert E.items(app.ed.state, "obstacles")[-1]["shape"] == "segment"
+    mouse(app, "button_press_event", 3.0, 19.0)
+    key(app, "escape")
+    assert app.pending == [] and len(E.items(app.ed.state, "obstacles")) == n0 + 2
+    key(app, "ctrl+z")  # undo removes the wall
+    assert len(E.items(app.ed.state, "obstacles")) == n0 + 1
+    key(app, "ctrl+s")
+    assert [o.shape for o in load_level(app.ed.path).obstacles][-1] == "polygon"
