@@ -25,7 +25,7 @@ from typing import Iterator
 import numpy as np
 
 from .controller import Controller
-from .escape import Escape
+from .controllers.base import ControllerError, TeamState, check_command
 from .level import Level
 from .modes import CHARGING, DEPLETED, MODES, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
 from .physics import World, drive_force
@@ -73,14 +73,14 @@ class Simulation:
     >>> for snap in sim.run(100): pass  # doctest: +SKIP
     """
 
-    def __init__(self, level: Level, seed: int | None = None):
+    def __init__(self, level: Level, seed: int | None = None, controller=None, brake: bool = False):
         self.level = level
         self.seed = level.run.seed if seed is None else int(seed)
         self.rng = np.random.default_rng(self.seed)
         self.ctrl = Controller(level, accel=drive_force(level) / level.physics.robot_mass)
         self.world = World(level)
-        self.escape = Escape(level, self.rng)
         self.dt = level.run.dt
+        self._wire_controller(level, controller, brake)
         n = self.n = len(level.robots)
         self.robot_ids = tuple(r.id for r in level.robots)
 
@@ -132,6 +132,78 @@ class Simulation:
         self._refresh_places()
         self._update_chargers()
         self._metrics.update(self.snapshot())
+
+    # -- the controller ------------------------------------------------------------------------
+
+    def _wire_controller(self, level: Level, controller, brake: bool) -> None:
+        """The controller that drives the robots (default: the paper's field controller, with its
+        escape), set up with this run's level and generator; ``brake`` applies the field's safety
+        brake to the commands of any other controller, or to :meth:`step`'s ``command``."""
+        from .controllers.field import FieldController
+
+        if controller is None:
+            controller = FieldController()
+        elif not callable(getattr(controller, "command", None)):
+            raise TypeError(f"controller: {type(controller).__name__} has no command(state) method")
+        self.controller = controller
+        self.is_field = isinstance(controller, FieldController)
+        setup = getattr(controller, "setup", None)
+        if callable(setup):
+            setup(level, self.rng)
+        #: The field controller's escape (its state arrays), or None for another controller.
+        self.escape = controller.escape if self.is_field else None
+        self.max_speed = level.controller.max_step / level.run.dt
+        self.brake = bool(brake)
+        self._brake_ctrl = None
+        if self.brake:
+            lv = level if level.controller.safety == "brake" else level.with_overrides({"controller.safety": "brake"})
+            self._brake_ctrl = Controller(lv, accel=drive_force(level) / level.physics.robot_mass)
+        self._sense_cache: dict = {}
+
+    def team_state(self) -> TeamState:
+        """The state a controller sees now (:class:`~pfarena.controllers.base.TeamState`): read-only
+        views of the simulation's arrays, valid until the next step."""
+        modes, targets = self._labels()
+        views = []
+        for a in (self._pos, self.battery, self.to_charger | self.charging, self.depleted | self.charging,
+                  self.stalled, self._task_pos, self._charger_pos if self.has_chargers else None):
+            if a is not None:
+                a = a.view()
+                a.flags.writeable = False
+            views.append(a)
+        pos, bat, to_charger, busy, stalled, task_pos, charger_pos = views
+        return TeamState(self.step_count, self.time, self.dt, self.max_speed, pos, self.world.velocities, bat,
+                         modes, targets, self.place_pos[targets], task_pos, charger_pos, to_charger, busy, stalled,
+                         self.ctrl.robot_r, self.ctrl.obstacles, self.ctrl.obs_r,
+                         (self.level.width, self.level.height), self._sense_cache)
+
+    def _command(self, command, busy: np.ndarray, any_busy: int) -> np.ndarray:
+        """The velocities ``(N, 2)`` units/s that go to the physics this step: ``command`` or the
+        controller's, checked and bounded to ``max_speed`` (:func:`check_command`), 0 for busy
+        robots, and through the safety brake when ``brake`` was asked for."""
+        external = command is not None
+        if not external:
+            try:
+                command = self.controller.command(self.team_state())
+            except (ControllerError, KeyboardInterrupt):
+                raise
+            except Exception as e:
+                if self.is_field:
+                    raise
+                from .controllers.loader import one_line
+
+                raise ControllerError(f"controller {type(self.controller).__name__}.command raised at step "
+                                      f"{self.step_count + 1}: {one_line(e)}") from e
+        who = "step(command)" if external else f"controller {type(self.controller).__name__}.command"
+        cmd = check_command(command, self.n, self.max_speed, self.robot_ids, who)
+        if any_busy:
+            cmd[busy] = 0.0
+        if self._brake_ctrl is not None and (external or not self.is_field):
+            b = self._brake_ctrl
+            pos, k, w = self._terms()
+            b.gradients(self._pos, pos, k, w)  # this step's neighbours, for the brake
+            cmd = b.safe_velocity(cmd)
+        return cmd
 
     # -- read-only state ---------------------------------------------------------------------
 
@@ -261,8 +333,14 @@ class Simulation:
         self.charger_of[rows] = self.charger_idx[nearest]
         self._charger_pos = self.place_pos[self.charger_of]
 
-    def step(self) -> Snapshot:
-        """Advance one control step and return the new snapshot."""
+    def step(self, command=None) -> Snapshot:
+        """Advance one control step and return the new snapshot.
+
+        ``command``: velocities ``(N, 2)`` units/s for this step instead of the controller's (the
+        controller is then not called). Either way the command is checked and bounded
+        (:meth:`_command`); a NaN, an infinite value or a wrong shape raises
+        :class:`~pfarena.controllers.base.CommandError` before anything moves.
+        """
         step_no = self.step_count + 1
         busy = self.depleted | self.charging  # robots that do not move this step
         any_busy = np.count_nonzero(busy)
@@ -278,18 +356,7 @@ class Simulation:
         else:
             self._update_chargers()
 
-        pos, k, w = self._terms()
-        grad, rep = self.ctrl.gradients(self._pos, pos, k, w)
-        virtual = self.escape.gradient(self._pos)
-        if virtual is not None:
-            grad += virtual
-            rep += virtual
-        cmd = self.ctrl.step(grad, self.rng, self._pos, pos[:, 0])
-        cmd = self.escape.steer(cmd, rep, self._pos, pos[:, 0])
-        if any_busy:
-            cmd[busy] = 0.0
-        cmd *= self.inv_dt
-        cmd = self.ctrl.safe_velocity(cmd)
+        cmd = self._command(command, busy, any_busy)
         contacts = self.world.step(cmd)
 
         new_pos = self.world.positions
@@ -367,11 +434,7 @@ class Simulation:
             stalled &= (step_no - self._window_start) >= self.window
             stalled &= ~idle
         changed = stalled ^ self.stalled
-        self.stalled = stalled
-        # escape: a stalled robot that is not escaping already starts (again)
-        self.escape.tick()
-        if np.count_nonzero(stalled):
-            self.escape.start(stalled & ~self.escape.active, self._pos)
+        self.stalled = stalled  # the field controller's escape starts from it (pfarena.controllers.field)
 
         events = ()
         if contacts or any_flat or np.count_nonzero(arrived | start | done | changed):

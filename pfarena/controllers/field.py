@@ -1,0 +1,70 @@
+"""The paper's controller behind the controller protocol: the potential field
+(:class:`pfarena.controller.Controller`) and the escape from traps (:class:`pfarena.escape.Escape`).
+
+:meth:`FieldController.command` runs the field's stages in the order the simulation always ran
+them, on the arrays of a :class:`~pfarena.controllers.base.TeamState`: the escape's bookkeeping
+for robots the stall detector flagged after the last step; the attractor terms of each robot's
+mode; the gradient and the virtual repulsors; the clipped step and the arrival limit; the
+escape's steering; zero for busy robots; velocity = step / dt; the safety brake (as the level's
+``controller.safety`` says). Its results are bit-identical to the simulation's before the protocol
+existed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..controller import Controller
+from ..escape import Escape
+from ..level import Level
+from .base import TeamState
+
+
+class FieldController:
+    """The potential-field controller of :mod:`pfarena.controller`, with its escape.
+
+    Usable on its own: ``FieldController()`` is set up by the simulation that runs it
+    (``setup(level, rng)``); ``FieldController(level, rng)`` is ready at once, e.g. to compute the
+    field's commands for an environment. ``field`` and ``escape`` are the wrapped objects.
+    """
+
+    def __init__(self, level: Level | None = None, rng: np.random.Generator | None = None):
+        self.field: Controller | None = None
+        self.escape: Escape | None = None
+        if level is not None:
+            self.setup(level, np.random.default_rng(level.run.seed) if rng is None else rng)
+
+    def setup(self, level: Level, rng: np.random.Generator) -> None:
+        """Build the field and the escape for ``level``, drawing noise and escape headings from
+        ``rng`` (the run's generator)."""
+        from ..physics import drive_force
+
+        self.field = Controller(level, accel=drive_force(level) / level.physics.robot_mass)
+        self.escape = Escape(level, rng)
+        self.rng = rng
+        self.inv_dt = 1.0 / level.run.dt
+
+    def command(self, state: TeamState) -> np.ndarray:
+        """Velocities ``(N, 2)`` units/s for every robot (module docstring)."""
+        if self.field is None:
+            raise RuntimeError("FieldController: not set up; pass it to Simulation(controller=...) or "
+                               "construct it as FieldController(level)")
+        ctrl, esc = self.field, self.escape
+        p = state.positions
+        # the escape's clock and starts, for what the stall detector saw after the last step
+        esc.tick()
+        if np.count_nonzero(state.stalled):
+            esc.start(state.stalled & ~esc.active, p)
+        pos, k, w = ctrl.attractors(state.task_positions, state.charger_positions, state.batteries,
+                                    state.to_charger)
+        grad, rep = ctrl.gradients(p, pos, k, w)
+        virtual = esc.gradient(p)
+        if virtual is not None:
+            grad += virtual
+            rep += virtual
+        cmd = ctrl.step(grad, self.rng, p, pos[:, 0])
+        cmd = esc.steer(cmd, rep, p, pos[:, 0])
+        if np.count_nonzero(state.busy):
+            cmd[state.busy] = 0.0
+        cmd *= self.inv_dt
+        return ctrl.safe_velocity(cmd)
