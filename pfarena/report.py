@@ -31,15 +31,16 @@ MAX_TIMELINE = 2000
 
 
 def record_run(level: Level, steps: int | None = None, seed: int | None = None,
-               on_step: Callable[[int], None] | None = None):
+               on_step: Callable[[int], None] | None = None, controller: Callable | None = None):
     """Run ``level`` for ``steps`` control steps and return a Recording of every snapshot.
 
     Memory: ``(steps + 1) * N * 40`` bytes. ``on_step(1)`` is called after each step (progress).
+    ``controller``: a function ``level -> controller`` (default: the field controller).
     """
     from .render.figures import Recording
     from .sim import Simulation
 
-    sim = Simulation(level, seed=seed)
+    sim = Simulation(level, seed=seed, controller=controller(level) if controller else None)
     steps = level.run.steps if steps is None else int(steps)
     n = sim.n
     pos = np.empty((steps + 1, n, 2))
@@ -89,7 +90,8 @@ def field_view_scale(level: Level, scale: float = 30.0) -> float:
     return max(s, MIN_WORLD_PIXELS / min(level.width, level.height))
 
 
-def write_field_view(level: Level, rec, path: str | os.PathLike, scale: float = 30.0) -> dict:
+def write_field_view(level: Level, rec, path: str | os.PathLike, scale: float = 30.0,
+                     controller: Callable | None = None) -> dict:
     """Re-run the (deterministic) level to the chosen step and write the ``--field-of`` frame there,
     at :func:`field_view_scale` (these commands have no ``--scale``: the size is chosen here)."""
     from .errors import InputError
@@ -104,7 +106,7 @@ def write_field_view(level: Level, rec, path: str | os.PathLike, scale: float = 
         raise InputError(f"world: a {level.width:g} x {level.height:g} world is too elongated to draw the "
                          "field-view frame of the figures (its short side would be too few pixels, or its "
                          "long side too many); make the world less elongated") from None
-    sim = Simulation(level, seed=rec.seed)
+    sim = Simulation(level, seed=rec.seed, controller=controller(level) if controller else None)
     i = rec.robot_ids.index(m["robot"])
     view = FieldView(renderer, i)
     snap = sim.snapshot()
@@ -131,25 +133,27 @@ def switch_variant(level: Level) -> Level:
 
 
 def make_figures(level: Level, out_dir: str | os.PathLike, steps: int | None = None, seed: int | None = None,
-                 dpi: float = 100, on_step=None, on_figure=None, compare: bool = True):
+                 dpi: float = 100, on_step=None, on_figure=None, compare: bool = True, controller=None):
     """Run ``level`` (and, with ``compare``, the other controller mode on the same scene), draw every
     figure into ``out_dir`` and write ``figures.json``. Returns ``(manifest, recording)``.
 
     Fig. 8 always puts the ``switch`` run left and the ``sum`` run right; the level's own mode is
-    the run that figs. 3-7 show.
+    the run that figs. 3-7 show. ``controller`` (a function ``level -> controller``) drives that run
+    instead of the field; the comparison run is then not made.
     """
     from .render import figures as FG
 
-    rec = record_run(level, steps, seed, on_step)
+    rec = record_run(level, steps, seed, on_step, controller)
     other = None
-    if compare:
+    if compare and controller is None:
         if level.controller.mode == "sum":
             other = record_run(switch_variant(level), steps, seed, on_step)
         else:
             other = record_run(sum_variant(level), steps, seed, on_step)
     manifest = FG.write_all(rec, other, out_dir, dpi, on_figure=on_figure)
     manifest["figures"] = {k: manifest["figures"][k] for k in FG.FIGURES if k in manifest["figures"]}
-    manifest["field_view"] = write_field_view(level, rec, os.path.join(os.fspath(out_dir), FIELD_VIEW_FILE))
+    manifest["field_view"] = write_field_view(level, rec, os.path.join(os.fspath(out_dir), FIELD_VIEW_FILE),
+                                              controller=controller)
     if on_figure:
         on_figure("field_view")
     manifest["metrics"] = rec.metrics

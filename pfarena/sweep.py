@@ -278,22 +278,32 @@ class Task:
     params: tuple[tuple[str, Any], ...]
     seed: int
     steps: int
+    controller: str = ""  # MODULE:CLASS or /abs/FILE.py:CLASS; "" is the level's field controller
 
     def ident(self) -> dict:
         """The row's identifying columns (everything but the metrics and status)."""
         d = {"key": self.key, "level": self.level_name, "level_file": self.level_file,
              "level_hash": self.level_hash, "n_robots": self.n_robots, "seed": self.seed, "steps": self.steps}
+        if self.controller:
+            d["controller"] = self.controller
         d.update(self.params)
         return d
 
 
-def task_key(level_json: str, seed: int, steps: int) -> str:
-    """SHA-256 of (level JSON after overrides, seed, steps, pfarena version): a resumed sweep never
-    reuses results computed by another version of the simulator."""
+def task_key(level_json: str, seed: int, steps: int, controller: str = "") -> str:
+    """SHA-256 of (level JSON after overrides, seed, steps, pfarena version, and the controller
+    with its file's contents when one is given): a resumed sweep never reuses results computed by
+    another version of the simulator or of the controller."""
     from . import __version__
 
-    return _sha(json.dumps({"level": level_json, "seed": int(seed), "steps": int(steps), "pfarena": __version__},
-                           sort_keys=True))
+    d = {"level": level_json, "seed": int(seed), "steps": int(steps), "pfarena": __version__}
+    if controller:
+        d["controller"] = controller
+        where = controller.rpartition(":")[0]
+        if where.endswith(".py") and os.path.isfile(where):
+            with open(where, "rb") as fh:
+                d["controller_sha256"] = hashlib.sha256(fh.read()).hexdigest()
+    return _sha(json.dumps(d, sort_keys=True))
 
 
 def grid_size(grid: Sequence[tuple[str, Sequence]]) -> int:
@@ -301,14 +311,15 @@ def grid_size(grid: Sequence[tuple[str, Sequence]]) -> int:
 
 
 def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], seeds: Sequence[int] | None = None,
-         steps: int | None = None) -> list[Task]:
+         steps: int | None = None, controller: str = "") -> list[Task]:
     """Every (level, combination, seed) as a Task, in a fixed order (levels, then combinations
     with the last ``--set`` varying fastest, then seeds).
 
     Every combination is applied to every level with ``Level.with_overrides`` first, so an unknown
     key ("did you mean ...?") or a value out of range raises :class:`pfarena.level.LevelError` (with ``.file``
     naming the offending ``--set``) before any run starts. ``seeds=None`` uses each level's
-    ``run.seed``; ``steps=None`` each (overridden) level's ``run.steps``.
+    ``run.seed``; ``steps=None`` each (overridden) level's ``run.steps``. ``controller``
+    (``MODULE:CLASS`` or an absolute ``FILE.py:CLASS``) drives every run instead of the field.
     """
     keys = [k for k, _ in grid]
     if "run.seed" in keys:
@@ -340,12 +351,12 @@ def plan(sources: Sequence[LevelSource], grid: Sequence[tuple[str, Sequence]], s
             text = canonical_json(lv)
             n = lv.run.steps if steps is None else int(steps)
             for seed in (seeds if seeds is not None else [lv.run.seed]):
-                key = task_key(text, seed, n)
+                key = task_key(text, seed, n, controller)
                 if key in seen:  # e.g. --set 1,1.0 or a level listed twice
                     continue
                 seen.add(key)
                 tasks.append(Task(key, text, base.name, src.file, base_hash, len(base.robots), params,
-                                  int(seed), n))
+                                  int(seed), n, controller))
     return tasks
 
 
@@ -370,7 +381,12 @@ def run_task(task: Task) -> dict:
         from .sim import Simulation
 
         level = parse_level(json.loads(task.level_json))
-        sim = Simulation(level, seed=task.seed)
+        controller = None
+        if task.controller:
+            from .controllers.loader import make_controller
+
+            controller = make_controller(task.controller, level)
+        sim = Simulation(level, seed=task.seed, controller=controller)
         step = sim.step
         for _ in range(task.steps):
             step()

@@ -13,7 +13,16 @@ import argparse
 import json
 import re
 
-from .common import add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
+from .common import (
+    add_controller_args,
+    add_set_arg,
+    apply_sets,
+    controller_factory,
+    load,
+    nonneg_int,
+    positive_int,
+    progress,
+)
 
 
 def register(sub) -> None:
@@ -23,6 +32,7 @@ def register(sub) -> None:
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
     add_set_arg(p)
+    add_controller_args(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
     p.add_argument("--summary", action=argparse.BooleanOptionalAction, default=None,
                    help=f"totals, the {WORST} worst robots and each failure reason once, instead of a row "
@@ -112,7 +122,8 @@ def run(args) -> int:
 
     level = apply_sets(load(args.level), args.sets)
     steps = args.steps or level.run.steps
-    sim = Simulation(level, seed=args.seed)
+    factory = controller_factory(args)
+    sim = Simulation(level, seed=args.seed, controller=factory(level) if factory else None, brake=args.brake)
     with progress(steps, "check", args.progress) as bar:
         for _ in range(steps):
             sim.step()
@@ -123,7 +134,8 @@ def run(args) -> int:
         print(json.dumps({"ok": ok, "reasons": reasons, **metrics}, indent=2, allow_nan=False))
         return 0 if ok else 1
     c = metrics["contacts"]
-    print(f"{shown(level.name)}: {steps} steps ({metrics['time']:g} s), seed {sim.seed}, mode {level.controller.mode}")
+    who = f"controller {shown(args.controller)}" if args.controller else f"mode {level.controller.mode}"
+    print(f"{shown(level.name)}: {steps} steps ({metrics['time']:g} s), seed {sim.seed}, {who}")
     summary = args.summary if args.summary is not None else len(level.robots) > SUMMARY_ABOVE
     print(format_summary(metrics) if summary else format_table(metrics))
     print(f"contacts: robot-robot {c['robot_robot']}, robot-obstacle {c['robot_obstacle']}, "

@@ -113,3 +113,34 @@ def check_extension(option: str, path: str, endings: tuple[str, ...], what: str)
             hint = " (for a GIF use --gif)"
         raise UsageError(f"{option} {path}: writes {what}, so the name must end in "
                          f"{' or '.join(endings)}{hint}")
+
+
+CONTROLLER_HELP = ("drive the robots with your own controller: MODULE:CLASS or FILE.py:CLASS, a class with "
+                   "command(state) -> (N, 2) velocities in units/s (see docs/controllers.md); default: the "
+                   "level's potential-field controller")
+
+
+def add_controller_args(p, brake: bool = True) -> None:
+    """``--controller MODULE:CLASS`` and (with ``brake``) ``--brake``: the field's safety brake on
+    its commands."""
+    p.add_argument("--controller", metavar="MODULE:CLASS", help=CONTROLLER_HELP)
+    if not brake:
+        return
+    p.add_argument("--brake", action="store_true",
+                   help="pass --controller's commands through the field's safety brake (default: they go to "
+                        "the physics as returned, bounded to the top speed)")
+
+
+def controller_factory(args):
+    """A function ``level -> controller`` for ``--controller`` (imported and checked now, so a bad
+    spec fails before any output is opened), or None for the field controller."""
+    spec = getattr(args, "controller", None)
+    if getattr(args, "brake", False) and not spec:
+        raise UsageError("--brake applies to --controller's commands (the field controller brakes as the "
+                         "level's controller.safety says)")
+    if not spec:
+        return None
+    from ..controllers.loader import load_factory, make_controller
+
+    load_factory(spec)
+    return lambda level: make_controller(spec, level)

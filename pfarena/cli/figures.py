@@ -9,7 +9,17 @@ from __future__ import annotations
 
 import argparse
 
-from .common import UsageError, add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
+from .common import (
+    UsageError,
+    add_controller_args,
+    add_set_arg,
+    apply_sets,
+    controller_factory,
+    load,
+    nonneg_int,
+    positive_int,
+    progress,
+)
 
 
 def register(sub) -> None:
@@ -17,6 +27,7 @@ def register(sub) -> None:
                        description="Run LEVEL (and the same scene in the other controller mode) and draw "
                                    "figs. 1-9 and field_view.png into DIR with a figures.json manifest.")
     add_run_args(p)
+    add_controller_args(p, brake=False)
     p.set_defaults(func=run)
 
 
@@ -67,12 +78,18 @@ def run(args) -> int:
 
     level = apply_sets(load(args.level), args.sets)
     steps = check_run_args(args, level)
+    factory = controller_factory(args)
+    extra = {}
+    if factory:  # fig. 8 compares the field's two modes: not a run of another controller
+        args.compare = False
+        factory(level)  # a controller that cannot be built fails before any output
+        extra["controller"] = factory
     runs = 2 if args.compare else 1
     with Outputs() as outs, progress(steps * runs, "figures", args.progress) as bar:
         outs.protect(args.level)
         tmp = outs.dir(args.out, overwrite=args.overwrite)
         manifest, _ = make_figures(level, tmp, steps, args.seed, args.dpi, on_step=bar.update,
-                                   compare=args.compare)
+                                   compare=args.compare, **extra)
     print(f"{level.name}: {png_summary(manifest)} to {args.out} ({chosen_steps(manifest)}); see figures.json")
     return 0
 

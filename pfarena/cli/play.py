@@ -15,9 +15,11 @@ from pathlib import Path
 
 from .common import (
     UsageError,
+    add_controller_args,
     add_set_arg,
     apply_sets,
     check_extension,
+    controller_factory,
     load,
     nonneg_int,
     positive_int,
@@ -35,6 +37,7 @@ def register(sub) -> None:
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
     add_set_arg(p)
+    add_controller_args(p)
     p.add_argument("--metrics", metavar="FILE", help="write run metrics as JSON")
     p.add_argument("--trace", metavar="FILE", help="write a CSV row per robot per control step")
     p.add_argument("--gif", metavar="FILE", help="write an animated GIF of the frames")
@@ -83,6 +86,8 @@ def run(args) -> int:
         raise UsageError(f"--fps: must be in (0, 100], got {args.fps:g}")
     for f in (args.metrics, args.trace, args.gif, args.apng, args.mp4):
         _check_file_target(f, args.overwrite)
+    factory = controller_factory(args)
+    controller = factory(level) if factory else None  # a bad --controller fails before any output
     view_of = _robot_index(level, args.field_of) if args.field_of else None
     if args.show:
         given = [flag for flag, v in (("--frames", args.frames), ("--gif", args.gif), ("--apng", args.apng),
@@ -90,7 +95,7 @@ def run(args) -> int:
         if given:
             raise UsageError(f"--show plays the run live and writes nothing; drop {', '.join(given)} "
                              "(or run once more without --show)")
-        return _run_show(args, level, steps, every, view_of)
+        return _run_show(args, level, steps, every, view_of, controller)
     if view_of is not None and not (args.frames or args.gif or args.apng or args.mp4):
         raise UsageError("--field-of draws into frames: add --frames, --gif, --apng, --mp4 or --show")
     if args.mp4:
@@ -132,7 +137,7 @@ def run(args) -> int:
                 check_extension(f"--{name}", getattr(args, name), endings, _FORMAT_NAMES[name])
         # the heavy set-up comes after every output path was checked, so a bad path fails fast
         renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend) if want_frames else None
-        sim = Simulation(level, seed=args.seed)
+        sim = Simulation(level, seed=args.seed, controller=controller, brake=args.brake)
         view = None
         if renderer and view_of is not None:
             from ..render.fieldview import FieldView
@@ -172,6 +177,8 @@ def run(args) -> int:
         metrics["every"] = every
         metrics["seed"] = sim.seed
         metrics["level"] = level.name
+        if args.controller:
+            metrics["controller"] = args.controller
         if args.gif:
             with gif_out as fh:
                 _write_gif(fh, frames_dir, n_frames, args.fps)
@@ -242,7 +249,7 @@ def _write_mp4(out, frames_dir: Path, n: int, fps: float) -> None:
             shutil.copyfileobj(src, fh)
 
 
-def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
+def _run_show(args, level, steps: int, every: int, view_of: int | None, controller=None) -> int:
     """``--show``: step the run on the window's timer, one frame per ``every`` steps."""
     from ..render.frames import FrameRenderer
     from ..render.live import LiveWindow, interactive_backend
@@ -254,7 +261,7 @@ def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
         raise RuntimeError(f"--show needs a window, but matplotlib's backend is {matplotlib.get_backend()!r} "
                            "(no display?); use --gif/--apng/--mp4 instead")
     renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend)
-    sim = Simulation(level, seed=args.seed)
+    sim = Simulation(level, seed=args.seed, controller=controller, brake=args.brake)
     view = None
     if view_of is not None:
         from ..render.fieldview import FieldView

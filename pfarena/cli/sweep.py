@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 
-from .common import UsageError, load, nonneg_int, positive_int
+from .common import UsageError, add_controller_args, controller_factory, load, nonneg_int, positive_int
 
 
 def register(sub) -> None:
@@ -47,6 +47,7 @@ def register(sub) -> None:
     p.add_argument("--dask", metavar="ADDRESS",
                    help="run on Dask instead: 'local' starts a LocalCluster on 127.0.0.1, or a scheduler "
                         "address like tcp://host:8786 (needs pip install 'pfarena[dask]')")
+    add_controller_args(p, brake=False)
     p.add_argument("--metric", default="trips", choices=(*METRICS, "path_length"), metavar="NAME",
                    help=f"metric of the plots and the summary line (default trips; one of {', '.join(METRICS)})")
     p.add_argument("--heatmap", metavar="X,Y", help="the two parameters of the heatmap (default: the first two swept)")
@@ -134,7 +135,13 @@ def run(args) -> int:
                                          size=args.random_size, base=base)
         except GenerateError as e:
             raise UsageError(f"--random: {e}") from None
-    tasks = _spec_error(sw.plan, sources, grid, seeds, args.steps)  # LevelError -> exit 2, before any run
+    spec = ""
+    if args.controller:
+        from ..controllers.loader import absolute_spec
+
+        controller_factory(args)  # imported here first: a bad spec fails before any run (exit 2)
+        spec = absolute_spec(args.controller)  # workers may run elsewhere: a file path made absolute
+    tasks = _spec_error(sw.plan, sources, grid, seeds, args.steps, spec)  # LevelError -> exit 2, before any run
     n_levels = len(sources)
     desc = (f"{_n(len(tasks), 'run')} = {_n(n_levels, 'level')} x {_n(sw.grid_size(grid), 'combination')} x "
             f"{_n(len(seeds) if seeds is not None else 1, 'seed')}")
