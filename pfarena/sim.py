@@ -161,8 +161,16 @@ class Simulation:
         self._sense_cache: dict = {}
 
     def team_state(self) -> TeamState:
-        """The state a controller sees now (:class:`~pfarena.controllers.base.TeamState`): read-only
-        views of the simulation's arrays, valid until the next step."""
+        """The state the controller sees at the next step (:class:`~pfarena.controllers.base.TeamState`):
+        read-only views of the simulation's arrays, valid until the next step. The next step's
+        mode switches (a battery below the threshold latches ``to_charger``) are made first, as
+        the step itself would make them, so an outside controller given this state commands
+        exactly what the simulation's own controller would."""
+        busy = self.depleted | self.charging
+        self._switch_modes(busy, np.count_nonzero(busy))
+        return self._team_state()
+
+    def _team_state(self) -> TeamState:
         modes, targets = self._labels()
         views = []
         for a in (self._pos, self.battery, self.to_charger | self.charging, self.depleted | self.charging,
@@ -184,7 +192,7 @@ class Simulation:
         external = command is not None
         if not external:
             try:
-                command = self.controller.command(self.team_state())
+                command = self.controller.command(self._team_state())
             except (ControllerError, KeyboardInterrupt):
                 raise
             except Exception as e:
@@ -333,6 +341,21 @@ class Simulation:
         self.charger_of[rows] = self.charger_idx[nearest]
         self._charger_pos = self.place_pos[self.charger_of]
 
+    def _switch_modes(self, busy: np.ndarray, any_busy: int) -> None:
+        """Switch mode: latch ``to_charger`` for robots whose battery fell below the threshold;
+        sum mode: point robots at their nearest charger. Idempotent until the next physics step
+        (:meth:`team_state` runs it early, so a state read between steps is the one the step uses)."""
+        if self.switch:
+            latch = self.battery < self.threshold
+            latch &= ~self.to_charger
+            if any_busy:
+                latch &= ~busy
+            if np.count_nonzero(latch):
+                self._update_chargers(latch)
+                self.to_charger |= latch
+        else:
+            self._update_chargers()
+
     def step(self, command=None) -> Snapshot:
         """Advance one control step and return the new snapshot.
 
@@ -344,17 +367,7 @@ class Simulation:
         step_no = self.step_count + 1
         busy = self.depleted | self.charging  # robots that do not move this step
         any_busy = np.count_nonzero(busy)
-
-        if self.switch:
-            latch = self.battery < self.threshold
-            latch &= ~self.to_charger
-            if any_busy:
-                latch &= ~busy
-            if np.count_nonzero(latch):
-                self._update_chargers(latch)
-                self.to_charger |= latch
-        else:
-            self._update_chargers()
+        self._switch_modes(busy, any_busy)
 
         cmd = self._command(command, busy, any_busy)
         contacts = self.world.step(cmd)

@@ -1,0 +1,295 @@
+"""What the Gymnasium and PettingZoo environments share: options, observations, rewards, seeding.
+
+Numpy only; the environments' libraries are imported by their own modules
+(:mod:`pfarena.envs.gymnasium`, :mod:`pfarena.envs.pettingzoo`). One robot's observation is a
+float32 vector of ``obs_size(k_obstacles, k_robots)`` numbers (see docs/controllers.md):
+
+====================  ==========================================================================
+index                 meaning (world units, seconds)
+====================  ==========================================================================
+0, 1                  own position x, y
+2, 3                  own velocity vx, vy (units/s)
+4                     own battery, as a fraction 0..1
+5, 6                  current target (goal, home or charger) relative to the robot: tx - x, ty - y
+7                     1 if charging or depleted (the robot cannot move), else 0
+8                     1 if heading for its charger or charging, else 0
+9 + 4j ...            j-th nearest obstacle: dx, dy (centre relative to the robot), radius, present
+9 + 4 K_o + 5j ...    j-th nearest other robot: dx, dy, dvx, dvy (relative velocity), present
+====================  ==========================================================================
+
+Absent neighbours (fewer obstacles or robots than asked for) are all zeros, ``present = 0``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..controllers.base import TeamState
+from ..errors import InputError
+from ..level import Level, load_level
+from ..modes import MODES
+
+#: Level names the environments accept instead of a path (shipped with the package).
+BUILTIN_LEVELS = {"paper": Path(__file__).resolve().parents[1] / "data" / "levels" / "paper.json"}
+OWN = 9
+OBSTACLE_FIELDS = 4
+ROBOT_FIELDS = 5
+ACTION_SCALES = ("normalized", "world")
+#: Velocities in observations are clipped to this many times the top speed ``max_step / dt``.
+VELOCITY_BOUND = 10.0
+REWARD_KEYS = ("trip", "contact", "depleted", "energy", "progress")
+#: Default reward weights (see :class:`EnvOptions`).
+DEFAULT_REWARDS = {"trip": 1.0, "contact": -0.1, "depleted": -1.0, "energy": -0.01, "progress": 0.0}
+
+
+def extra_hint(package: str) -> str:
+    return f"{package} is not installed: pip install 'pfarena[rl]'"
+
+
+def obs_size(k_obstacles: int, k_robots: int) -> int:
+    return OWN + OBSTACLE_FIELDS * k_obstacles + ROBOT_FIELDS * k_robots
+
+
+def resolve_level(level) -> tuple[Level, str]:
+    """A Level from a Level, a path or a built-in name ("paper"); ``(level, where)``."""
+    if isinstance(level, Level):
+        return level, level.name
+    if level is None:
+        raise InputError("level: give a level file path, a Level, or 'paper'")
+    if isinstance(level, str) and level in BUILTIN_LEVELS:
+        return load_level(BUILTIN_LEVELS[level]), level
+    if not isinstance(level, (str, os.PathLike)):
+        raise InputError(f"level: expected a path, a Level or 'paper', got {type(level).__name__}")
+    from ..level import LevelError
+
+    try:
+        return load_level(level), os.fspath(level)
+    except FileNotFoundError:
+        raise InputError(f"level: no such level file {os.fspath(level)!r} (built-in: "
+                         f"{', '.join(BUILTIN_LEVELS)})") from None
+    except LevelError as e:
+        e.file = os.fspath(level)
+        raise
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """The environments' options (keyword arguments of ``parallel_env`` and ``gymnasium.make``).
+
+    ``max_steps``: control steps per episode before truncation (default the level's ``run.steps``).
+    ``k_obstacles``, ``k_robots``: neighbours in each observation. ``action_scale``:
+    ``"normalized"`` (actions in [-1, 1]^2, times the top speed ``max_step / dt``) or ``"world"``
+    (units/s). ``brake``: pass actions through the field's safety brake. ``rewards``: weights,
+    merged over :data:`DEFAULT_REWARDS`. ``render_mode``: None or ``"rgb_array"``; ``render_scale``
+    pixels per world unit.
+    """
+
+    max_steps: int | None = None
+    k_obstacles: int = 4
+    k_robots: int = 4
+    action_scale: str = "normalized"
+    brake: bool = False
+    rewards: dict = field(default_factory=dict)
+    render_mode: str | None = None
+    render_scale: float = 20.0
+
+    def __post_init__(self):
+        if self.max_steps is not None and (not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1):
+            raise InputError(f"max_steps: must be a whole number >= 1, got {self.max_steps!r}")
+        for name in ("k_obstacles", "k_robots"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 0:
+                raise InputError(f"{name}: must be a whole number >= 0, got {v!r}")
+        if self.action_scale not in ACTION_SCALES:
+            raise InputError(f"action_scale: must be one of {', '.join(ACTION_SCALES)}, got {self.action_scale!r}")
+        unknown = set(self.rewards) - set(REWARD_KEYS)
+        if unknown:
+            import difflib
+
+            k = sorted(unknown)[0]
+            close = difflib.get_close_matches(k, REWARD_KEYS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else f" (keys: {', '.join(REWARD_KEYS)})"
+            raise InputError(f"rewards.{k}: unknown reward{hint}")
+        for k, v in self.rewards.items():
+            if not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise InputError(f"rewards.{k}: must be a finite number, got {v!r}")
+        if self.render_mode not in (None, "rgb_array"):
+            raise InputError(f"render_mode: only 'rgb_array' (or None) is supported, got {self.render_mode!r}")
+        if not (isinstance(self.render_scale, (int, float)) and 0 < self.render_scale <= 200):
+            raise InputError(f"render_scale: must be in (0, 200], got {self.render_scale!r}")
+
+    @property
+    def weights(self) -> dict:
+        return {**DEFAULT_REWARDS, **self.rewards}
+
+
+class _Driven:
+    """The simulation's controller in an environment: the actions drive, so it is never called."""
+
+    def command(self, state):
+        raise RuntimeError("this simulation is driven by the environment's actions")
+
+
+class Core:
+    """One environment's simulation, observations and rewards (shared by both environments)."""
+
+    def __init__(self, level, options: EnvOptions):
+        self.level, self.where = resolve_level(level)
+        self.options = options
+        lv = self.level
+        self.n = len(lv.robots)
+        self.robot_ids = tuple(r.id for r in lv.robots)
+        self.max_speed = lv.controller.max_step / lv.run.dt
+        self.max_steps = options.max_steps or lv.run.steps
+        self.k_obs, self.k_rob = options.k_obstacles, options.k_robots
+        self.obs_dim = obs_size(self.k_obs, self.k_rob)
+        self._low, self._high = self.obs_bounds()
+        w = options.weights
+        self.w_trip, self.w_contact, self.w_depleted = w["trip"], w["contact"], w["depleted"]
+        self.w_energy, self.w_progress = w["energy"], w["progress"]
+        self.sim = None
+        self.renderer = None
+        self.seed = None
+
+    # -- episodes ----------------------------------------------------------------------------
+
+    def reset(self, seed: int) -> np.ndarray:
+        from ..sim import Simulation
+
+        self.seed = int(seed)
+        self.sim = Simulation(self.level, seed=self.seed, controller=_Driven(), brake=self.options.brake)
+        m = self.sim._metrics
+        self._trips = m.trips.copy()
+        self._contacts = m.contacts.sum(axis=1)
+        self._battery = self.sim.battery.copy()
+        self._depleted = self.sim.depleted.copy()
+        self.state = self.sim.team_state()
+        self._dist = self._target_distance(self.state)
+        self.snap = self.sim.snapshot()
+        if self.options.render_mode == "rgb_array":
+            from ..render.frames import FrameRenderer
+
+            self.renderer = FrameRenderer(self.level, scale=self.options.render_scale)
+            self.renderer.observe(self.snap)
+        return self.observe(self.state)
+
+    def command(self, action) -> np.ndarray:
+        """Action ``(N, 2)`` -> velocities units/s (the simulation bounds and checks them)."""
+        a = np.asarray(action, dtype=np.float64) if not isinstance(action, np.ndarray) else action
+        if self.options.action_scale == "normalized":
+            a = a * self.max_speed
+        return a
+
+    def step(self, action):
+        """Advance one control step; returns ``(obs (N, D), reward (N,), depleted (N,) bool, truncated)``."""
+        sim = self.sim
+        self.snap = sim.step(self.command(action))
+        if self.renderer is not None:
+            self.renderer.observe(self.snap)
+        m = sim._metrics
+        trips = m.trips.copy()
+        contacts = m.contacts.sum(axis=1)
+        battery = sim.battery
+        self.state = st = sim.team_state()  # with the next step's mode switches made (idempotent)
+        dist = self._target_distance(st)
+        reward = self.w_trip * (trips - self._trips) + self.w_contact * (contacts - self._contacts)
+        depleted = sim.depleted.copy()
+        if self.w_depleted:
+            reward += self.w_depleted * (depleted & ~self._depleted)
+        if self.w_energy:
+            reward += self.w_energy * np.maximum(self._battery - battery, 0.0)
+        if self.w_progress:
+            same = st.targets == self._targets
+            reward += self.w_progress * np.where(same, self._dist - dist, 0.0)
+        self._trips, self._contacts, self._battery, self._depleted, self._dist = trips, contacts, battery.copy(), \
+            depleted, dist
+        return self.observe(st), reward, depleted, sim.step_count >= self.max_steps
+
+    def _target_distance(self, st: TeamState) -> np.ndarray:
+        self._targets = st.targets.copy()
+        d = st.target_positions - st.positions
+        return np.hypot(d[:, 0], d[:, 1])
+
+    # -- observations -------------------------------------------------------------------------
+
+    def observe(self, st: TeamState) -> np.ndarray:
+        """Every robot's observation, ``(N, obs_dim)`` float32 (module docstring)."""
+        n = self.n
+        out = np.zeros((n, self.obs_dim), dtype=np.float32)
+        out[:, 0:2] = st.positions
+        out[:, 2:4] = st.velocities
+        out[:, 4] = st.batteries / 100.0
+        out[:, 5:7] = st.target_positions - st.positions
+        out[:, 7] = st.busy
+        out[:, 8] = st.to_charger
+        col = OWN
+        if self.k_obs:
+            idx, off, _ = st.nearest_obstacles(self.k_obs)
+            have = idx >= 0
+            block = np.zeros((n, self.k_obs, OBSTACLE_FIELDS))
+            block[..., 0:2] = off
+            block[..., 2] = np.where(have, st.obstacle_radii[np.maximum(idx, 0)] if len(st.obstacle_radii) else 0.0,
+                                     0.0)
+            block[..., 3] = have
+            out[:, col:col + OBSTACLE_FIELDS * self.k_obs] = block.reshape(n, -1)
+            col += OBSTACLE_FIELDS * self.k_obs
+        if self.k_rob:
+            idx, off, _ = st.nearest_robots(self.k_rob)
+            have = idx >= 0
+            block = np.zeros((n, self.k_rob, ROBOT_FIELDS))
+            block[..., 0:2] = off
+            rel = st.velocities[np.maximum(idx, 0)] - st.velocities[:, None, :]
+            block[..., 2:4] = np.where(have[..., None], rel, 0.0)
+            block[..., 4] = have
+            out[:, col:col + ROBOT_FIELDS * self.k_rob] = block.reshape(n, -1)
+        np.clip(out, self._low, self._high, out=out)
+        return out
+
+    def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Finite bounds of one robot's observation; :meth:`observe` clips into them (a robot pushed
+        faster than VELOCITY_BOUND times the top speed reads as that speed)."""
+        lv = self.level
+        span = float(max(lv.width, lv.height))
+        reach = 2.0 * float(np.hypot(lv.width, lv.height))
+        v = VELOCITY_BOUND * self.max_speed
+        r_obs = max([o.radius for o in lv.obstacles], default=0.0)
+        low = np.full(self.obs_dim, -reach, dtype=np.float32)
+        high = np.full(self.obs_dim, reach, dtype=np.float32)
+        low[0:2], high[0:2] = -span, (lv.width + span, lv.height + span)
+        low[2:4], high[2:4] = -v, v
+        low[4:5], high[4:5] = 0.0, 1.0
+        low[7:9], high[7:9] = 0.0, 1.0
+        for j in range(self.k_obs):
+            c = OWN + OBSTACLE_FIELDS * j
+            low[c + 2], high[c + 2] = 0.0, r_obs
+            low[c + 3], high[c + 3] = 0.0, 1.0
+        for j in range(self.k_rob):
+            c = OWN + OBSTACLE_FIELDS * self.k_obs + ROBOT_FIELDS * j
+            low[c + 2:c + 4], high[c + 2:c + 4] = -2 * v, 2 * v
+            low[c + 4], high[c + 4] = 0.0, 1.0
+        return low, high
+
+    def action_bound(self) -> float:
+        return 1.0 if self.options.action_scale == "normalized" else self.max_speed
+
+    # -- info and rendering -------------------------------------------------------------------
+
+    def info(self, i: int) -> dict:
+        m = self.sim._metrics
+        return {"mode": MODES[int(self.state.modes[i])], "battery": float(self.sim.battery[i]),
+                "trips": int(m.trips[i]), "contacts": int(m.contacts[i].sum())}
+
+    def team_info(self) -> dict:
+        t = self.sim._metrics
+        return {"step": self.sim.step_count, "trips": int(t.trips.sum()), "contacts": int(sum(t.pair_contacts.values())),
+                "depleted": int(np.count_nonzero(self.sim.depleted)), "events": len(self.snap.events)}
+
+    def render(self):
+        if self.renderer is None:
+            return None
+        img = self.renderer.render(self.snap)
+        return np.asarray(img.convert("RGB"))

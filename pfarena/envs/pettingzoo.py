@@ -1,0 +1,106 @@
+"""A PettingZoo ``ParallelEnv`` with one agent per robot of a pfarena level.
+
+``pfarena.envs.parallel_env(level=PATH_OR_LEVEL, **options)``. Agents are the robot ids, in
+level order. Per agent: observation ``Box((D,), float32)`` (:mod:`pfarena.envs.core`); action
+``Box((2,), float64)``, the robot's velocity (normalized or in units/s, as in
+:mod:`pfarena.envs.gymnasium`); reward the robot's own (docs/controllers.md). A robot whose battery
+runs flat is terminated and leaves ``agents``; every robot is truncated after ``max_steps``
+steps. A live agent missing from the actions stands still for the step.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from .core import Core, EnvOptions, extra_hint
+
+try:
+    from gymnasium import spaces
+    from pettingzoo import ParallelEnv
+except ImportError as e:  # pragma: no cover - the [rl] extra is in the test extra
+    raise ImportError(extra_hint("pettingzoo")) from e
+
+
+class PfarenaParallelEnv(ParallelEnv):
+    """Each robot an agent. ``level``: a level file path, a Level, or ``"paper"``; the other
+    keyword arguments are :class:`~pfarena.envs.core.EnvOptions`."""
+
+    metadata = {"render_modes": ["rgb_array"], "name": "pfarena_v0", "render_fps": 10}
+
+    def __init__(self, level="paper", render_mode: str | None = None, **options):
+        self.core = c = Core(level, EnvOptions(render_mode=render_mode, **options))
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / c.level.run.dt, 6)}
+        self.possible_agents = list(c.robot_ids)
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        low, high = c.obs_bounds()
+        b = c.action_bound()
+        self._obs_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
+        self._act_spaces = {a: spaces.Box(-b, b, shape=(2,), dtype=np.float64) for a in self.possible_agents}
+        self._rng = None
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019 - the same space object per agent, as PettingZoo asks
+    def observation_space(self, agent):
+        return self._obs_spaces[agent]
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019
+    def action_space(self, agent):
+        return self._act_spaces[agent]
+
+    @property
+    def level(self):
+        return self.core.level
+
+    def team_state(self):
+        """The simulation's :class:`~pfarena.controllers.base.TeamState` now."""
+        return self.core.state
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            sim_seed = int(seed)
+        else:
+            if self._rng is None:
+                self._rng = np.random.default_rng()
+            sim_seed = int(self._rng.integers(0, 2**31 - 1))
+        obs = self.core.reset(sim_seed)
+        self.agents = list(self.possible_agents)
+        self._zero = np.zeros((self.core.n, 2))
+        return ({a: obs[i] for i, a in enumerate(self.agents)},
+                {a: self.core.info(i) for i, a in enumerate(self.agents)})
+
+    def step(self, actions: dict):
+        c = self.core
+        cmd = self._zero.copy()
+        index = self._index
+        for agent, a in actions.items():  # one entry per agent: PettingZoo's dict API
+            if agent not in index:
+                raise KeyError(f"actions: no agent {agent!r} in this environment")
+            cmd[index[agent]] = a
+        obs, reward, depleted, truncated = c.step(cmd)
+        live = self.agents
+        rows = [index[a] for a in live]
+        o = {a: obs[i] for a, i in zip(live, rows)}
+        r = {a: float(reward[i]) for a, i in zip(live, rows)}
+        term = {a: bool(depleted[i]) for a, i in zip(live, rows)}
+        trunc = {a: bool(truncated) and not term[a] for a in live}
+        info = {a: c.info(i) for a, i in zip(live, rows)}
+        self.agents = [a for a in live if not (term[a] or trunc[a])]
+        return o, r, term, trunc, info
+
+    def render(self):
+        return self.core.render()
+
+    def state(self) -> np.ndarray:
+        """Every robot's observation, stacked: ``(N, D)`` float32."""
+        return c.observe(c.state) if (c := self.core).sim is not None else np.zeros((c.n, c.obs_dim), np.float32)
+
+    def close(self):
+        pass
+
+    def metrics(self) -> dict:
+        """The run's metrics so far, exactly as ``pfarena play --metrics`` writes them."""
+        return self.core.sim.metrics()
