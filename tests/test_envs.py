@@ -1,0 +1,211 @@
+"""pfarena.envs: the libraries' own checkers, seeding, rewards, rendering, and the field through the env."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip("gymnasium", reason="the test extra installs pfarena[rl]")
+pytest.importorskip("pettingzoo", reason="the test extra installs pfarena[rl]")
+
+import pfarena.envs as E  # noqa: E402
+from pfarena.controllers import CommandError, FieldController  # noqa: E402
+
+LEVELS = Path(__file__).resolve().parent.parent / "levels"
+
+PAPER = str(LEVELS / "paper.json")
+
+
+def test_gymnasium_check_env_passes_without_warnings():
+    from gymnasium.utils.env_checker import check_env
+
+    for env in (gymnasium.make("pfarena/Paper-v0", max_steps=100), gymnasium.make("pfarena/Level-v0", level=PAPER,
+                                                                                  action_scale="world")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            check_env(env.unwrapped)
+        env.close()
+
+
+def test_pettingzoo_parallel_api_test_passes_without_warnings():
+    from pettingzoo.test import parallel_api_test
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(E.parallel_env(level=PAPER, max_steps=150), num_cycles=200)
+
+
+def test_pettingzoo_api_test_with_agents_that_run_flat(make_level):
+    """Robots that deplete are terminated and leave ``agents``; the checker follows them out."""
+    from pettingzoo.test import parallel_api_test
+
+    robots = [{"id": f"r{k}", "x": 4.0 + 2 * k, "y": 10.0, "radius": 0.2, "battery": 1.0 + k} for k in range(3)]
+    lv = make_level({"battery.drain_per_second": 5.0}, robots=robots)
+    env = E.parallel_env(level=lv, max_steps=200)
+    obs, _ = env.reset(seed=0)
+    gone = []
+    while env.agents:
+        before = list(env.agents)
+        _, _, term, trunc, _ = env.step({a: np.zeros(2) for a in env.agents})
+        gone += [a for a in before if a not in env.agents]
+        assert all(term[a] for a in before if a not in env.agents)
+    assert gone == ["r0", "r1", "r2"] and env.core.sim.step_count < 200
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(E.parallel_env(level=lv, max_steps=200), num_cycles=250)
+
+
+def rollout(make, seed, steps=60):
+    env = make()
+    out = []
+    obs, info = env.reset(seed=seed)
+    space = env.action_space if not hasattr(env, "possible_agents") else None
+    rng = np.random.default_rng(seed)
+    out.append(obs if space else np.stack(list(obs.values())))
+    for _ in range(steps):
+        if space is not None:
+            a = rng.uniform(-1, 1, space.shape)
+            obs, r, term, trunc, _ = env.step(a)
+            out += [obs, np.array([r])]
+        else:
+            obs, r, term, trunc, _ = env.step({ag: rng.uniform(-1, 1, 2) for ag in env.agents})
+            out += [np.stack(list(obs.values())), np.array(list(r.values()))]
+    return out
+
+
+@pytest.mark.parametrize("env_id", [k for k in gymnasium.registry if k.startswith("pfarena/")] + ["parallel"])
+def test_every_registered_env_twice_on_the_same_seed_is_identical(env_id):
+    """Gymnasium's habit: every registered env, twice on one seed, gives the same run."""
+    if env_id == "parallel":
+        def make():
+            return E.parallel_env(level=PAPER, k_robots=2)
+    else:
+        def make():
+            return gymnasium.make(env_id, **({"level": PAPER} if env_id == "pfarena/Level-v0" else {}))
+    a, b = rollout(make, 11), rollout(make, 11)
+    assert len(a) == len(b) and all(x.tobytes() == y.tobytes() for x, y in zip(a, b))
+    c = rollout(make, 12)
+    assert any(x.tobytes() != y.tobytes() for x, y in zip(a, c))  # random actions differ with the seed
+
+
+def test_ids_are_registered_and_level_v0_needs_a_level():
+    assert set(E.ENV_IDS) <= set(gymnasium.registry)
+    with pytest.raises(ValueError, match="level: give a level file path"):
+        gymnasium.make("pfarena/Level-v0")
+    with pytest.raises(ValueError, match="no such level file"):
+        gymnasium.make("pfarena/Level-v0", level="nope.json")
+    with pytest.raises(ValueError, match=r"rewards.trips: unknown reward \(did you mean 'trip'\?\)"):
+        E.parallel_env(level=PAPER, rewards={"trips": 1.0})
+    with pytest.raises(ValueError, match="action_scale"):
+        E.gym_env(action_scale="force")
+
+
+def test_seeding_follows_gymnasium():
+    env = E.gym_env(max_steps=50)
+    o1, i1 = env.reset(seed=5)
+    o2, i2 = env.reset(seed=5)
+    assert i1["seed"] == i2["seed"] == 5 and o1.tobytes() == o2.tobytes()
+    s1 = env.reset()[1]["seed"]
+    s2 = env.reset()[1]["seed"]
+    assert s1 != s2  # unseeded resets continue the environment's generator ...
+    env.reset(seed=5)
+    assert env.reset()[1]["seed"] == s1  # ... which reset(seed=...) restarts
+
+
+def test_observations_hold_own_state_target_and_neighbours():
+    env = E.gym_env(k_obstacles=3, k_robots=2)
+    obs, _ = env.reset(seed=0)
+    st = env.team_state()
+    assert obs.shape == (5, E.obs_size(3, 2)) and obs.dtype == np.float32
+    assert np.allclose(obs[:, 0:2], st.positions) and np.allclose(obs[:, 4], st.batteries / 100)
+    assert np.allclose(obs[:, 5:7], st.target_positions - st.positions, atol=1e-5)
+    idx, off, dist = st.nearest_obstacles(3)
+    o = obs[:, 9:21].reshape(5, 3, 4)
+    assert np.allclose(o[..., :2], off, atol=1e-5) and np.allclose(o[..., 2], st.obstacle_radii[idx])
+    assert (o[..., 3] == 1).all()
+    r = obs[:, 21:].reshape(5, 2, 5)
+    assert np.allclose(r[..., :2], st.nearest_robots(2)[1], atol=1e-5) and (r[..., 4] == 1).all()
+    assert env.observation_space.contains(obs)
+
+
+def test_rewards_count_trips_contacts_and_energy(make_level):
+    """A robot driven at its goal then home earns the trip; one driven into a wall pays for the contact."""
+    lv = make_level({"controller.safety": "none"}, chargers=[],
+                    robots=[{"id": "r1", "x": 5.0, "y": 10.0, "radius": 0.2, "battery": 100},
+                            {"id": "r2", "x": 10.0, "y": 18.0, "radius": 0.2, "battery": 100}])
+    env = E.parallel_env(level=lv, rewards={"energy": -1.0}, max_steps=400)
+    env.reset(seed=0)
+    total = {"r1": 0.0, "r2": 0.0}
+    for _ in range(400):
+        st = env.team_state()
+        to = st.target_positions[0] - st.positions[0]
+        a1 = to / max(np.hypot(*to), 1e-9)
+        _, r, term, trunc, info = env.step({"r1": a1, "r2": np.array([0.0, 1.0])})
+        for k in r:
+            total[k] += r[k]
+        if not env.agents:
+            break
+    m = env.metrics()["robots"]
+    assert m["r1"]["trips"] >= 1 and m["r2"]["contacts"]["wall"] >= 1
+    drained = {k: 100.0 - env.core.sim.battery[i] for i, k in enumerate(("r1", "r2"))}
+    assert total["r1"] == pytest.approx(m["r1"]["trips"] * 1.0 - 0.1 * sum(m["r1"]["contacts"].values())
+                                        - drained["r1"], abs=1e-6)
+    assert total["r2"] == pytest.approx(-0.1 * sum(m["r2"]["contacts"].values()) - drained["r2"], abs=1e-6)
+
+
+def test_a_nan_action_is_a_clear_error():
+    env = E.gym_env()
+    env.reset(seed=0)
+    a = np.zeros((5, 2))
+    a[2, 1] = np.nan
+    with pytest.raises(CommandError, match="robot 'r3' has a non-finite velocity"):
+        env.step(a)
+
+
+def test_rgb_array_goes_through_the_frame_renderer():
+    env = E.gym_env(render_mode="rgb_array", render_scale=10)
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(20):
+        env.step(np.ones((5, 2)))
+    img = env.render()
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3 and img.shape[1] == 200
+    assert (img != first).any()
+    assert E.gym_env().render() is None
+
+
+def test_the_field_through_the_env_gives_play_metrics_exactly(tmp_path):
+    from pfarena.cli import main
+
+    assert main(["play", PAPER, "--steps", "3000", "--metrics", str(tmp_path / "m.json")]) == 0
+    play = json.loads((tmp_path / "m.json").read_text())
+    env = gymnasium.make("pfarena/Paper-v0", action_scale="world")
+    env.reset(seed=0)
+    u = env.unwrapped
+    field = FieldController(u.level, np.random.default_rng(0))
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(field.command(u.team_state()))
+        done = term or trunc
+    m = u.metrics()
+    assert m["steps"] == 3000 and m["totals"]["trips"] > 0
+    assert m == {k: v for k, v in play.items() if k not in ("frames", "every", "seed", "level")}
+
+
+def test_the_packaged_paper_level_is_levels_paper_json():
+    from pfarena.envs.core import BUILTIN_LEVELS
+
+    assert BUILTIN_LEVELS["paper"].read_bytes() == (LEVELS / "paper.json").read_bytes()
+
+
+def test_a_missing_library_names_the_extra():
+    code = ("import sys; sys.modules['pettingzoo'] = None; import pfarena.envs as E\n"
+            "try:\n    E.parallel_env()\nexcept ImportError as e:\n    print(e)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert "pip install 'pfarena[rl]'" in out.stdout, out.stderr
