@@ -719,6 +719,8 @@ def write_tables(rows: Sequence[dict], param_keys: Sequence[str], out_dir: str |
 
     out = Path(out_dir)
     cols = columns(param_keys)
+    if any("controller" in r for r in rows):  # a sweep of a --controller: which one, after the ids
+        cols.insert(len(ID_COLUMNS), "controller")
     buf = io.StringIO(newline="")
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
