@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 #: Up to this many point pairs, neighbours come from a dense distance matrix; above, from a KD-tree.
-DENSE_LIMIT = 4096
+DENSE_LIMIT = 1024
 
 
 def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclude_self: bool = False,
@@ -39,34 +39,35 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     if kk <= 0 or n == 0:
         return idx, off, dist
     if n * m <= DENSE_LIMIT:
-        diff = others[None, :, :] - points[:, None, :]
-        d2 = np.einsum("nmj,nmj->nm", diff, diff)
+        # squared distances by one matrix product (|p|^2 + |q|^2 - 2 p.q): they only rank the
+        # neighbours; the offsets and distances returned are computed exactly from the centres
+        d2 = np.einsum("ij,ij->i", points, points)[:, None] + np.einsum("ij,ij->i", others, others)[None, :]
+        d2 -= 2.0 * (points @ others.T)
         if exclude_self:
             np.fill_diagonal(d2, np.inf)
         if kk < m:
             part = np.argpartition(d2, kk - 1, axis=1)[:, :kk]
+            dp = np.take_along_axis(d2, part, axis=1)
+            sel = np.take_along_axis(part, np.argsort(dp, axis=1, kind="stable"), axis=1)
         else:
-            part = np.broadcast_to(np.arange(m), (n, m))
-        rows = np.arange(n)[:, None]
-        order = np.argsort(d2[rows, part], axis=1, kind="stable")
-        sel = part[rows, order][:, :kk]
+            sel = np.argsort(d2, axis=1, kind="stable")[:, :kk]
+        o = others[sel] - points[:, None, :]
         idx[:, :kk] = sel
-        dist[:, :kk] = np.sqrt(d2[rows, sel])
-    else:
-        if tree is None:
-            from scipy.spatial import cKDTree
+        off[:, :kk] = o
+        dist[:, :kk] = np.sqrt(np.einsum("nkj,nkj->nk", o, o))
+        return idx, off, dist
+    if tree is None:
+        from scipy.spatial import cKDTree
 
-            tree = cKDTree(others)
-        q = kk + (1 if exclude_self else 0)
-        d, j = tree.query(points, k=q)
-        d, j = d.reshape(n, q), j.reshape(n, q)
-        if exclude_self:  # drop each point's own entry (or the last one, for coincident points)
-            me = j == np.arange(n)[:, None]
-            me[~me.any(axis=1), -1] = True
-            keep = ~me
-            d, j = d[keep].reshape(n, kk), j[keep].reshape(n, kk)
-        idx[:, :kk] = j
-        dist[:, :kk] = d
-    have = idx >= 0
-    off[have] = others[idx[have]] - np.repeat(points, k, axis=0).reshape(n, k, 2)[have]
+        tree = cKDTree(others)
+    q = kk + (1 if exclude_self else 0)
+    d, j = tree.query(points, k=q)
+    d, j = d.reshape(n, q), j.reshape(n, q)
+    if exclude_self:  # drop each point's own entry (or the last one, for coincident points)
+        me = j == np.arange(n)[:, None]
+        me[~me.any(axis=1), -1] = True
+        d, j = d[~me].reshape(n, kk), j[~me].reshape(n, kk)
+    idx[:, :kk] = j
+    dist[:, :kk] = d
+    off[:, :kk] = others[j] - points[:, None, :]
     return idx, off, dist

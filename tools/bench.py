@@ -114,12 +114,55 @@ def time_frames(level, frames: int, scale: float = 40.0, repeat: int = 3) -> dic
     return {"frames": frames, "size": f"{fr.width}x{fr.height}", "frames_per_s": frames / t}
 
 
+def time_env(level, steps: int, repeat: int = 3) -> dict:
+    """The environments' step against ``Simulation.step(command)`` on the same level with the same
+    commands (seeded random velocities): the overhead of actions, observations, rewards and
+    infos. Fastest of ``repeat`` runs each."""
+    import numpy as np
+
+    import pfarena.envs as E
+    from pfarena.envs.core import _Driven
+
+    n = len(level.robots)
+    v = level.controller.max_step / level.run.dt
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (steps, n, 2))
+    commands = actions * v
+    ids = [r.id for r in level.robots]
+    t_sim = t_gym = t_pz = math.inf
+    for _ in range(repeat):
+        sim = Simulation(level, seed=0, controller=_Driven())
+        t0 = time.perf_counter()
+        for k in range(steps):
+            sim.step(commands[k])
+        t_sim = min(t_sim, time.perf_counter() - t0)
+        env = E.gym_env(level=level)
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        for k in range(steps):
+            env.step(actions[k])
+        t_gym = min(t_gym, time.perf_counter() - t0)
+        penv = E.parallel_env(level=level)
+        penv.reset(seed=0)
+        dicts = [dict(zip(ids, actions[k])) for k in range(steps)]
+        t0 = time.perf_counter()
+        for k in range(steps):
+            penv.step(dicts[k])
+        t_pz = min(t_pz, time.perf_counter() - t0)
+    return {"robots": n, "steps": steps, "sim_steps_per_s": steps / t_sim, "gym_ratio": t_gym / t_sim,
+            "pettingzoo_ratio": t_pz / t_sim}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--sweep", action="store_true", help="also run the sweep benchmark (tools/bench_sweep.py)")
+    ap.add_argument("--env", action="store_true", help="only the environments' overhead over Simulation.step "
+                    "(needs pfarena[rl])")
     args = ap.parse_args(argv)
     q = 0.25 if args.quick else 1.0
+    if args.env:
+        _print_env(q)
+        return 0
     paper = load_level(ROOT / "levels" / "paper.json")
     rows = [("paper.json", time_steps(paper, int(3000 * q)))]
     rows.append(("100 robots", time_steps(lattice_level(100, 40), int(1000 * q))))
@@ -130,6 +173,10 @@ def main(argv=None) -> int:
               f"{r['bare_steps_per_s']:>13,.0f}{r['ratio']:>7.1f}x")
     f = time_frames(paper, int(300 * q))
     print(f"frames: {f['frames_per_s']:.0f} PNG frames/s at {f['size']} (paper.json, render + encode + write)")
+    try:
+        _print_env(q)
+    except ImportError as e:
+        print(f"environment benchmark unavailable: {e}")
     if args.sweep:
         try:
             sys.path.insert(0, str(ROOT / "tools"))
@@ -141,6 +188,14 @@ def main(argv=None) -> int:
         except ImportError as e:
             print(f"sweep benchmark unavailable: {e}")
     return 0
+
+
+def _print_env(q: float) -> None:
+    for name, level in (("paper.json", load_level(ROOT / "levels" / "paper.json")), ("100 robots", lattice_level(100, 40))):
+        e = time_env(level, int(400 * q))
+        print(f"env overhead ({name}, {e['robots']} robots, {e['steps']} steps of random actions): Simulation.step "
+              f"{e['sim_steps_per_s']:,.0f} steps/s; Gymnasium env.step {e['gym_ratio']:.2f}x, PettingZoo "
+              f"{e['pettingzoo_ratio']:.2f}x of it")
 
 
 if __name__ == "__main__":

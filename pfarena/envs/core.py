@@ -228,24 +228,24 @@ class Core:
         out[:, 8] = st.to_charger
         col = OWN
         if self.k_obs:
-            idx, off, _ = st.nearest_obstacles(self.k_obs)
-            have = idx >= 0
-            block = np.zeros((n, self.k_obs, OBSTACLE_FIELDS))
+            k = self.k_obs
+            idx, off, _ = st.nearest_obstacles(k)
+            block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
             block[..., 0:2] = off
-            block[..., 2] = np.where(have, st.obstacle_radii[np.maximum(idx, 0)] if len(st.obstacle_radii) else 0.0,
-                                     0.0)
-            block[..., 3] = have
-            out[:, col:col + OBSTACLE_FIELDS * self.k_obs] = block.reshape(n, -1)
-            col += OBSTACLE_FIELDS * self.k_obs
+            if len(st.obstacle_radii):
+                have = idx >= 0
+                block[..., 2] = st.obstacle_radii[idx] * have
+                block[..., 3] = have
+            col += OBSTACLE_FIELDS * k
         if self.k_rob:
-            idx, off, _ = st.nearest_robots(self.k_rob)
-            have = idx >= 0
-            block = np.zeros((n, self.k_rob, ROBOT_FIELDS))
+            k = self.k_rob
+            idx, off, _ = st.nearest_robots(k)
+            block = out[:, col:col + ROBOT_FIELDS * k].reshape(n, k, ROBOT_FIELDS)
             block[..., 0:2] = off
-            rel = st.velocities[np.maximum(idx, 0)] - st.velocities[:, None, :]
-            block[..., 2:4] = np.where(have[..., None], rel, 0.0)
-            block[..., 4] = have
-            out[:, col:col + ROBOT_FIELDS * self.k_rob] = block.reshape(n, -1)
+            if n > 1:
+                have = idx >= 0
+                block[..., 2:4] = (st.velocities[idx] - st.velocities[:, None, :]) * have[..., None]
+                block[..., 4] = have
         np.clip(out, self._low, self._high, out=out)
         return out
 
