@@ -10,7 +10,7 @@ import pytest
 from pfarena.controller import Controller  # the old import keeps working
 from pfarena.controllers import CommandError, ControllerError, FieldController, TeamState, check_command
 from pfarena.controllers.loader import ControllerSpecError, make_controller
-from pfarena.sense import nearest
+from pfarena.sense import StaticNeighbours, nearest
 from pfarena.sim import Simulation
 
 
@@ -188,3 +188,19 @@ def test_the_loader_finds_classes_in_files_and_modules(tmp_path, paper_level):
     (tmp_path / "broken.py").write_text("import numpy as np\nraise ValueError('no config')\n")
     with pytest.raises(ControllerError, match="importing .*broken.py failed: ValueError: no config"):
         make_controller(f"{tmp_path}/broken.py:X", paper_level)
+
+
+@pytest.mark.parametrize("m, k", [(40, 4), (6, 4), (3, 4), (1, 2)])
+def test_static_neighbours_stay_exact_as_points_wander(m, k):
+    """The cached candidates give the exact k nearest at every step of a random walk."""
+    rng = np.random.default_rng(m)
+    centres = rng.uniform(0, 20, (m, 2))
+    finder = StaticNeighbours(centres, k)
+    p = rng.uniform(0, 20, (50, 2))
+    for _ in range(150):
+        p = p + rng.normal(0, 0.3, p.shape)
+        idx, off, dist = finder.query(p)
+        ref_idx, _, ref_dist = nearest(p, k, centres)
+        assert np.allclose(dist, ref_dist) and np.array_equal(np.isinf(dist), np.isinf(ref_dist))
+        have = idx >= 0
+        assert np.allclose(off[have], (centres[idx[have]] - np.repeat(p[:, None], k, 1)[have]))

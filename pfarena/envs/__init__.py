@@ -11,7 +11,7 @@ Observations, actions, rewards, termination and seeding: docs/controllers.md.
 
 from __future__ import annotations
 
-from .core import BUILTIN_LEVELS, DEFAULT_REWARDS, EnvOptions, extra_hint, obs_size
+from .core import BUILTIN_LEVELS, DEFAULT_REWARDS, EnvOptions, extra_hint, obs_size  # noqa: F401 (re-exported)
 
 ENV_IDS = ("pfarena/Paper-v0", "pfarena/Level-v0")
 
@@ -46,6 +46,3 @@ def _register() -> None:
 
 
 _register()
-
-__all__ = ["BUILTIN_LEVELS", "DEFAULT_REWARDS", "ENV_IDS", "EnvOptions", "extra_hint", "gym_env", "obs_size",
-           "parallel_env"]
