@@ -13,6 +13,12 @@ A control step, for all robots at once (numpy masks, no Python loop over robots)
 6. stall detection: net motion below ``stall_distance`` over ``stall_window`` steps; a stalled
    robot starts an escape (``controller.escape``).
 
+Steps 2-3 and the escape are the default controller's, :class:`pfarena.controllers.field.FieldController`;
+``Simulation(level, controller=...)`` puts any other in its place (:mod:`pfarena.controllers.base`),
+and ``step(command)`` takes one step's velocities from outside. Whoever produced it, the command is
+checked (finite, ``(N, 2)``), bounded to ``max_step / dt`` and zeroed for busy robots before the
+physics sees it.
+
 Time is an integer tick ``step``; ``time = step * dt``. Randomness comes from one
 ``np.random.default_rng(seed)`` per simulation.
 """

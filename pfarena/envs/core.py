@@ -278,10 +278,12 @@ class Core:
 
     # -- info and rendering -------------------------------------------------------------------
 
-    def info(self, i: int) -> dict:
+    def infos(self) -> list[dict]:
+        """Each robot's info: its mode's name, battery (percent), trips and contacts so far."""
         m = self.sim._metrics
-        return {"mode": MODES[int(self.state.modes[i])], "battery": float(self.sim.battery[i]),
-                "trips": int(m.trips[i]), "contacts": int(m.contacts[i].sum())}
+        names = [MODES[k] for k in self.state.modes.tolist()]
+        return [{"mode": a, "battery": b, "trips": t, "contacts": c} for a, b, t, c in
+                zip(names, self.sim.battery.tolist(), m.trips.tolist(), m.contacts.sum(axis=1).tolist())]
 
     def team_info(self) -> dict:
         t = self.sim._metrics

@@ -69,8 +69,8 @@ class PfarenaParallelEnv(ParallelEnv):
         obs = self.core.reset(sim_seed)
         self.agents = list(self.possible_agents)
         self._zero = np.zeros((self.core.n, 2))
-        return ({a: obs[i] for i, a in enumerate(self.agents)},
-                {a: self.core.info(i) for i, a in enumerate(self.agents)})
+        infos = self.core.infos()
+        return {a: obs[i] for i, a in enumerate(self.agents)}, {a: infos[i] for i, a in enumerate(self.agents)}
 
     def step(self, actions: dict):
         c = self.core
@@ -83,11 +83,12 @@ class PfarenaParallelEnv(ParallelEnv):
         obs, reward, depleted, truncated = c.step(cmd)
         live = self.agents
         rows = [index[a] for a in live]
+        rew, dep, infos = reward.tolist(), depleted.tolist(), c.infos()
         o = {a: obs[i] for a, i in zip(live, rows)}
-        r = {a: float(reward[i]) for a, i in zip(live, rows)}
-        term = {a: bool(depleted[i]) for a, i in zip(live, rows)}
+        r = {a: rew[i] for a, i in zip(live, rows)}
+        term = {a: dep[i] for a, i in zip(live, rows)}
         trunc = {a: bool(truncated) and not term[a] for a in live}
-        info = {a: c.info(i) for a, i in zip(live, rows)}
+        info = {a: infos[i] for a, i in zip(live, rows)}
         self.agents = [a for a in live if not (term[a] or trunc[a])]
         return o, r, term, trunc, info
 
