@@ -10,7 +10,7 @@ import pytest
 from pfarena.controller import Controller  # the old import keeps working
 from pfarena.controllers import CommandError, ControllerError, FieldController, TeamState, check_command
 from pfarena.controllers.loader import ControllerSpecError, make_controller
-from pfarena.sense import StaticNeighbours, nearest
+from pfarena.sense import nearest
 from pfarena.sim import Simulation
 
 
@@ -161,6 +161,9 @@ def test_nearest_dense_and_tree_agree_with_brute_force():
             idx, off, dist = nearest(p, 5, others, exclude_self=excl)
             assert np.allclose(dist, np.sort(d, axis=1)[:, :5])
             assert np.allclose(off, o[idx] - p[:, None])
+    pts = np.repeat(np.random.default_rng(1).uniform(0, 9, (20, 2)), 3, axis=0)  # triples of coincident points
+    idx, off, dist = nearest(pts, 4, exclude_self=True)  # the KD-tree path (60 x 60 > DENSE_LIMIT)
+    assert not np.any(idx == np.arange(60)[:, None]) and (dist[:, :2] == 0).all() and (dist[:, 2:] > 0).all()
     idx, off, dist = nearest(np.zeros((2, 2)), 3, exclude_self=True)  # fewer neighbours than asked
     assert idx.tolist() == [[1, -1, -1], [0, -1, -1]] and np.isinf(dist[:, 1:]).all() and not off[:, 1:].any()
 
@@ -189,18 +192,3 @@ def test_the_loader_finds_classes_in_files_and_modules(tmp_path, paper_level):
     with pytest.raises(ControllerError, match="importing .*broken.py failed: ValueError: no config"):
         make_controller(f"{tmp_path}/broken.py:X", paper_level)
 
-
-@pytest.mark.parametrize("m, k", [(40, 4), (6, 4), (3, 4), (1, 2)])
-def test_static_neighbours_stay_exact_as_points_wander(m, k):
-    """The cached candidates give the exact k nearest at every step of a random walk."""
-    rng = np.random.default_rng(m)
-    centres = rng.uniform(0, 20, (m, 2))
-    finder = StaticNeighbours(centres, k)
-    p = rng.uniform(0, 20, (50, 2))
-    for _ in range(150):
-        p = p + rng.normal(0, 0.3, p.shape)
-        idx, off, dist = finder.query(p)
-        ref_idx, _, ref_dist = nearest(p, k, centres)
-        assert np.allclose(dist, ref_dist) and np.array_equal(np.isinf(dist), np.isinf(ref_dist))
-        have = idx >= 0
-        assert np.allclose(off[have], (centres[idx[have]] - np.repeat(p[:, None], k, 1)[have]))

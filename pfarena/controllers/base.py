@@ -87,12 +87,16 @@ class TeamState:
         """Each robot's ``k`` nearest obstacles by centre distance, as :meth:`nearest_robots`."""
         key = ("obstacles", k)
         if key not in self._cache:
-            from ..sense import StaticNeighbours
+            from ..sense import DENSE_LIMIT, nearest
 
-            finder = self._static.get(key)  # kept across steps: each robot's candidates
-            if finder is None or finder.source is not self.obstacles:
-                finder = self._static[key] = StaticNeighbours(self.obstacles, k)
-            self._cache[key] = finder.query(self.positions)
+            tree = None
+            if len(self.positions) * len(self.obstacles) > DENSE_LIMIT:
+                tree = self._static.get("obstacle_tree")  # the obstacles do not move: built once per run
+                if tree is None:
+                    from scipy.spatial import cKDTree
+
+                    tree = self._static["obstacle_tree"] = cKDTree(self.obstacles)
+            self._cache[key] = nearest(self.positions, k, self.obstacles, tree=tree)
         return self._cache[key]
 
 
