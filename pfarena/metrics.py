@@ -4,11 +4,17 @@
 JSON-ready dict (no NaN, ids as keys)::
 
     {"steps", "time", "robots": {id: {goal_arrivals, home_arrivals, trips, charges, min_battery,
-     final_battery, depleted, distance, stalled_steps, contacts: {robot, obstacle, wall}}},
-     "contacts": {robot_robot, robot_obstacle, robot_wall}, "totals": {...}}
+     final_battery, depleted, distance, stalled_steps, contacts: {robot, obstacle, wall},
+     contact_time}},
+     "contacts": {robot_robot, robot_obstacle, robot_wall},
+     "contact_episodes": {robot_robot: {episodes, contact_time, worst_penetration, max_impulse,
+     max_impact_speed}, robot_obstacle: {...}, robot_wall: {...}}, "totals": {...}}
 
-A *trip* is a goal arrival followed by a home arrival. Robot-robot contacts count once per
-pair in ``contacts.robot_robot`` and once for each of the two robots in their own counts.
+A *trip* is a goal arrival followed by a home arrival. Contacts are counted as episodes
+(:mod:`pfarena.contacts`): a press held for many steps is one, each bounce is one. A robot-robot
+episode counts once per pair in ``contacts.robot_robot`` and once for each of the two robots in
+their own counts and contact time. ``contact_time`` is in seconds, penetrations in world units,
+impulses in mass units x units/s, speeds in units/s.
 """
 
 from __future__ import annotations
@@ -16,8 +22,6 @@ from __future__ import annotations
 import numpy as np
 
 from .modes import STALLED
-
-_CONTACT_KEY = {"robot-robot": "robot", "robot-obstacle": "obstacle", "robot-wall": "wall"}
 
 
 class MetricsCollector:
@@ -33,8 +37,7 @@ class MetricsCollector:
         self.trips = np.zeros(n, dtype=np.int64)
         self.charges = np.zeros(n, dtype=np.int64)
         self.stalled_steps = np.zeros(n, dtype=np.int64)
-        self.contacts = np.zeros((n, 3), dtype=np.int64)
-        self.pair_contacts = {"robot_robot": 0, "robot_obstacle": 0, "robot_wall": 0}
+        self.book = sim.contacts  # contact episodes are read from the run's contact book
         self.min_battery = np.full(n, np.inf)
         self._been_to_goal = np.zeros(n, dtype=bool)
         self.depleted_at: dict[str, int] = {}
@@ -60,15 +63,11 @@ class MetricsCollector:
                 self.min_battery[i] = min(self.min_battery[i], ev.value)
             elif ev.kind == "depleted":
                 self.depleted_at.setdefault(ev.robot, ev.step)
-            elif ev.kind == "contact":
-                key = _CONTACT_KEY[ev.detail]
-                self.pair_contacts[ev.detail.replace("-", "_")] += 1
-                self.contacts[i, ("robot", "obstacle", "wall").index(key)] += 1
-                if key == "robot":
-                    self.contacts[self._index[ev.other], 0] += 1
 
     def result(self) -> dict:
         snap = self.last
+        counts, ctime = self.book.per_robot()
+        episodes = self.book.stats()
         robots = {}
         for i, rid in enumerate(self.ids):
             robots[rid] = {
@@ -82,8 +81,8 @@ class MetricsCollector:
                 "depleted_at_step": self.depleted_at.get(rid),
                 "distance": round(float(snap.odometer[i]), 6),
                 "stalled_steps": int(self.stalled_steps[i]),
-                "contacts": {"robot": int(self.contacts[i, 0]), "obstacle": int(self.contacts[i, 1]),
-                             "wall": int(self.contacts[i, 2])},
+                "contacts": {"robot": int(counts[i, 0]), "obstacle": int(counts[i, 1]), "wall": int(counts[i, 2])},
+                "contact_time": round(float(ctime[i]), 9),
             }
         totals = {
             "trips": int(self.trips.sum()),
@@ -92,12 +91,13 @@ class MetricsCollector:
             "charges": int(self.charges.sum()),
             "depleted": len(self.depleted_at),
             "min_battery": round(float(self.min_battery.min()), 6),
-            "contacts": int(sum(self.pair_contacts.values())),
+            "contacts": int(sum(e["episodes"] for e in episodes.values())),
             "stalled_steps": int(self.stalled_steps.sum()),
             "distance": round(float(snap.odometer.sum()), 6),
         }
         return {"steps": int(snap.step), "time": round(float(snap.time), 9), "robots": robots,
-                "contacts": dict(self.pair_contacts), "totals": totals}
+                "contacts": {k: e["episodes"] for k, e in episodes.items()}, "contact_episodes": episodes,
+                "totals": totals}
 
 
 def story_ok(metrics: dict) -> tuple[bool, list[str]]:

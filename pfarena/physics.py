@@ -1,5 +1,6 @@
 """The one module that imports pymunk: builds a Space from a Level, drives robots with forces,
-steps with enough substeps that nothing tunnels, and records real contacts as events.
+steps with enough substeps that nothing tunnels, and feeds real contacts to a contact book
+(:mod:`pfarena.contacts`: episodes with duration, penetration, impulse and place).
 
 No pymunk object escapes this module; callers get fresh numpy arrays.
 
@@ -37,12 +38,11 @@ speeds that actually occur.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from .contacts import KINDS, ContactBook
 from .level import Level
 
 TUNNEL_FRACTION = 0.5
@@ -51,27 +51,13 @@ DRIVE_HEADROOM = 2.0
 WALL_RADIUS = 1.0
 
 ROBOT, OBSTACLE, WALL = 1, 2, 3
-CONTACT_KINDS = {(ROBOT, ROBOT): "robot-robot", (ROBOT, OBSTACLE): "robot-obstacle", (ROBOT, WALL): "robot-wall"}
+CONTACT_KINDS = dict(zip(((ROBOT, ROBOT), (ROBOT, OBSTACLE), (ROBOT, WALL)), KINDS))
 
 _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 _SET_FIELDS = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
-_ARB_FIELDS = (pb.ArbiterFields.BODY_A_ID | pb.ArbiterFields.BODY_B_ID | pb.ArbiterFields.TOTAL_IMPULSE
-               | pb.ArbiterFields.IS_FIRST_CONTACT)
-
-
-@dataclass(frozen=True)
-class Contact:
-    """A new contact between a robot and something: kind, the two indices, the impulse magnitude.
-
-    ``a`` is a robot index; ``b`` a robot, obstacle or wall index (walls: 0 left, 1 right,
-    2 bottom, 3 top). ``substep`` counts substeps since the world was built.
-    """
-
-    kind: str
-    a: int
-    b: int
-    impulse: float
-    substep: int
+_AF = pb.ArbiterFields
+_ARB_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.POINT_A_1
+               | _AF.POINT_B_1 | _AF.DISTANCE_1 | _AF.DISTANCE_2)
 
 
 def tunnel_substeps(level: Level) -> int:
@@ -125,7 +111,8 @@ class World:
         # Robots first (pymunk.batch then lists them first, in level order), then one static body per
         # obstacle and wall, so that an arbiter's body ids say exactly what touched what.
         self.bodies = []
-        self._who: dict[int, tuple[int, int]] = {}
+        #: pymunk body id -> global body index (robots, obstacles, walls: pfarena.contacts).
+        self._g: dict[int, int] = {}
         for i, rb in enumerate(level.robots):
             body = pymunk.Body(self.mass, math.inf)
             body.position = (rb.x, rb.y)
@@ -133,7 +120,7 @@ class World:
             shape.elasticity, shape.friction = ph.elasticity, ph.friction
             shape.collision_type = ROBOT
             space.add(body, shape)
-            self._who[body.id] = (ROBOT, i)
+            self._g[body.id] = i
             self.bodies.append(body)
         self.drive_force = drive_force(level)
         # The drive: one kinematic control body per robot, joined by a velocity-only servo
@@ -159,19 +146,24 @@ class World:
             body = pymunk.Body(body_type=pymunk.Body.STATIC)
             self._static(body, pymunk.Segment(body, a, b, r), WALL, j, ph)
 
-        # Contacts: a collision handler's `begin` marks the substep; only then are the space's
-        # arbiters read in bulk (ids, first-contact flag, impulse), so a step without new contacts
-        # costs nothing and a crowded one no Python call per persisting contact.
-        self._pending: list[Contact] = []
-        self._substep = 0
+        # Contacts (pfarena.contacts): a collision handler's `begin` marks the substep and notes the
+        # closing speed of the new pair; after that substep, and after every substep while any pair
+        # touches, the space's arbiters are read in bulk and handed to the contact book as arrays. A
+        # step without contacts costs nothing, and a crowded one no Python call per touching pair.
+        self.contacts = ContactBook(self.n, len(level.obstacles), len(walls))
+        self._impacts: dict[int, float] = {}
         self._dirty = False
+        self._t0, self._step_no, self._sub, self._h = 0.0, 0, 0, self.h
         for other in (ROBOT, OBSTACLE, WALL):
             space.on_collision(ROBOT, other, begin=self._begin)
+        ids = np.array(sorted(self._g), dtype=np.uintp)
+        self._ids_sorted = ids
+        self._g_of_sorted = np.array([self._g[int(i)] for i in ids], dtype=np.int64)
         alay = pb.get_arbiter_layout(_ARB_FIELDS)
         self._arb_buf = pb.Buffer()
-        self._arb_int = (alay.int_stride, alay[pb.ArbiterFields.BODY_A_ID][0], alay[pb.ArbiterFields.BODY_B_ID][0],
-                         alay[pb.ArbiterFields.IS_FIRST_CONTACT][0])
-        self._arb_float = (alay.float_stride, alay[pb.ArbiterFields.TOTAL_IMPULSE][0])
+        self._arb_int = (alay.int_stride, alay[_AF.BODY_A_ID][0], alay[_AF.BODY_B_ID][0], alay[_AF.CONTACT_COUNT][0])
+        self._arb_float = (alay.float_stride, alay[_AF.TOTAL_IMPULSE][0], alay[_AF.POINT_A_1][0],
+                           alay[_AF.POINT_B_1][0], alay[_AF.DISTANCE_1][0], alay[_AF.DISTANCE_2][0])
 
         self._buf = pb.Buffer()
         layout = pb.get_body_layout(_IO_FIELDS)
@@ -205,36 +197,43 @@ class World:
         shape.elasticity, shape.friction = ph.elasticity, ph.friction
         shape.collision_type = kind
         self.space.add(body, shape)
-        self._who[body.id] = (kind, index)
+        offset = {OBSTACLE: self.n, WALL: self.n + len(self.level.obstacles)}[kind]
+        self._g[body.id] = offset + index
 
     def _begin(self, arbiter, space, data) -> None:
+        """A pair began to touch: note its closing speed along the normal (the velocities are the
+        ones that brought the shapes together: pymunk calls `begin` before it solves the substep)."""
         self._dirty = True
+        try:
+            sa, sb = arbiter.shapes
+            va, vb, nrm = sa.body.velocity, sb.body.velocity, arbiter.normal
+            ga, gb = self._g[sa.body.id], self._g[sb.body.id]
+            lo, hi = (ga, gb) if ga < gb else (gb, ga)
+            self._impacts[lo * self.contacts.G + hi] = (va.x - vb.x) * nrm.x + (va.y - vb.y) * nrm.y
+        except Exception:  # noqa: BLE001 - never raise inside pymunk's step; the speed stays unknown (NaN)
+            pass
 
     def _collect(self) -> None:
-        """Read the arbiters after a substep in which a contact began; record the first contacts."""
+        """Read every arbiter after a substep and hand the touching pairs to the contact book."""
         self._dirty = False
         self._arb_buf.clear()
         pb.get_space_arbiters(self.space, _ARB_FIELDS, self._arb_buf)
-        si, ia, ib, ifirst = self._arb_int
+        si, ia, ib, icount = self._arb_int
         ints = np.frombuffer(self._arb_buf.int_buf(), dtype=np.uintp).reshape(-1, si)
-        sf, fimp = self._arb_float
+        sf, fimp, fpa, fpb, fd1, fd2 = self._arb_float
         floats = np.frombuffer(self._arb_buf.float_buf(), dtype=np.float64).reshape(-1, sf)
-        first = np.flatnonzero(ints[:, ifirst])
-        if not len(first):
-            return
-        imp = np.hypot(floats[first, fimp], floats[first, fimp + 1]).tolist()
-        who = self._who
-        sub = self._substep
-        for ida, idb, j in zip(ints[first, ia].tolist(), ints[first, ib].tolist(), imp):
-            ka, xa = who[ida]
-            kb, xb = who[idb]
-            if ka != ROBOT:
-                ka, xa, kb, xb = kb, xb, ka, xa
-            if ka != ROBOT:
-                continue
-            if kb == ROBOT and xb < xa:
-                xa, xb = xb, xa
-            self._pending.append(Contact(CONTACT_KINDS[(ka, kb)], xa, xb, j, sub))
+        g = self._g_of_sorted
+        ga = g[np.searchsorted(self._ids_sorted, ints[:, ia])]
+        gb = g[np.searchsorted(self._ids_sorted, ints[:, ib])]
+        depth = -floats[:, fd1]
+        two = ints[:, icount] > 1
+        if two.any():
+            depth = np.where(two, np.maximum(depth, -floats[:, fd2]), depth)
+        self.contacts.observe(np.minimum(ga, gb), np.maximum(ga, gb),
+                              np.hypot(floats[:, fimp], floats[:, fimp + 1]), np.maximum(depth, 0.0),
+                              0.5 * (floats[:, fpa] + floats[:, fpb]), 0.5 * (floats[:, fpa + 1] + floats[:, fpb + 1]),
+                              self._t0 + self._sub * self._h, self._step_no, self._impacts)
+        self._impacts.clear()
 
     def _read(self) -> None:
         self._buf.clear()
@@ -275,11 +274,20 @@ class World:
 
         return min(need, MAX_SUBSTEPS)
 
-    def step(self, velocity_command: np.ndarray) -> list[Contact]:
+    def set_velocities(self, velocities: np.ndarray) -> None:
+        """Give the robots these velocities ``(N, 2)`` units/s (applied at the next :meth:`step`):
+        a scene's initial state, e.g. robots coasting at a known speed."""
+        v = np.array(velocities, dtype=np.float64).reshape(self.n, 2)
+        if not np.isfinite(v).all():
+            raise ValueError("velocities: must be finite")
+        self._vel = v
+
+    def step(self, velocity_command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance one control step (``dt``) with each robot's drive servoing toward
         ``velocity_command`` ``(N, 2)`` units/s (finite; the caller checks it).
 
-        Returns the contacts that began during the step.
+        Returns the rows in :attr:`contacts` of the episodes that began, and of those that ended,
+        during the step.
         """
         rec = self._ctrl_rec  # every body's record: robots' as last read, so the write keeps them
         rec[self._rows, self._pos_slice] = self._pos
@@ -291,12 +299,14 @@ class World:
         n = self.substeps_for(velocity_command)
         self.last_substeps = n
         h = self.dt / n
+        book = self.contacts
+        book.start_step()
+        self._t0, self._step_no, self._h = self._step_no * self.dt, self._step_no + 1, h
         step = self.space.step
-        for _ in range(n):
+        for k in range(1, n + 1):
             step(h)
-            self._substep += 1
-            if self._dirty:
+            if self._dirty or book.touching:
+                self._sub = k
                 self._collect()
         self._read()
-        out, self._pending = self._pending, []
-        return out
+        return book.step_changes()

@@ -19,7 +19,7 @@ Time is an integer tick ``step``; ``time = step * dt``. Randomness comes from on
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterator
 
 import numpy as np
@@ -36,10 +36,12 @@ class Event:
     """Something that happened at a control step.
 
     ``kind``: ``goal``, ``home`` (arrivals), ``charge`` (charging began), ``charged`` (full again),
-    ``depleted``, ``stall``, ``unstall``, or ``contact``. ``robot`` is a robot id; ``other`` the id of
-    the place or body involved (for contacts, the other robot, obstacle or wall); ``detail``
-    holds the contact kind; ``value`` the contact impulse, or the battery level (for ``charge``:
-    the battery the robot arrived with, before charging; for ``charged``: after).
+    ``depleted``, ``stall``, ``unstall``, ``contact`` (a contact episode began) or ``separate`` (it
+    ended). ``robot`` is a robot id; ``other`` the id of the place or body involved (for contacts,
+    the other robot, obstacle or wall); ``detail`` holds the contact kind; ``value`` the closing
+    speed at impact (``contact``, units/s), the episode's summed impulse (``separate``), or the
+    battery level (for ``charge``: the battery the robot arrived with, before charging; for
+    ``charged``: after). The episodes themselves are in :attr:`Simulation.contacts`.
     """
 
     step: int
@@ -63,6 +65,16 @@ class Snapshot:
     targets: np.ndarray  # (N,) int, index into Simulation.place_ids
     odometer: np.ndarray  # (N,) distance travelled so far
     events: tuple[Event, ...] = ()
+    #: Where the contact episodes that touched during this step began, (M, 2) world units, and
+    #: (M,) bool: True for those that began in this step.
+    contact_points: np.ndarray = field(default_factory=lambda: _NO_POINTS)
+    contact_new: np.ndarray = field(default_factory=lambda: _NO_NEW)
+
+
+_NO_POINTS = np.zeros((0, 2))
+_NO_POINTS.flags.writeable = False
+_NO_NEW = np.zeros(0, dtype=bool)
+_NO_NEW.flags.writeable = False
 
 
 class Simulation:
@@ -126,6 +138,7 @@ class Simulation:
         self._history = np.repeat(self._pos[None], self.window, axis=0)
         self._window_start = np.zeros(n, dtype=np.int64)  # step at which each robot's stall window began
         self._last_events: tuple[Event, ...] = ()
+        self._contact_points = (_NO_POINTS, _NO_NEW)
         from .metrics import MetricsCollector
 
         self._metrics = MetricsCollector(self)
@@ -193,7 +206,13 @@ class Simulation:
         for a in arrays:
             a.flags.writeable = False
         pos, vel, bat, odo = arrays
-        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events)
+        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events,
+                        *self._contact_points)
+
+    @property
+    def contacts(self):
+        """Every contact episode so far: the :class:`pfarena.contacts.ContactBook`."""
+        return self.world.contacts
 
     def metrics(self) -> dict:
         """Run metrics so far (see :mod:`pfarena.metrics`)."""
@@ -290,7 +309,14 @@ class Simulation:
             cmd[busy] = 0.0
         cmd *= self.inv_dt
         cmd = self.ctrl.safe_velocity(cmd)
-        contacts = self.world.step(cmd)
+        began, ended = self.world.step(cmd)
+        contacts = len(began) or len(ended)
+        if contacts or self.world.contacts.touching:
+            pts, new = self.world.contacts.step_points()
+            pts.flags.writeable = new.flags.writeable = False
+            self._contact_points = (pts, new)
+        elif len(self._contact_points[0]):
+            self._contact_points = (_NO_POINTS, _NO_NEW)
 
         new_pos = self.world.positions
         delta = new_pos - self._pos
@@ -376,13 +402,13 @@ class Simulation:
         events = ()
         if contacts or any_flat or np.count_nonzero(arrived | start | done | changed):
             events = self._events(step_no, arrived, was_home, task, start, done, flat, stalled & changed,
-                                  changed & ~stalled, contacts)
+                                  changed & ~stalled, began, ended)
         self._last_events = events
         snap = self.snapshot()
         self._metrics.update(snap)
         return snap
 
-    def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, contacts):
+    def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, began, ended):
         """Build the step's events; loops run over the robots an event happened to, not over all robots."""
         events: list[Event] = []
         ids, pids = self.robot_ids, self.place_ids
@@ -400,15 +426,15 @@ class Simulation:
             events.append(Event(step_no, "stall", ids[i], pids[targets[i]]))
         for i in np.flatnonzero(end_stall):
             events.append(Event(step_no, "unstall", ids[i]))
-        lv = self.level
-        for c in contacts:
-            if c.kind == "robot-robot":
-                other = ids[c.b]
-            elif c.kind == "robot-obstacle":
-                other = lv.obstacles[c.b].id
-            else:
-                other = ("wall-left", "wall-right", "wall-bottom", "wall-top")[c.b]
-            events.append(Event(step_no, "contact", ids[c.a], other, c.kind, c.impulse))
+        book = self.world.contacts
+        obstacle_ids = [o.id for o in self.level.obstacles]
+        for kind, rows, value in (("contact", began, "impact_speed"), ("separate", ended, "impulse")):
+            if len(rows):
+                robots = book.column_at("a", rows)
+                others = book.other_ids(rows, ids, obstacle_ids)
+                kinds = book.kinds_at(rows)
+                for a, other, k, v in zip(robots.tolist(), others, kinds, book.column_at(value, rows).tolist()):
+                    events.append(Event(step_no, kind, ids[a], other, k, v))
         return tuple(events)
 
     def run(self, steps: int | None = None) -> Iterator[Snapshot]:

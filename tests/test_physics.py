@@ -69,18 +69,22 @@ def test_no_tunnelling_through_thin_obstacle(make_level, max_step, r_obs, x0):
     sink = P.TUNNEL_FRACTION * min(0.1, r_obs)
     touch = 10.0 - (0.1 + r_obs)
     v = np.array([[max_step / lv.run.dt, 0.0]])  # head-on at the obstacle, every step
-    contacts = []
     for _ in range(8):
-        contacts += w.step(v)
+        w.step(v)
         x, y = w.positions[0]
         assert x <= touch + sink + 1e-9  # never past, nor deep inside, the obstacle
         assert y == 10.0
     assert x >= touch - 1e-6  # ... and it did get there: it is held against it
-    # Exactly one contact began, robot 0 against obstacle 0. In that substep it absorbed the robot's
-    # momentum (elasticity 0, mass 1) plus the drive's full push: m*v + drive_force*h.
-    assert [(c.kind, c.a, c.b) for c in contacts] == [("robot-obstacle", 0, 0)]
-    push = w.drive_force * lv.run.dt / w.substeps
-    assert contacts[0].impulse == pytest.approx(lv.physics.robot_mass * max_step / lv.run.dt + push, rel=1e-6)
+    # Exactly one episode, robot 0 against obstacle 0, still open: the drive holds it there. Its
+    # impulse is the robot's momentum (elasticity 0, mass 1) plus the drive's full push
+    # (drive_force * h) in every substep since it began.
+    eps = w.contacts.episodes()
+    assert [(e.kind, e.a, e.b, e.end_step) for e in eps] == [("robot-obstacle", 0, 0, None)]
+    h = lv.run.dt / w.substeps
+    held = round(eps[0].duration / h) + 1  # substeps in contact, the first included
+    assert eps[0].impulse == pytest.approx(lv.physics.robot_mass * max_step / lv.run.dt + held * w.drive_force * h,
+                                           rel=1e-6)
+    assert eps[0].impact_speed == pytest.approx(max_step / lv.run.dt, rel=1e-9)
 
 
 def test_without_substeps_the_same_drive_tunnels(make_level, monkeypatch):
@@ -99,13 +103,13 @@ def test_no_tunnelling_through_walls(make_level, max_step, direction, wall):
     lv = hard(make_level, max_step, [{"id": "r1", "x": 10.0, "y": 12.0, "radius": 0.1, "battery": 100}], obstacles=())
     w = P.World(lv)
     d = np.array(direction, float) / np.linalg.norm(direction)
-    contacts = []
     for _ in range(6):
-        contacts += w.step((max_step / lv.run.dt) * d[None])
+        w.step((max_step / lv.run.dt) * d[None])
         p = w.positions[0]
         # The centre stays inside the world and the disc overlaps a wall by less than half its
         # radius (pymunk tolerates a small penetration, its collision slop).
         assert np.all(p >= 0.05) and np.all(p <= 20.0 - 0.05), p
+    contacts = w.contacts.episodes()
     kinds = {c.kind for c in contacts}
     assert kinds == {"robot-wall"}
     walls = sorted(c.b for c in contacts)
@@ -121,14 +125,14 @@ def test_robot_robot_contact_is_recorded(make_level):
               {"id": "b", "x": 14.0, "y": 10.0, "radius": 0.2, "battery": 100}]
     lv = hard(make_level, 5.0, robots, obstacles=())
     w = P.World(lv)
-    contacts = []
     for _ in range(4):
-        contacts += w.step(np.array([[50.0, 0.0], [-50.0, 0.0]]))
+        w.step(np.array([[50.0, 0.0], [-50.0, 0.0]]))
         pa, pb_ = w.positions
         # Never through each other. Two bodies closing head-on travel up to 2*TUNNEL_FRACTION*r_min
         # relative to each other per substep, which bounds how far they sink in before the contact.
         assert pb_[0] - pa[0] >= 0.4 - 2 * P.TUNNEL_FRACTION * 0.2 - 1e-9
-    assert [(c.kind, {c.a, c.b}) for c in contacts] == [("robot-robot", {0, 1})]
+    contacts = w.contacts.episodes()
+    assert [(c.kind, c.a, c.b) for c in contacts] == [("robot-robot", 0, 1)]
     assert contacts[0].impulse > 0
 
 

@@ -1,0 +1,258 @@
+"""Contact episodes, built from bulk arbiter reads (numpy only; physics hands it arrays).
+
+An *episode* is one uninterrupted touch of a pair: it starts in the substep whose collision
+detection first finds the two shapes touching and ends in the first substep in which they no
+longer touch. Over its substeps it accumulates the magnitude of the solver's impulse and the
+deepest overlap. A press held for 285 steps is one episode; a robot bouncing off an obstacle
+every 4 steps makes one episode per bounce.
+
+Bodies are named by a *global index* ``g``: robots ``0..N-1`` in level order, then obstacles
+``N..N+M-1``, then the four walls (left, right, bottom, top). A pair is the integer key
+``lo * G + hi`` (``lo < hi``). Every robot has a smaller index than every obstacle or wall, so
+``lo`` is always a robot and, for a robot-robot pair, the one earlier in the level.
+
+The book keeps its episodes as growable arrays, and the touching pairs as a sorted key array,
+so a substep with K touching pairs costs a few numpy calls on K entries, not K Python objects.
+
+>>> import numpy as np
+>>> book = ContactBook(n_robots=2, n_obstacles=1)
+>>> book.observe(np.array([0]), np.array([2]), np.array([0.5]), np.array([0.01]),
+...              np.array([3.0]), np.array([4.0]), time=0.05, step=1, impacts={2: 1.5})
+>>> book.observe(np.array([0]), np.array([2]), np.array([0.25]), np.array([0.02]),
+...              np.array([3.0]), np.array([4.0]), time=0.10, step=2, impacts={})
+>>> book.observe(np.array([], int), np.array([], int), np.array([]), np.array([]),
+...              np.array([]), np.array([]), time=0.15, step=3, impacts={})
+>>> e = book.episodes()[0]
+>>> (e.kind, e.a, e.b, e.begin_step, e.end_step, round(e.duration, 9), e.impulse, e.peak_penetration)
+('robot-obstacle', 0, 0, 1, 3, 0.1, 0.75, 0.02)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Episode kinds, by code.
+KINDS = ("robot-robot", "robot-obstacle", "robot-wall")
+#: Metric keys of the kinds (``metrics["contacts"]["robot_wall"]``).
+KIND_KEYS = tuple(k.replace("-", "_") for k in KINDS)
+WALL_NAMES = ("wall-left", "wall-right", "wall-bottom", "wall-top")
+
+_FLOAT_FIELDS = ("begin_time", "end_time", "x", "y", "impact_speed", "peak_penetration", "impulse")
+_INT_FIELDS = ("a", "b", "kind", "begin_step", "end_step")
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One contact episode. ``a`` is a robot index; ``b`` a robot, obstacle or wall index (walls:
+    0 left, 1 right, 2 bottom, 3 top), by ``kind``. Steps are control steps (the step during which
+    it began or ended); times in seconds at substep resolution. ``end_step`` is ``None`` while the
+    pair still touches (``end_time`` and ``duration`` then run to the latest observation).
+    ``x, y``: the contact point where it began (world units); ``impact_speed``: the closing speed
+    along the contact normal when it began (units/s, positive when closing); ``peak_penetration``:
+    the deepest overlap seen (world units); ``impulse``: the sum over its substeps of the
+    magnitude of the solver's impulse (mass units x units/s)."""
+
+    kind: str
+    a: int
+    b: int
+    begin_step: int
+    end_step: int | None
+    begin_time: float
+    end_time: float
+    x: float
+    y: float
+    impact_speed: float
+    peak_penetration: float
+    impulse: float
+
+    @property
+    def duration(self) -> float:
+        return self.end_time - self.begin_time
+
+
+class ContactBook:
+    """Every contact episode of a run, as arrays (module docstring)."""
+
+    def __init__(self, n_robots: int, n_obstacles: int, n_walls: int = 4):
+        self.n_robots, self.n_obstacles, self.n_walls = n_robots, n_obstacles, n_walls
+        self.G = n_robots + n_obstacles + n_walls
+        self.count = 0
+        self._cap = 0
+        self._cols: dict[str, np.ndarray] = {}
+        self._grow(64)
+        self._akey = np.empty(0, dtype=np.int64)  # sorted keys of the touching pairs
+        self._arow = np.empty(0, dtype=np.int64)  # their episode rows
+        self._last_time = 0.0
+        self._step_first = 0
+        self._ended: list[np.ndarray] = []
+
+    def _grow(self, cap: int) -> None:
+        cols = {}
+        for f in _FLOAT_FIELDS:
+            cols[f] = np.zeros(cap, dtype=np.float64)
+        for f in _INT_FIELDS:
+            cols[f] = np.full(cap, -1, dtype=np.int64)
+        for f, old in self._cols.items():
+            cols[f][: self.count] = old[: self.count]
+        self._cols, self._cap = cols, cap
+
+    # -- fed by physics, once per substep in which any pair touches or began to ---------------
+
+    def observe(self, lo, hi, impulse, penetration, px, py, time: float, step: int, impacts: dict) -> None:
+        """Record one substep's touching pairs: ``lo, hi`` ``(K,)`` global indices (``lo < hi``),
+        ``impulse`` ``(K,)`` this substep's impulse magnitudes, ``penetration`` ``(K,)`` overlaps
+        (>= 0), ``px, py`` ``(K,)`` contact points; ``time`` the substep's end time, ``step`` the
+        control step it belongs to; ``impacts`` maps a new pair's key to its closing speed.
+
+        Pairs not seen before start episodes; touching pairs missing from ``lo`` end theirs."""
+        self._last_time = time
+        key = np.asarray(lo, dtype=np.int64) * self.G + np.asarray(hi, dtype=np.int64)
+        order = np.argsort(key, kind="stable")
+        key = key[order]
+        akey, arow = self._akey, self._arow
+        rows = np.empty(len(key), dtype=np.int64)
+        if len(akey):
+            at = np.minimum(np.searchsorted(akey, key), len(akey) - 1)
+            hit = akey[at] == key if len(key) else np.zeros(0, dtype=bool)
+            kept = np.zeros(len(akey), dtype=bool)
+            kept[at[hit]] = True
+            if not kept.all():
+                gone = arow[~kept]
+                self._cols["end_step"][gone] = step
+                self._cols["end_time"][gone] = time
+                self._ended.append(gone)
+            rows[hit] = arow[at[hit]]
+        else:
+            hit = np.zeros(len(key), dtype=bool)
+        new = np.flatnonzero(~hit)
+        if len(new):
+            first = self.count
+            need = first + len(new)
+            if need > self._cap:
+                self._grow(max(need, 2 * self._cap))
+            r = np.arange(first, need)
+            rows[new] = r
+            c = self._cols
+            nk = key[new]
+            lo_new, hi_new = nk // self.G, nk % self.G
+            n, m = self.n_robots, self.n_obstacles
+            kind = np.where(hi_new < n, 0, np.where(hi_new < n + m, 1, 2))
+            c["a"][r] = lo_new
+            c["b"][r] = hi_new - np.array([0, n, n + m])[kind]
+            c["kind"][r] = kind
+            c["begin_step"][r] = step
+            c["begin_time"][r] = time
+            src = order[new]
+            c["x"][r] = np.asarray(px)[src]
+            c["y"][r] = np.asarray(py)[src]
+            c["impact_speed"][r] = [impacts.get(k, np.nan) for k in nk.tolist()] if impacts else np.nan
+            self.count = need
+        if len(rows):
+            c = self._cols
+            c["impulse"][rows] += np.asarray(impulse, dtype=np.float64)[order]
+            c["peak_penetration"][rows] = np.maximum(c["peak_penetration"][rows],
+                                                     np.asarray(penetration, dtype=np.float64)[order])
+            c["end_time"][rows] = time  # an open episode's duration runs to its latest substep
+        self._akey, self._arow = key, rows
+
+    @property
+    def touching(self) -> int:
+        """How many pairs touch now (after the latest observed substep)."""
+        return len(self._akey)
+
+    # -- per control step ---------------------------------------------------------------------
+
+    def start_step(self) -> None:
+        """Mark the start of a control step (for :meth:`step_changes`)."""
+        self._step_first = self.count
+        self._ended = []
+
+    def step_changes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of the episodes that began, and of those that ended, since :meth:`start_step`
+        (an episode begun and ended within the step is in both)."""
+        began = np.arange(self._step_first, self.count)
+        ended = np.concatenate(self._ended) if self._ended else began[:0]
+        return began, ended
+
+    def step_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where the episodes that touched during the latest control step began: points ``(M, 2)``
+        world units, and ``(M,)`` bool, True for those that began in that step."""
+        began, ended = self.step_changes()
+        rows = np.union1d(self._arow, ended) if len(ended) else np.sort(self._arow)
+        c = self._cols
+        return np.column_stack([c["x"][rows], c["y"][rows]]), rows >= self._step_first
+
+    def active_rows(self) -> np.ndarray:
+        """Rows of the episodes still open, in key order."""
+        return self._arow.copy()
+
+    # -- reading ------------------------------------------------------------------------------
+
+    def column(self, name: str) -> np.ndarray:
+        """A fresh copy of one column over every episode so far: ``a, b, kind`` (code into KINDS),
+        ``begin_step, end_step`` (-1 while open), ``begin_time, end_time, x, y, impact_speed,
+        peak_penetration, impulse``, or ``duration`` (s)."""
+        if name == "duration":
+            return self._cols["end_time"][: self.count] - self._cols["begin_time"][: self.count]
+        return self._cols[name][: self.count].copy()
+
+    def column_at(self, name: str, rows) -> np.ndarray:
+        """One column at some rows (a fresh array)."""
+        return self._cols[name][rows]
+
+    def kinds_at(self, rows) -> list[str]:
+        return [KINDS[k] for k in self._cols["kind"][rows].tolist()]
+
+    def other_ids(self, rows, robot_ids, obstacle_ids) -> list[str]:
+        """The id of body ``b`` of each episode in ``rows``: a robot's or obstacle's id, or a wall's
+        name (``wall-left``, ``wall-right``, ``wall-bottom``, ``wall-top``)."""
+        names = (robot_ids, obstacle_ids, WALL_NAMES)
+        c = self._cols
+        return [names[k][b] for k, b in zip(c["kind"][rows].tolist(), c["b"][rows].tolist())]
+
+    def episode(self, row: int) -> Episode:
+        c = self._cols
+        end = int(c["end_step"][row])
+        return Episode(KINDS[int(c["kind"][row])], int(c["a"][row]), int(c["b"][row]), int(c["begin_step"][row]),
+                       None if end < 0 else end, float(c["begin_time"][row]), float(c["end_time"][row]),
+                       float(c["x"][row]), float(c["y"][row]), float(c["impact_speed"][row]),
+                       float(c["peak_penetration"][row]), float(c["impulse"][row]))
+
+    def episodes(self) -> list[Episode]:
+        """Every episode so far, in the order they began (one Python object each: not for the step loop)."""
+        return [self.episode(r) for r in range(self.count)]
+
+    def stats(self) -> dict:
+        """Per kind: ``episodes``, ``contact_time`` (s, summed durations), ``worst_penetration``
+        (world units), ``max_impulse`` and ``max_impact_speed`` (units/s); JSON-ready."""
+        kind, dur = self.column("kind"), self.column("duration")
+        pen, imp, spd = self.column("peak_penetration"), self.column("impulse"), self.column("impact_speed")
+        out = {}
+        for code, key in enumerate(KIND_KEYS):
+            sel = kind == code
+            k = int(np.count_nonzero(sel))
+            s = spd[sel]
+            s = s[np.isfinite(s)]
+            out[key] = {"episodes": k,
+                        "contact_time": round(float(dur[sel].sum()), 9),
+                        "worst_penetration": round(float(pen[sel].max(initial=0.0)), 9),
+                        "max_impulse": round(float(imp[sel].max(initial=0.0)), 9),
+                        "max_impact_speed": round(float(s.max(initial=0.0)), 9)}
+        return out
+
+    def per_robot(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(counts (N, 3) int64, contact_time (N,) s)``: episodes per robot and kind (robot,
+        obstacle, wall), both robots of a robot-robot episode counted, and each robot's total
+        time in contact."""
+        n = self.n_robots
+        a, b, kind, dur = self.column("a"), self.column("b"), self.column("kind"), self.column("duration")
+        counts = np.zeros((n, 3), dtype=np.int64)
+        np.add.at(counts, (a, kind), 1)
+        rr = kind == 0
+        np.add.at(counts, (b[rr], 0), 1)
+        time = np.zeros(n)
+        np.add.at(time, a, dur)
+        np.add.at(time, b[rr], dur[rr])
+        return counts, time
