@@ -38,6 +38,7 @@ speeds that actually occur.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 import pymunk
 import pymunk.batch as pb
@@ -222,11 +223,15 @@ class World:
         ints = np.frombuffer(self._arb_buf.int_buf(), dtype=np.uintp).reshape(-1, si)
         sf, fimp, fpa, fpb, fd1, fd2 = self._arb_float
         floats = np.frombuffer(self._arb_buf.float_buf(), dtype=np.float64).reshape(-1, sf)
+        count = ints[:, icount]
+        if not count.all():  # pymunk also lists the arbiters it keeps for a few substeps after a
+            touch = count > 0  # separation (its collision persistence), with no contact points
+            ints, floats, count = ints[touch], floats[touch], count[touch]
         g = self._g_of_sorted
         ga = g[np.searchsorted(self._ids_sorted, ints[:, ia])]
         gb = g[np.searchsorted(self._ids_sorted, ints[:, ib])]
         depth = -floats[:, fd1]
-        two = ints[:, icount] > 1
+        two = count > 1
         if two.any():
             depth = np.where(two, np.maximum(depth, -floats[:, fd2]), depth)
         self.contacts.observe(np.minimum(ga, gb), np.maximum(ga, gb),
