@@ -101,15 +101,9 @@ class MetricsCollector:
 
 
 def story_ok(metrics: dict) -> tuple[bool, list[str]]:
-    """The `pfarena check` verdict: no contact, no depletion, and every robot completed a
-    goal -> home trip. Returns (ok, reasons)."""
-    reasons = []
-    for rid, m in metrics["robots"].items():
-        if m["depleted"]:
-            reasons.append(f"{rid}: battery ran flat at step {m['depleted_at_step']}")
-        c = m["contacts"]
-        if c["robot"] or c["obstacle"] or c["wall"]:
-            reasons.append(f"{rid}: contacts robot={c['robot']} obstacle={c['obstacle']} wall={c['wall']}")
-        if m["trips"] < 1:
-            reasons.append(f"{rid}: no goal->home trip completed")
-    return not reasons, reasons
+    """The default `pfarena check` verdict (:data:`pfarena.rules.DEFAULT_RULES`: no contact, no
+    depletion, and every robot completed a goal -> home trip). Returns (ok, reasons)."""
+    from .rules import DEFAULT_RULES, judge, parse_rules
+
+    ok, verdicts = judge(parse_rules(DEFAULT_RULES), metrics)
+    return ok, [r for v in verdicts for r in v.reasons]

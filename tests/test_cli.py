@@ -420,8 +420,9 @@ def test_check_fails_on_contact(tmp_path, capsys):
     assert rc == 1, out + err
     assert "FAIL" in out
     assert "a: contacts robot=" in out and "b: contacts robot=" in out
-    rr = next(line for line in out.splitlines() if line.startswith("contacts:"))
+    rr = next(line for line in out.splitlines() if line.startswith("contact episodes:"))
     assert "robot-robot 0" not in rr
+    assert "  FAIL  contacts=0  measured: " in out
 
 
 def test_check_bad_level_exit_2(tmp_path, capsys):

@@ -92,10 +92,11 @@ def test_check_summarises_a_large_team(big_level, capsys):
     lines = out.splitlines()
     assert len(lines) < 20, out  # not 40 rows and 40 FAIL lines
     assert lines[1].startswith("robots: 40; trips 0")
-    assert "FAIL: 40 of 40 robots" in lines
+    assert "FAIL: 1 of 3 rules broken (trips>=1); 40 of 40 robots offend" in lines
     reason = next(ln for ln in lines if "no goal->home trip completed" in ln)
     assert reason.strip().startswith("40 robots: no goal->home trip completed (r") and "+35 more)" in reason
-    table = lines[lines.index("worst 5 robots:") + 1:]
+    end = next(k for k, ln in enumerate(lines) if ln.startswith("contact episodes:"))
+    table = lines[lines.index("worst 5 robots:") + 1:end]
     assert sum(1 for ln in table if ln.startswith("r")) == 5 + 1  # the header "robot" and five rows
 
 
@@ -103,7 +104,7 @@ def test_check_summary_flag_both_ways(big_level, capsys):
     _, out, _ = run(capsys, "check", big_level, "--steps", 5, "--no-summary")
     assert sum(1 for ln in out.splitlines() if ln.startswith("  r") and "no goal->home trip" in ln) == 40
     _, out, _ = run(capsys, "check", PAPER, "--steps", 5, "--summary")
-    assert "robots: 5;" in out and "FAIL: 5 of 5 robots" in out
+    assert "robots: 5;" in out and "5 of 5 robots offend" in out
 
 
 def test_distance_has_one_name_in_metrics_and_runs_csv(tmp_path, capsys):

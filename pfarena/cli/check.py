@@ -1,10 +1,11 @@
 """``pfarena check LEVEL``: the collision-contact check a level author runs in CI.
 
-Runs the level headless and prints a per-robot table, or for a large team (more than
-``SUMMARY_ABOVE`` robots, or ``--summary``) the totals, the worst robots and each failure reason
-once with the robots it applies to. Exit 0 when no contact and no depletion
-happened and every robot completed a goal -> home trip; exit 1 otherwise (the reasons are
-printed under the table).
+Runs the level headless and judges it by rules (``--require contacts=0``, ``--require
+trips>=1``, ``--require stalled<=5%``; :mod:`pfarena.rules`), by default no contact, no depletion
+and a goal -> home trip for every robot. Prints a per-robot table, or for a large team (more
+than ``SUMMARY_ABOVE`` robots, or ``--summary``) the totals and the worst robots only; then one
+line per rule with its measured value, and the offending robots. Exit 0 when every rule holds,
+1 when one fails, 2 for a rule that cannot be read (before anything runs).
 """
 
 from __future__ import annotations
@@ -13,17 +14,25 @@ import argparse
 import json
 import re
 
-from .common import add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
+from ..rules import DEFAULT_RULES, QUANTITIES
+from .common import UsageError, add_set_arg, apply_sets, load, nonneg_int, positive_int, progress
 
 
 def register(sub) -> None:
-    p = sub.add_parser("check", help="run headless; exit 0 only if no contact, no depletion, every robot did a trip",
-                       description="Collision-contact check: run headless and judge the run.")
+    p = sub.add_parser("check", help="run headless and judge the run by rules (default: no contact, no depletion, "
+                                     "every robot did a trip)",
+                       description="Collision-contact check: run headless and judge the run by rules; exit 0 when "
+                                   "every rule holds, 1 when one fails, 2 for a bad rule.")
     p.add_argument("level", help="level JSON file")
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
     add_set_arg(p)
-    p.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
+    p.add_argument("--require", metavar="RULE", action="append", default=[],
+                   help="a rule the run must satisfy, NAME OP VALUE, e.g. contacts=0, depleted=0, trips>=1, "
+                        "stalled<=5%%, penetration<=0.01 (repeatable; names: "
+                        f"{', '.join(QUANTITIES)}; default: {' '.join(DEFAULT_RULES)})")
+    p.add_argument("--json", action="store_true", help="print the verdict, every rule's value and the metrics as "
+                                                       "JSON instead of a table")
     p.add_argument("--summary", action=argparse.BooleanOptionalAction, default=None,
                    help=f"totals, the {WORST} worst robots and each failure reason once, instead of a row "
                         f"and a line per robot (default: on above {SUMMARY_ABOVE} robots)")
@@ -106,10 +115,30 @@ def format_summary(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def rule_lines(verdicts) -> list[str]:
+    """One line per rule: ``pass``/``FAIL``, the rule, and its measured value."""
+    width = max(len(v.rule.text) for v in verdicts)
+    return [f"  {'pass' if v.holds else 'FAIL'}  {v.rule.text:<{width}}  measured: {v.measured}" for v in verdicts]
+
+
+def contact_line(metrics: dict) -> str:
+    c, ep = metrics["contacts"], metrics["contact_episodes"]
+    ctime = sum(e["contact_time"] for e in ep.values())
+    pen = max(e["worst_penetration"] for e in ep.values())
+    imp = max(e["max_impulse"] for e in ep.values())
+    return (f"contact episodes: robot-robot {c['robot_robot']}, robot-obstacle {c['robot_obstacle']}, "
+            f"robot-wall {c['robot_wall']}; {ctime:.3g} s in contact, worst penetration {pen:.3g}, "
+            f"max impulse {imp:.3g}")
+
+
 def run(args) -> int:
-    from ..metrics import story_ok
+    from ..rules import RuleError, judge, parse_rules
     from ..sim import Simulation
 
+    try:
+        rules = parse_rules(args.require or DEFAULT_RULES)
+    except RuleError as e:
+        raise UsageError(str(e)) from None
     level = apply_sets(load(args.level), args.sets)
     steps = args.steps or level.run.steps
     sim = Simulation(level, seed=args.seed)
@@ -118,21 +147,25 @@ def run(args) -> int:
             sim.step()
             bar.update(1)
     metrics = sim.metrics()
-    ok, reasons = story_ok(metrics)
+    ok, verdicts = judge(rules, metrics)
+    reasons = [r for v in verdicts for r in v.reasons]
     if args.json:
-        print(json.dumps({"ok": ok, "reasons": reasons, **metrics}, indent=2, allow_nan=False))
+        print(json.dumps({"ok": ok, "rules": [v.to_dict() for v in verdicts], "reasons": reasons, **metrics},
+                         indent=2, allow_nan=False))
         return 0 if ok else 1
-    c = metrics["contacts"]
     print(f"{shown(level.name)}: {steps} steps ({metrics['time']:g} s), seed {sim.seed}, mode {level.controller.mode}")
     summary = args.summary if args.summary is not None else len(level.robots) > SUMMARY_ABOVE
     print(format_summary(metrics) if summary else format_table(metrics))
-    print(f"contacts: robot-robot {c['robot_robot']}, robot-obstacle {c['robot_obstacle']}, "
-          f"robot-wall {c['robot_wall']}")
+    print(contact_line(metrics))
+    print("rules:")
+    print("\n".join(rule_lines(verdicts)))
+    broken = [v.rule.text for v in verdicts if not v.holds]
     if ok:
-        print("PASS: no contacts, no depleted battery, every robot completed a goal->home trip")
+        print(f"PASS: {len(verdicts)} of {len(verdicts)} rules hold")
     else:
         failing = len({r.partition(": ")[0] for r in reasons})
-        print(f"FAIL: {failing} of {len(level.robots)} robots" if summary else "FAIL:")
+        offend = f"; {failing} of {len(level.robots)} robots offend" if failing else ""
+        print(f"FAIL: {len(broken)} of {len(verdicts)} rules broken ({', '.join(broken)}){offend}")
         for r in (group_reasons(reasons) if summary else reasons):
             print(f"  {shown(r)}")
     return 0 if ok else 1
