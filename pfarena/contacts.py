@@ -212,6 +212,10 @@ class ContactBook:
         c = self._cols
         return [names[k][b] for k, b in zip(c["kind"][rows].tolist(), c["b"][rows].tolist())]
 
+    def table(self) -> dict[str, np.ndarray]:
+        """Every column (and ``duration``) over every episode so far, as fresh arrays."""
+        return {name: self.column(name) for name in (*_INT_FIELDS, *_FLOAT_FIELDS, "duration")}
+
     def episode(self, row: int) -> Episode:
         c = self._cols
         end = int(c["end_step"][row])

@@ -55,9 +55,12 @@ def record_run(level: Level, steps: int | None = None, seed: int | None = None,
         events.extend(snap.events)
         if on_step:
             on_step(1)
+    book = sim.contacts
+    contacts = book.table()
+    contacts["other"] = book.other_ids(np.arange(book.count), sim.robot_ids, [o.id for o in level.obstacles])
     return Recording(level=level, mode=level.controller.mode, seed=sim.seed, dt=sim.dt, robot_ids=sim.robot_ids,
                      place_ids=sim.place_ids, place_pos=sim.place_pos.copy(), positions=pos, batteries=bat,
-                     modes=modes, targets=targets, events=events, metrics=sim.metrics())
+                     modes=modes, targets=targets, events=events, metrics=sim.metrics(), contacts=contacts)
 
 
 def field_view_moment(rec) -> dict:
@@ -188,10 +191,10 @@ def _fmt(v: Any) -> str:
 
 ROBOT_COLUMNS = ("goal_arrivals", "home_arrivals", "trips", "charges", "min_battery", "final_battery", "depleted",
                  "depleted_at_step", "distance", "stalled_steps", "contacts.robot", "contacts.obstacle",
-                 "contacts.wall")
+                 "contacts.wall", "contact_time")
 
 #: Units shown in the per-robot table's header (``min_battery (%)``); columns not listed are counts.
-ROBOT_UNITS = {"min_battery": "%", "final_battery": "%", "distance": "world units"}
+ROBOT_UNITS = {"min_battery": "%", "final_battery": "%", "distance": "world units", "contact_time": "s"}
 
 
 def robot_header() -> tuple[str, ...]:
@@ -209,8 +212,13 @@ EVENT_TEXT = {
     "depleted": "battery ran flat",
     "stall": "stalled on the way to {place}",
     "unstall": "moving again",
-    "contact": "contact with {other} ({detail}, impulse {value:.3g})",
+    "contact": "contact with {other} began ({detail}, closing at {value:.3g} units/s)",
+    "separate": "contact with {other} ended ({detail}, impulse {value:.3g})",
 }
+
+#: The timeline's line for a contact episode (one row at the step it began).
+EPISODE_TEXT = ("{what} at ({x:.2f}, {y:.2f}) for {duration:.3g} s ({until}): closing at {speed:.3g} "
+                "units/s, deepest overlap {pen:.3g}, impulse {imp:.3g}")
 
 #: Units of the run-level metrics (flattened keys); keys not listed are counts.
 METRIC_UNITS = {
@@ -219,6 +227,9 @@ METRIC_UNITS = {
     "totals.min_battery": "%",
     "totals.stalled_steps": "robot-steps",
     "totals.distance": "world units",
+    **{f"contact_episodes.{k}.{m}": u for k in ("robot_robot", "robot_obstacle", "robot_wall")
+       for m, u in (("episodes", "episodes"), ("contact_time", "s"), ("worst_penetration", "world units"),
+                    ("max_impulse", "mass*units/s"), ("max_impact_speed", "units/s"))},
 }
 
 
@@ -252,15 +263,42 @@ def _sections(level: Level, rec, manifest: dict, cmd: str):
              ("chargers", str(len(level.chargers))),
              ("switch threshold beta/alpha", f"{level.switch_threshold:g} %"),
              ("seed used", str(rec.seed)), ("steps run", str(rec.steps)), ("dt", f"{rec.dt:g} s")]
-    events = rec.events
-    shown = events[:MAX_TIMELINE]
     kinds = _place_kinds(level)
-    timeline = [(str(e.step), f"{e.step * rec.dt:.1f}", e.robot, e.kind, _event_text(e, kinds)) for e in shown]
+    items = _timeline_items(rec)
+    shown = items[:MAX_TIMELINE]
+    timeline = [(str(step), f"{step * rec.dt:.1f}", who, kind, text(kinds)) for step, who, kind, text in shown]
     counts: dict[str, int] = {}
-    for e in events:
-        counts[e.kind] = counts.get(e.kind, 0) + 1
+    for _, _, kind, _ in items:
+        counts[kind] = counts.get(kind, 0) + 1
+    events = items
     return {"flat": flat, "robots": robots, "params": params, "scene": scene, "timeline": timeline,
             "omitted": len(events) - len(shown), "counts": counts, "entities": _entities(level)}
+
+
+def _timeline_items(rec) -> list:
+    """``(step, robot(s), kind, text(kinds))`` in step order: every event but contact begins and
+    ends, and one ``contact`` row per contact episode at the step it began (both robots named for a
+    robot-robot episode)."""
+    items = [(e.step, e.robot, e.kind, lambda kinds, e=e: _event_text(e, kinds)) for e in rec.events
+             if e.kind not in ("contact", "separate")]
+    c = rec.contacts or {}
+    if len(c.get("x", ())):
+        from .contacts import KINDS
+
+        ids = rec.robot_ids
+        for k in range(len(c["x"])):
+            kind = KINDS[int(c["kind"][k])]
+            a, other = ids[int(c["a"][k])], c["other"][k]
+            end = int(c["end_step"][k])
+            until = f"until step {end}" if end >= 0 else "still touching at the end"
+            what = ("robot-robot contact" if kind == "robot-robot" else
+                    f"contact with {'obstacle' if kind == 'robot-obstacle' else 'wall'} '{other}'")
+            text = EPISODE_TEXT.format(what=what, x=c["x"][k], y=c["y"][k], duration=c["duration"][k], until=until,
+                                       speed=c["impact_speed"][k], pen=c["peak_penetration"][k], imp=c["impulse"][k])
+            who = f"{a}, {other}" if kind == "robot-robot" else a
+            items.append((int(c["begin_step"][k]), who, "contact", lambda kinds, t=text: t))
+    items.sort(key=lambda it: it[0])  # stable: within a step, events before episodes
+    return items
 
 
 def _entities(level: Level) -> list[tuple[str, str, str]]:
@@ -295,6 +333,7 @@ def _figure_list(manifest: dict):
         "fig7_battery": "Fig. 7: battery per robot, with the beta/alpha threshold and charge events",
         "fig8_sum_vs_switch": "Fig. 8: sum (eq. 9) versus switch (eqs. 15/16) on the same scene",
         "fig9_stall_band": "Fig. 9: the stall band of the literal sum (pure field)",
+        "contact_map": "Contact map: where contact episodes began, by kind (marker area grows with the impulse)",
     }
     out = []
     for stem, entry in manifest["figures"].items():
@@ -332,7 +371,8 @@ def render_markdown(level: Level, rec, manifest: dict, cmd: str, fig_prefix: str
     if s["timeline"]:
         lines += [_md_table(("step", "time (s)", "robot", "event", "what happened"), s["timeline"]), ""]
     if s["omitted"]:
-        lines += [f"({s['omitted']} later events not listed; the table stops at {MAX_TIMELINE}.)", ""]
+        lines += [f"({s['omitted']} later events not listed; the table stops at {MAX_TIMELINE}. Every contact "
+                  "episode is in `pfarena play LEVEL --contacts FILE.csv`.)", ""]
     lines += ["## Scene", "", _md_table(("", "value"), s["scene"]), "",
               _md_table(("id", "kind", "where"), s["entities"]), "",
               "## Parameters", "", _md_table(("parameter", "value", "unit", "paper", "meaning"), s["params"]), ""]
@@ -420,7 +460,8 @@ def render_html(level: Level, rec, manifest: dict, cmd: str, fig_dir: str | os.P
         parts.append('<div class="tl">' + _html_table(("step", "time (s)", "robot", "event", "what happened"),
                                                        s["timeline"], lambda r: f"kind-{r[3]}") + "</div>")
     if s["omitted"]:
-        parts.append(f"<p>({s['omitted']} later events not listed; the table stops at {MAX_TIMELINE}.)</p>")
+        parts.append(f"<p>({s['omitted']} later events not listed; the table stops at {MAX_TIMELINE}. Every contact "
+                     "episode is in <code>pfarena play LEVEL --contacts FILE.csv</code>.)</p>")
     parts += ["<h2>Scene</h2>", _html_table(("", "value"), s["scene"]),
               _html_table(("id", "kind", "where"), s["entities"]),
               "<h2>Parameters</h2>", _html_table(("parameter", "value", "unit", "paper", "meaning"), s["params"])]

@@ -37,6 +37,8 @@ def register(sub) -> None:
     add_set_arg(p)
     p.add_argument("--metrics", metavar="FILE", help="write run metrics as JSON")
     p.add_argument("--trace", metavar="FILE", help="write a CSV row per robot per control step")
+    p.add_argument("--contacts", metavar="FILE", help="write a CSV row per contact episode (kind, a, b, begin_step, "
+                   "end_step, duration_s, x, y, impact_speed, peak_penetration, impulse)")
     p.add_argument("--gif", metavar="FILE", help="write an animated GIF of the frames")
     p.add_argument("--scale", metavar="PX_PER_UNIT", type=float, default=40.0,
                    help="pixels per world unit (default 40: 800 px for a 20-unit world)")
@@ -58,12 +60,18 @@ def register(sub) -> None:
 
 
 TRACE_COLUMNS = ("step", "time", "robot", "x", "y", "vx", "vy", "battery", "target", "mode")
+#: ``--contacts``: one row per episode. ``a`` is a robot id, ``b`` a robot or obstacle id or a wall
+#: (``wall-left``, ...); ``end_step`` is empty for an episode still touching when the run ended
+#: (its ``duration_s`` then runs to the end); ``x, y`` where it began.
+CONTACT_COLUMNS = ("kind", "a", "b", "begin_step", "end_step", "duration_s", "x", "y", "impact_speed",
+                   "peak_penetration", "impulse")
 
 
 #: The file name endings each file output accepts (a GIF is refused as ``x.png``: exit 2).
-EXTENSIONS = {"metrics": (".json",), "trace": (".csv",), "gif": (".gif",), "apng": (".png", ".apng"),
-              "mp4": (".mp4",)}
-_FORMAT_NAMES = {"metrics": "JSON", "trace": "CSV", "gif": "GIF", "apng": "animated PNG", "mp4": "MP4"}
+EXTENSIONS = {"metrics": (".json",), "trace": (".csv",), "contacts": (".csv",), "gif": (".gif",),
+              "apng": (".png", ".apng"), "mp4": (".mp4",)}
+_FORMAT_NAMES = {"metrics": "JSON", "trace": "CSV", "contacts": "CSV", "gif": "GIF", "apng": "animated PNG",
+                 "mp4": "MP4"}
 
 
 def _check_file_target(path: str | None, overwrite: bool) -> None:
@@ -81,12 +89,13 @@ def run(args) -> int:
         raise UsageError(f"--scale: must be in (0, 200], got {args.scale:g}")
     if not (0 < args.fps <= 100):
         raise UsageError(f"--fps: must be in (0, 100], got {args.fps:g}")
-    for f in (args.metrics, args.trace, args.gif, args.apng, args.mp4):
+    for f in (args.metrics, args.trace, args.contacts, args.gif, args.apng, args.mp4):
         _check_file_target(f, args.overwrite)
     view_of = _robot_index(level, args.field_of) if args.field_of else None
     if args.show:
         given = [flag for flag, v in (("--frames", args.frames), ("--gif", args.gif), ("--apng", args.apng),
-                                      ("--mp4", args.mp4), ("--trace", args.trace), ("--metrics", args.metrics)) if v]
+                                      ("--mp4", args.mp4), ("--trace", args.trace), ("--metrics", args.metrics),
+                                      ("--contacts", args.contacts)) if v]
         if given:
             raise UsageError(f"--show plays the run live and writes nothing; drop {', '.join(given)} "
                              "(or run once more without --show)")
@@ -124,6 +133,7 @@ def run(args) -> int:
             fh = stack.enter_context(outs.file(args.trace, "w", newline=""))
             trace = csv.writer(fh)
             trace.writerow(TRACE_COLUMNS)
+        contacts_out = outs.file(args.contacts, "w", newline="") if args.contacts else None
         metrics_out = outs.file(args.metrics, "w") if args.metrics else None
         # a path that cannot be used at all is named first (above); then one whose name says the
         # wrong format, e.g. --gif x.png: refused, exit 2, nothing is written
@@ -182,6 +192,9 @@ def run(args) -> int:
                 write_apng(fh, _read_frames(frames_dir, n_frames), args.fps)
         if args.mp4:
             _write_mp4(mp4_out, frames_dir, n_frames, args.fps)
+        if args.contacts:
+            with contacts_out as fh:
+                write_contacts(fh, sim)
         if args.metrics:
             with metrics_out as fh:
                 json.dump(metrics, fh, indent=2, allow_nan=False)
@@ -198,6 +211,9 @@ def run(args) -> int:
     for label, path in (("trace", args.trace), ("metrics", args.metrics)):
         if path:
             print(f"  {label}: {path}")
+    if args.contacts:
+        n_ep = sim.contacts.count
+        print(f"  contacts: {args.contacts} ({n_ep} episode{'' if n_ep == 1 else 's'})")
     return 0
 
 
@@ -297,6 +313,29 @@ def _trace_rows(trace, snap, ids, pids, modes) -> None:
         (step, time, ids[i], repr(float(pos[i, 0])), repr(float(pos[i, 1])), repr(float(vel[i, 0])),
          repr(float(vel[i, 1])), repr(float(bat[i])), pids[tgt[i]] if tgt[i] >= 0 else "", modes[mode[i]])
         for i in range(len(ids)))
+
+
+def write_contacts(fh, sim) -> int:
+    """Write ``sim``'s contact episodes as CSV (CONTACT_COLUMNS) to the text file ``fh``; returns
+    the number of rows. Columns are read from the contact book in bulk."""
+    import numpy as np
+
+    from ..contacts import KINDS
+    from ..textsafe import csv_text
+
+    book = sim.contacts
+    rows = np.arange(book.count)
+    kinds = [KINDS[k] for k in book.column("kind").tolist()]
+    robot_ids = [csv_text(i) for i in sim.robot_ids]
+    others = [csv_text(o) for o in book.other_ids(rows, sim.robot_ids, [o.id for o in sim.level.obstacles])]
+    end = book.column("end_step")
+    w = csv.writer(fh)
+    w.writerow(CONTACT_COLUMNS)
+    floats = [book.column(c).tolist() for c in ("duration", "x", "y", "impact_speed", "peak_penetration", "impulse")]
+    w.writerows((k, robot_ids[a], b, s, "" if e < 0 else e, *map(repr, vals))
+                for k, a, b, s, e, *vals in zip(kinds, book.column("a").tolist(), others,
+                                                book.column("begin_step").tolist(), end.tolist(), *floats))
+    return book.count
 
 
 def _write_gif(fh, frames_dir: Path, n: int, fps: float) -> None:

@@ -44,6 +44,7 @@ FIGURES = (
     "fig7_battery",
     "fig8_sum_vs_switch",
     "fig9_stall_band",
+    "contact_map",
 )
 
 #: Figure sizes in inches; pixels are these times ``dpi``.
@@ -60,6 +61,7 @@ SIZE = {
     "fig7_battery": SIZE_PLOT,
     "fig8_sum_vs_switch": SIZE_WIDE,
     "fig9_stall_band": SIZE_WIDE,
+    "contact_map": (6.4, 5.6),
 }
 
 #: Robot modes, as in ``pfarena.sim.MODES`` (index = code); repeated so render needs no sim import.
@@ -107,6 +109,7 @@ class Recording:
     targets: np.ndarray
     events: list = field(default_factory=list)
     metrics: dict = field(default_factory=dict)
+    contacts: dict = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -672,6 +675,47 @@ def fig_stall_band(level: Level | None = None, dpi: float = 100, steps: int = 20
     return fig
 
 
+#: Above this many episodes the contact map shows their density (hexagonal bins) instead of markers.
+CONTACT_MAP_POINTS = 3000
+_KIND_LABELS = ("robot-robot", "robot-obstacle", "robot-wall")
+
+
+def fig_contact_map(rec: Recording, dpi: float = 100, cache: dict | None = None):
+    """Where on the level contact episodes began: one marker per episode, coloured by kind, its
+    area growing with the episode's impulse; a density map when there are very many."""
+    fig = _figure("contact_map", dpi)
+    ax = fig.add_subplot(1, 1, 1)
+    level = rec.level
+    _scene_background(ax, level, cache)
+    c = rec.contacts or {}
+    n = len(c.get("x", ()))
+    if n > CONTACT_MAP_POINTS:
+        hb = ax.hexbin(c["x"], c["y"], gridsize=48, extent=(0, level.width, 0, level.height), mincnt=1,
+                       cmap="RdPu", bins="log", zorder=6, alpha=0.85, linewidths=0.2)
+        fig.colorbar(hb, ax=ax, fraction=0.046, pad=0.03, label="contact episodes per cell")
+    elif n:
+        imp = np.asarray(c["impulse"], dtype=float)
+        top = float(imp.max()) if n and imp.max() > 0 else 1.0
+        size = 12.0 + 140.0 * np.sqrt(imp / top)
+        for code, kind in enumerate(_KIND_LABELS):
+            sel = np.asarray(c["kind"]) == code
+            if sel.any():
+                ax.scatter(np.asarray(c["x"])[sel], np.asarray(c["y"])[sel], s=size[sel], marker="o",
+                           facecolors="none", edgecolors=[_rgb(style.CONTACT_COLORS[kind])], linewidths=1.3,
+                           zorder=6, label=f"{kind} ({int(sel.sum())})")
+        ax.legend(loc="upper left", framealpha=0.85, fontsize=7, title="contact marker area ~ impulse",
+                  title_fontsize=7)
+    else:
+        ax.text(0.5 * level.width, 0.5 * level.height, "no contacts in this run", ha="center", va="center",
+                fontsize=11, color=_rgb(style.INK), zorder=9,
+                bbox={"boxstyle": "round", "fc": "white", "ec": _rgb(style.INK), "alpha": 0.9})
+    counts = ", ".join(f"{k} {int(np.count_nonzero(np.asarray(c.get('kind', [])) == j))}"
+                       for j, k in enumerate(_KIND_LABELS))
+    ax.set_title(f"Contact map: {n} episode{'' if n == 1 else 's'} in {rec.steps} steps ({counts})", fontsize=9)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.09, top=0.92)
+    return fig
+
+
 SNAPSHOT_TITLES = {
     "fig3_initial": "Fig. 3  initial setup",
     "fig4_at_goal": "Fig. 4  robots at the goal",
@@ -725,6 +769,7 @@ def write_all(rec: Recording, other: Recording | None, out_dir: str | os.PathLik
         emit("fig9_stall_band", fig_stall_band(level, dpi), {"table": [
             {"gamma_over_alpha": r, "d_goal": round(float(a), 2), "d_charger": round(float(b), 2)}
             for r, a, b in zip(BAND_TABLE_RATIOS, dg, dc)]})
+        emit("contact_map", fig_contact_map(rec, dpi, cache), {"episodes": len(rec.contacts.get("x", ()))})
     return manifest
 
 

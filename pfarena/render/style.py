@@ -21,6 +21,10 @@ BATTERY_BAD = (220, 40, 40)
 STALLED_RING = (220, 40, 40)
 CHARGING_RING = (250, 200, 30)
 DEPLETED = (120, 120, 120)
+#: Contact rings in frames (a thick ring where a contact began since the last frame, a thin one
+#: where a pair still touches), and the contact map's kinds.
+CONTACT_RING = (225, 0, 190)
+CONTACT_COLORS = {"robot-robot": (225, 0, 190), "robot-obstacle": (20, 80, 230), "robot-wall": (0, 150, 150)}
 HEATMAP_CMAP = "YlOrBr"  # low potential near white, obstacle peaks brown: markers and robots stay readable
 
 
