@@ -39,7 +39,8 @@ KINDS = ("robot-robot", "robot-obstacle", "robot-wall")
 KIND_KEYS = tuple(k.replace("-", "_") for k in KINDS)
 WALL_NAMES = ("wall-left", "wall-right", "wall-bottom", "wall-top")
 
-_FLOAT_FIELDS = ("begin_time", "end_time", "x", "y", "impact_speed", "peak_penetration", "impulse")
+_FLOAT_FIELDS = ("begin_time", "end_time", "x", "y", "impact_speed", "peak_penetration", "impulse", "last_x",
+                 "last_y")
 _INT_FIELDS = ("a", "b", "kind", "begin_step", "end_step")
 
 
@@ -155,6 +156,8 @@ class ContactBook:
             c["peak_penetration"][rows] = np.maximum(c["peak_penetration"][rows],
                                                      np.asarray(penetration, dtype=np.float64)[order])
             c["end_time"][rows] = time  # an open episode's duration runs to its latest substep
+            c["last_x"][rows] = np.asarray(px, dtype=np.float64)[order]
+            c["last_y"][rows] = np.asarray(py, dtype=np.float64)[order]
         self._akey, self._arow = key, rows
 
     @property
@@ -177,12 +180,12 @@ class ContactBook:
         return began, ended
 
     def step_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Where the episodes that touched during the latest control step began: points ``(M, 2)``
-        world units, and ``(M,)`` bool, True for those that began in that step."""
+        """Where the episodes that touched during the latest control step touched last: points
+        ``(M, 2)`` world units, and ``(M,)`` bool, True for those that began in that step."""
         began, ended = self.step_changes()
         rows = np.union1d(self._arow, ended) if len(ended) else np.sort(self._arow)
         c = self._cols
-        return np.column_stack([c["x"][rows], c["y"][rows]]), rows >= self._step_first
+        return np.column_stack([c["last_x"][rows], c["last_y"][rows]]), rows >= self._step_first
 
     def active_rows(self) -> np.ndarray:
         """Rows of the episodes still open, in key order."""
@@ -192,8 +195,9 @@ class ContactBook:
 
     def column(self, name: str) -> np.ndarray:
         """A fresh copy of one column over every episode so far: ``a, b, kind`` (code into KINDS),
-        ``begin_step, end_step`` (-1 while open), ``begin_time, end_time, x, y, impact_speed,
-        peak_penetration, impulse``, or ``duration`` (s)."""
+        ``begin_step, end_step`` (-1 while open), ``begin_time, end_time, x, y`` (where it began),
+        ``impact_speed, peak_penetration, impulse``, ``last_x, last_y`` (where it touched last), or
+        ``duration`` (s)."""
         if name == "duration":
             return self._cols["end_time"][: self.count] - self._cols["begin_time"][: self.count]
         return self._cols[name][: self.count].copy()

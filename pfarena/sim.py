@@ -65,7 +65,7 @@ class Snapshot:
     targets: np.ndarray  # (N,) int, index into Simulation.place_ids
     odometer: np.ndarray  # (N,) distance travelled so far
     events: tuple[Event, ...] = ()
-    #: Where the contact episodes that touched during this step began, (M, 2) world units, and
+    #: Where the contact episodes that touched during this step touched last, (M, 2) world units, and
     #: (M,) bool: True for those that began in this step.
     contact_points: np.ndarray = field(default_factory=lambda: _NO_POINTS)
     contact_new: np.ndarray = field(default_factory=lambda: _NO_NEW)

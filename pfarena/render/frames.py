@@ -2,7 +2,8 @@
 
 The static layer (heatmap of the obstacle potential, obstacles, home/goal/charger markers) is
 computed once per renderer. Each frame copies it and draws trails, robots, battery bars and a
-HUD line. Images are palette ("P") images: drawing and PNG encoding of one byte per pixel is
+HUD line, and rings at contact points (a thick ring where a contact began since the previous
+frame, a thin one where a pair still touches). Images are palette ("P") images: drawing and PNG encoding of one byte per pixel is
 several times faster than RGB, and 200 heatmap shades are plenty.
 
 Coordinates: a fixed viewport of the whole world, y up, ``scale`` pixels per world unit.
@@ -116,10 +117,12 @@ class FrameRenderer:
         self.robot_idx = [self.pal(style.robot_color(i)) for i in range(min(self.n, len(style.ROBOT_COLORS)))]
         c = {name: self.pal(getattr(style, name)) for name in (
             "OBSTACLE", "OBSTACLE_EDGE", "HOME", "GOAL", "CHARGER", "INK", "PAPER", "HUD_BG", "BATTERY_OK",
-            "BATTERY_LOW", "BATTERY_BAD", "STALLED_RING", "CHARGING_RING", "DEPLETED")}
+            "BATTERY_LOW", "BATTERY_BAD", "STALLED_RING", "CHARGING_RING", "DEPLETED", "CONTACT_RING")}
         self.c = c
         self.labels = len(level.robots) <= MAX_LABELLED_ROBOTS and self.scale >= 15
         self.trail: deque[np.ndarray] = deque(maxlen=max(1, trail))
+        self._flashes: list[np.ndarray] = []  # contact points begun since the last render, world units
+        self._flash_count = 0
         self.radii = np.array([r.radius for r in level.robots]) * self.scale
         self.threshold = level.switch_threshold
         self.base = self._static_layer(field_layer)
@@ -182,7 +185,7 @@ class FrameRenderer:
         entries = [("scale", f"{u:g} units", round(u * self.scale) + 8 + f.getlength(f"{u:g} units")),
                    ("colorbar", "", 0.0), ("robot", "robot", 0.0), ("home", "home", 0.0), ("goal", "goal", 0.0),
                    ("charger", "charger", 0.0), ("obstacle", "obstacle", 0.0), ("charging", "charging", 0.0),
-                   ("stalled", "stalled", 0.0), ("depleted", "battery flat", 0.0)]
+                   ("stalled", "stalled", 0.0), ("depleted", "battery flat", 0.0), ("contact", "contact", 0.0)]
         out, x, line = [], 6, 0
         for kind, text, w in entries:
             if kind == "colorbar":
@@ -239,6 +242,8 @@ class FrameRenderer:
                     d.ellipse([x, y - m, x + 2 * m, y + m], fill=self.robot_idx[0], outline=ring, width=2)
                 elif kind == "depleted":
                     d.ellipse([x, y - m, x + 2 * m, y + m], fill=c["DEPLETED"], outline=c["INK"])
+                elif kind == "contact":
+                    d.ellipse([x, y - m, x + 2 * m, y + m], outline=c["CONTACT_RING"], width=3)
                 d.text((x + 2 * m + 5, y - 6), text, fill=c["INK"], font=f)
 
     def _draw_static(self, d: ImageDraw.ImageDraw) -> None:
@@ -283,9 +288,38 @@ class FrameRenderer:
             self.heat_caption = kept
         return img
 
+    #: At most this many contact flashes are kept between two frames (a crowd's thousands of
+    #: bounces would only paint the frame over).
+    MAX_FLASHES = 20_000
+
     def observe(self, snap) -> None:
-        """Record a snapshot's positions for the trails (call for every step, in order)."""
+        """Record a snapshot's positions for the trails and its new contacts for the next frame's
+        flashes (call for every step, in order)."""
         self.trail.append(self.to_px(snap.positions))
+        new = getattr(snap, "contact_new", None)
+        if new is not None and new.any() and self._flash_count < self.MAX_FLASHES:
+            pts = snap.contact_points[new]
+            self._flashes.append(pts)
+            self._flash_count += len(pts)
+
+    def _draw_contacts(self, d: ImageDraw.ImageDraw, snap) -> None:
+        """A thick ring where a contact began since the last frame (a flash), a thin one where a
+        pair touched during this step and had begun before."""
+        pts = getattr(snap, "contact_points", None)
+        flashes = self._flashes or ([pts[snap.contact_new]] if pts is not None and len(pts) else [])
+        self._flashes, self._flash_count = [], 0
+        r_robot = float(self.radii.max(initial=0.2 * self.scale))
+        ring = self.c["CONTACT_RING"]
+        if pts is not None and len(pts):
+            old = pts[~snap.contact_new]
+            r = max(3.0, 0.5 * r_robot)
+            for x, y in self.to_px(old).tolist():
+                d.ellipse([x - r, y - r, x + r, y + r], outline=ring, width=1)
+        if flashes:
+            r = max(5.0, 1.0 * r_robot)
+            w = 2
+            for x, y in self.to_px(np.concatenate(flashes)).tolist():
+                d.ellipse([x - r, y - r, x + r, y + r], outline=ring, width=w)
 
     def render(self, snap, base: Image.Image | None = None) -> Image.Image:
         """Draw one snapshot (its trail comes from the snapshots passed to :meth:`observe`)."""
@@ -317,6 +351,7 @@ class FrameRenderer:
             col = c["BATTERY_OK"] if bat[i] >= self.threshold else (c["BATTERY_LOW"] if bat[i] > 10 else c["BATTERY_BAD"])
             if frac > 0:
                 d.rectangle([x - bw / 2, top, x - bw / 2 + bw * frac, top + 3], fill=col)
+        self._draw_contacts(d, snap)
         if self.labels:
             for i in range(self.n):
                 x, y = px[i]
