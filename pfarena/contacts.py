@@ -16,12 +16,13 @@ so a substep with K touching pairs costs a few numpy calls on K entries, not K P
 
 >>> import numpy as np
 >>> book = ContactBook(n_robots=2, n_obstacles=1)
->>> book.observe(np.array([0]), np.array([2]), np.array([0.5]), np.array([0.01]),
-...              np.array([3.0]), np.array([4.0]), time=0.05, step=1, impacts={2: 1.5})
->>> book.observe(np.array([0]), np.array([2]), np.array([0.25]), np.array([0.02]),
-...              np.array([3.0]), np.array([4.0]), time=0.10, step=2, impacts={})
->>> book.observe(np.array([], int), np.array([], int), np.array([]), np.array([]),
-...              np.array([]), np.array([]), time=0.15, step=3, impacts={})
+>>> at = np.array([[3.0, 4.0]])
+>>> book.observe(np.array([0]), np.array([2]), np.array([0.5]), np.array([0.01]), at,
+...              time=0.05, step=1, impacts={2: 1.5})
+>>> book.observe(np.array([0]), np.array([2]), np.array([0.25]), np.array([0.02]), at,
+...              time=0.10, step=2, impacts={})
+>>> none = np.array([], dtype=np.int64)
+>>> book.observe(none, none, np.array([]), np.array([]), np.zeros((0, 2)), time=0.15, step=3, impacts={})
 >>> e = book.episodes()[0]
 >>> (e.kind, e.a, e.b, e.begin_step, e.end_step, round(e.duration, 9), e.impulse, e.peak_penetration)
 ('robot-obstacle', 0, 0, 1, 3, 0.1, 0.75, 0.02)
@@ -42,6 +43,9 @@ WALL_NAMES = ("wall-left", "wall-right", "wall-bottom", "wall-top")
 _FLOAT_FIELDS = ("begin_time", "end_time", "x", "y", "impact_speed", "peak_penetration", "impulse", "last_x",
                  "last_y")
 _INT_FIELDS = ("a", "b", "kind", "begin_step", "end_step")
+_BEGIN_TIME, _END_TIME, _X, _Y, _IMPACT, _PEN, _IMPULSE, _LAST_X, _LAST_Y = range(len(_FLOAT_FIELDS))
+_END_STEP = _INT_FIELDS.index("end_step")
+_COLUMN = {**{f: (True, k) for k, f in enumerate(_FLOAT_FIELDS)}, **{f: (False, k) for k, f in enumerate(_INT_FIELDS)}}
 
 
 @dataclass(frozen=True)
@@ -79,86 +83,83 @@ class ContactBook:
     def __init__(self, n_robots: int, n_obstacles: int, n_walls: int = 4):
         self.n_robots, self.n_obstacles, self.n_walls = n_robots, n_obstacles, n_walls
         self.G = n_robots + n_obstacles + n_walls
+        self._offsets = np.array([0, n_robots, n_robots + n_obstacles], dtype=np.int64)
         self.count = 0
         self._cap = 0
-        self._cols: dict[str, np.ndarray] = {}
+        self._f = np.zeros((0, len(_FLOAT_FIELDS)))
+        self._i = np.zeros((0, len(_INT_FIELDS)), dtype=np.int64)
         self._grow(64)
         self._akey = np.empty(0, dtype=np.int64)  # sorted keys of the touching pairs
         self._arow = np.empty(0, dtype=np.int64)  # their episode rows
-        self._last_time = 0.0
+        self._raw_rows = self._arow  # the same rows, in the order the latest observe() was given them
         self._step_first = 0
         self._ended: list[np.ndarray] = []
 
     def _grow(self, cap: int) -> None:
-        cols = {}
-        for f in _FLOAT_FIELDS:
-            cols[f] = np.zeros(cap, dtype=np.float64)
-        for f in _INT_FIELDS:
-            cols[f] = np.full(cap, -1, dtype=np.int64)
-        for f, old in self._cols.items():
-            cols[f][: self.count] = old[: self.count]
-        self._cols, self._cap = cols, cap
+        f = np.zeros((cap, len(_FLOAT_FIELDS)))
+        i = np.full((cap, len(_INT_FIELDS)), -1, dtype=np.int64)
+        f[: self.count] = self._f[: self.count]
+        i[: self.count] = self._i[: self.count]
+        self._f, self._i, self._cap = f, i, cap
 
     # -- fed by physics, once per substep in which any pair touches or began to ---------------
 
-    def observe(self, lo, hi, impulse, penetration, px, py, time: float, step: int, impacts: dict) -> None:
-        """Record one substep's touching pairs: ``lo, hi`` ``(K,)`` global indices (``lo < hi``),
-        ``impulse`` ``(K,)`` this substep's impulse magnitudes, ``penetration`` ``(K,)`` overlaps
-        (>= 0), ``px, py`` ``(K,)`` contact points; ``time`` the substep's end time, ``step`` the
-        control step it belongs to; ``impacts`` maps a new pair's key to its closing speed.
-
-        Pairs not seen before start episodes; touching pairs missing from ``lo`` end theirs."""
-        self._last_time = time
-        key = np.asarray(lo, dtype=np.int64) * self.G + np.asarray(hi, dtype=np.int64)
-        order = np.argsort(key, kind="stable")
-        key = key[order]
+    def observe(self, lo, hi, impulse, penetration, points, time: float, step: int, impacts: dict) -> None:
+        """Record one substep's touching pairs: ``lo, hi`` ``(K,)`` int64 global indices (``lo <
+        hi``), ``impulse`` ``(K,)`` this substep's impulse magnitudes, ``penetration`` ``(K,)``
+        overlaps (>= 0), ``points`` ``(K, 2)`` contact points; ``time`` the substep's end time,
+        ``step`` the control step it belongs to; ``impacts`` maps a new pair's key to its closing
+        speed. Pairs not seen before start episodes; touching pairs missing from ``lo`` end theirs."""
+        key = lo * self.G + hi
+        order = np.argsort(key)
+        skey = key[order]
         akey, arow = self._akey, self._arow
-        rows = np.empty(len(key), dtype=np.int64)
         if len(akey):
-            at = np.minimum(np.searchsorted(akey, key), len(akey) - 1)
-            hit = akey[at] == key if len(key) else np.zeros(0, dtype=bool)
+            at = np.searchsorted(akey, skey)
+            np.minimum(at, len(akey) - 1, out=at)
+            hit = akey[at] == skey
             kept = np.zeros(len(akey), dtype=bool)
             kept[at[hit]] = True
             if not kept.all():
                 gone = arow[~kept]
-                self._cols["end_step"][gone] = step
-                self._cols["end_time"][gone] = time
+                self._i[gone, _END_STEP] = step
+                self._f[gone, _END_TIME] = time
                 self._ended.append(gone)
-            rows[hit] = arow[at[hit]]
+            srows = np.where(hit, arow[at], -1)
         else:
-            hit = np.zeros(len(key), dtype=bool)
-        new = np.flatnonzero(~hit)
+            srows = np.full(len(skey), -1, dtype=np.int64)
+        new = np.flatnonzero(srows < 0)
         if len(new):
             first = self.count
             need = first + len(new)
             if need > self._cap:
                 self._grow(max(need, 2 * self._cap))
             r = np.arange(first, need)
-            rows[new] = r
-            c = self._cols
-            nk = key[new]
-            lo_new, hi_new = nk // self.G, nk % self.G
-            n, m = self.n_robots, self.n_obstacles
-            kind = np.where(hi_new < n, 0, np.where(hi_new < n + m, 1, 2))
-            c["a"][r] = lo_new
-            c["b"][r] = hi_new - np.array([0, n, n + m])[kind]
-            c["kind"][r] = kind
-            c["begin_step"][r] = step
-            c["begin_time"][r] = time
+            srows[new] = r
             src = order[new]
-            c["x"][r] = np.asarray(px)[src]
-            c["y"][r] = np.asarray(py)[src]
-            c["impact_speed"][r] = [impacts.get(k, np.nan) for k in nk.tolist()] if impacts else np.nan
+            lo_new, hi_new = lo[src], hi[src]
+            kind = (hi_new >= self.n_robots).astype(np.int64) + (hi_new >= self.n_robots + self.n_obstacles)
+            self._i[r] = np.column_stack((lo_new, hi_new - self._offsets[kind], kind,
+                                          np.full(len(r), step), np.full(len(r), -1)))
+            f = self._f
+            f[r, _BEGIN_TIME] = time
+            f[r, _X:_Y + 1] = points[src]
+            f[r, _IMPACT] = [impacts.get(k, np.nan) for k in skey[new].tolist()] if impacts else np.nan
             self.count = need
-        if len(rows):
-            c = self._cols
-            c["impulse"][rows] += np.asarray(impulse, dtype=np.float64)[order]
-            c["peak_penetration"][rows] = np.maximum(c["peak_penetration"][rows],
-                                                     np.asarray(penetration, dtype=np.float64)[order])
-            c["end_time"][rows] = time  # an open episode's duration runs to its latest substep
-            c["last_x"][rows] = np.asarray(px, dtype=np.float64)[order]
-            c["last_y"][rows] = np.asarray(py, dtype=np.float64)[order]
-        self._akey, self._arow = key, rows
+        rows = np.empty_like(srows)
+        rows[order] = srows
+        self._akey, self._arow, self._raw_rows = skey, srows, rows
+        self.accumulate(impulse, penetration, points, time)
+
+    def accumulate(self, impulse, penetration, points, time: float) -> None:
+        """A substep in which exactly the pairs of the latest :meth:`observe` touch, given in the
+        same order: add their impulses, deepen their peaks, move their latest points."""
+        rows = self._raw_rows
+        f = self._f
+        f[rows, _IMPULSE] += impulse
+        f[rows, _PEN] = np.maximum(f[rows, _PEN], penetration)
+        f[rows, _END_TIME] = time  # an open episode's duration runs to its latest substep
+        f[rows, _LAST_X:_LAST_Y + 1] = points
 
     @property
     def touching(self) -> int:
@@ -184,8 +185,7 @@ class ContactBook:
         ``(M, 2)`` world units, and ``(M,)`` bool, True for those that began in that step."""
         began, ended = self.step_changes()
         rows = np.union1d(self._arow, ended) if len(ended) else np.sort(self._arow)
-        c = self._cols
-        return np.column_stack([c["last_x"][rows], c["last_y"][rows]]), rows >= self._step_first
+        return self._f[rows, _LAST_X:_LAST_Y + 1], rows >= self._step_first
 
     def active_rows(self) -> np.ndarray:
         """Rows of the episodes still open, in key order."""
@@ -198,35 +198,32 @@ class ContactBook:
         ``begin_step, end_step`` (-1 while open), ``begin_time, end_time, x, y`` (where it began),
         ``impact_speed, peak_penetration, impulse``, ``last_x, last_y`` (where it touched last), or
         ``duration`` (s)."""
-        if name == "duration":
-            return self._cols["end_time"][: self.count] - self._cols["begin_time"][: self.count]
-        return self._cols[name][: self.count].copy()
+        return self.column_at(name, slice(0, self.count)).copy()
 
     def column_at(self, name: str, rows) -> np.ndarray:
-        """One column at some rows (a fresh array)."""
-        return self._cols[name][rows]
+        """One column at some rows (a fresh array for an index array; a view for a slice)."""
+        if name == "duration":
+            return self._f[rows, _END_TIME] - self._f[rows, _BEGIN_TIME]
+        is_float, k = _COLUMN[name]
+        return (self._f if is_float else self._i)[rows, k]
 
     def kinds_at(self, rows) -> list[str]:
-        return [KINDS[k] for k in self._cols["kind"][rows].tolist()]
+        return [KINDS[k] for k in self.column_at("kind", rows).tolist()]
 
     def other_ids(self, rows, robot_ids, obstacle_ids) -> list[str]:
         """The id of body ``b`` of each episode in ``rows``: a robot's or obstacle's id, or a wall's
         name (``wall-left``, ``wall-right``, ``wall-bottom``, ``wall-top``)."""
         names = (robot_ids, obstacle_ids, WALL_NAMES)
-        c = self._cols
-        return [names[k][b] for k, b in zip(c["kind"][rows].tolist(), c["b"][rows].tolist())]
+        return [names[k][b] for k, b in zip(self.column_at("kind", rows).tolist(), self.column_at("b", rows).tolist())]
 
     def table(self) -> dict[str, np.ndarray]:
         """Every column (and ``duration``) over every episode so far, as fresh arrays."""
         return {name: self.column(name) for name in (*_INT_FIELDS, *_FLOAT_FIELDS, "duration")}
 
     def episode(self, row: int) -> Episode:
-        c = self._cols
-        end = int(c["end_step"][row])
-        return Episode(KINDS[int(c["kind"][row])], int(c["a"][row]), int(c["b"][row]), int(c["begin_step"][row]),
-                       None if end < 0 else end, float(c["begin_time"][row]), float(c["end_time"][row]),
-                       float(c["x"][row]), float(c["y"][row]), float(c["impact_speed"][row]),
-                       float(c["peak_penetration"][row]), float(c["impulse"][row]))
+        a, b, kind, begin, end = self._i[row].tolist()
+        t0, t1, x, y, speed, pen, imp, _, _ = self._f[row].tolist()
+        return Episode(KINDS[kind], a, b, begin, None if end < 0 else end, t0, t1, x, y, speed, pen, imp)
 
     def episodes(self) -> list[Episode]:
         """Every episode so far, in the order they began (one Python object each: not for the step loop)."""

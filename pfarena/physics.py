@@ -155,6 +155,7 @@ class World:
         self._impacts: dict[int, float] = {}
         self._dirty = False
         self._t0, self._step_no, self._sub, self._h = 0.0, 0, 0, self.h
+        self._prev_ints, self._prev_touch, self._prev_two = b"", None, None
         for other in (ROBOT, OBSTACLE, WALL):
             space.on_collision(ROBOT, other, begin=self._begin)
         ids = np.array(sorted(self._g), dtype=np.uintp)
@@ -215,30 +216,48 @@ class World:
             pass
 
     def _collect(self) -> None:
-        """Read every arbiter after a substep and hand the touching pairs to the contact book."""
+        """Read every arbiter after a substep and hand the touching pairs to the contact book.
+
+        While the same pairs keep touching, pymunk lists the same arbiters in the same order, so
+        the integer part of the read (body ids, contact counts) is byte-for-byte the previous one;
+        then only the impulses, depths and points are handed on (:meth:`ContactBook.accumulate`)."""
         self._dirty = False
-        self._arb_buf.clear()
-        pb.get_space_arbiters(self.space, _ARB_FIELDS, self._arb_buf)
-        si, ia, ib, icount = self._arb_int
-        ints = np.frombuffer(self._arb_buf.int_buf(), dtype=np.uintp).reshape(-1, si)
+        buf = self._arb_buf
+        buf.clear()
+        pb.get_space_arbiters(self.space, _ARB_FIELDS, buf)
+        raw = bytes(buf.int_buf())  # a copy: the buffer is reused by the next read
         sf, fimp, fpa, fpb, fd1, fd2 = self._arb_float
-        floats = np.frombuffer(self._arb_buf.float_buf(), dtype=np.float64).reshape(-1, sf)
-        count = ints[:, icount]
-        if not count.all():  # pymunk also lists the arbiters it keeps for a few substeps after a
-            touch = count > 0  # separation (its collision persistence), with no contact points
-            ints, floats, count = ints[touch], floats[touch], count[touch]
-        g = self._g_of_sorted
-        ga = g[np.searchsorted(self._ids_sorted, ints[:, ia])]
-        gb = g[np.searchsorted(self._ids_sorted, ints[:, ib])]
+        floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, sf)
+        time = self._t0 + self._sub * self._h
+        same = not self._impacts and raw == self._prev_ints
+        if same:
+            touch, two = self._prev_touch, self._prev_two
+        else:
+            si, ia, ib, icount = self._arb_int
+            ints = np.frombuffer(raw, dtype=np.uintp).reshape(-1, si)
+            count = ints[:, icount]
+            # pymunk also lists the arbiters it keeps for a few substeps after a separation (its
+            # collision persistence), with no contact points: those pairs do not touch
+            touch = None if count.all() else np.flatnonzero(count)
+            if touch is not None:
+                ints, count = ints[touch], count[touch]
+            two = count > 1
+            two = two if two.any() else None
+        if touch is not None:
+            floats = floats[touch]
         depth = -floats[:, fd1]
-        two = count > 1
-        if two.any():
+        if two is not None:
             depth = np.where(two, np.maximum(depth, -floats[:, fd2]), depth)
-        self.contacts.observe(np.minimum(ga, gb), np.maximum(ga, gb),
-                              np.hypot(floats[:, fimp], floats[:, fimp + 1]), np.maximum(depth, 0.0),
-                              0.5 * (floats[:, fpa] + floats[:, fpb]), 0.5 * (floats[:, fpa + 1] + floats[:, fpb + 1]),
-                              self._t0 + self._sub * self._h, self._step_no, self._impacts)
+        np.maximum(depth, 0.0, out=depth)
+        imp = np.hypot(floats[:, fimp], floats[:, fimp + 1])
+        pts = 0.5 * (floats[:, fpa:fpa + 2] + floats[:, fpb:fpb + 2])
+        if same:
+            self.contacts.accumulate(imp, depth, pts, time)
+            return
+        g = self._g_of_sorted[np.searchsorted(self._ids_sorted, ints[:, [ia, ib]])]
+        self.contacts.observe(g.min(axis=1), g.max(axis=1), imp, depth, pts, time, self._step_no, self._impacts)
         self._impacts.clear()
+        self._prev_ints, self._prev_touch, self._prev_two = raw, touch, two
 
     def _read(self) -> None:
         self._buf.clear()

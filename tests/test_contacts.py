@@ -239,14 +239,24 @@ def test_book_ends_only_missing_pairs_and_grows():
     lo = np.arange(0, 200, 2)
     hi = lo + 1
     z = np.zeros(len(lo))
-    book.observe(lo, hi, np.ones(len(lo)), z, z, z, time=0.1, step=1, impacts={})
+    book.observe(lo, hi, np.ones(len(lo)), z, np.zeros((len(lo), 2)), time=0.1, step=1, impacts={})
     keep = slice(0, 50)
     lo2 = np.concatenate([lo[keep], [250]])
     hi2 = np.concatenate([hi[keep], [299]])
     z2 = np.zeros(len(lo2))
-    book.observe(lo2[::-1], hi2[::-1], np.ones(len(lo2)), z2, z2, z2, time=0.2, step=2, impacts={})
+    book.observe(lo2[::-1].copy(), hi2[::-1].copy(), np.ones(len(lo2)), z2, np.zeros((len(lo2), 2)), time=0.2, step=2,
+                 impacts={})
     assert book.count == 101 and book.touching == 51
     end = book.column("end_step")
     assert (end[:50] == -1).all() and (end[50:100] == 2).all() and end[100] == -1
     assert (book.column("impulse")[:50] == 2.0).all() and (book.column("impulse")[50:100] == 1.0).all()
     assert (book.column("a")[100], book.column("b")[100], book.column("kind")[100]) == (250, 299, 0)
+
+
+def test_contacts_doctest():
+    import doctest
+
+    from pfarena import contacts
+
+    res = doctest.testmod(contacts)
+    assert res.attempted >= 3 and res.failed == 0

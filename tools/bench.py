@@ -2,12 +2,19 @@
 
     python tools/bench.py            # paper.json, 100 and 1,000 robots, frame output
     python tools/bench.py --quick    # shorter runs
+    python tools/bench.py --contacts-only   # just the --contacts lines (1,000 robots)
 
 For each scene it times ``Simulation.step()`` (field, controller, physics with substeps, battery,
 tasks, events, snapshot) and then bare ``pymunk.Space.step`` on the *same* space, with the same
 bodies in the state the simulation left them, for the same number of substeps: the floor no
 controller can beat. The ratio ``pfarena time / bare time`` says how much a pfarena step costs over the physics alone.
 Every figure is the fastest of three runs (``timeit``'s rule: the minimum is the least disturbed).
+
+The ``--contacts`` lines time a 1,000-robot run as ``pfarena play`` does it, without and with
+``--contacts FILE.csv`` (the episode CSV written at the end), on the generated scene (the safety
+brake keeps contacts rare) and on the same scene with the paper's literal controller (thousands of
+episodes); and, for the cost of gathering the episodes at all, the same run with the bulk
+arbiter reads switched off (what a step would cost if pfarena counted no contacts).
 
 Timings never appear in tests: the machines are shared and noisy. Numbers go in README.md.
 """
@@ -114,12 +121,58 @@ def time_frames(level, frames: int, scale: float = 40.0, repeat: int = 3) -> dic
     return {"frames": frames, "size": f"{fr.width}x{fr.height}", "frames_per_s": frames / t}
 
 
+def time_contacts(level, steps: int, warmup: int = 10, repeat: int = 5) -> dict:
+    """Seconds for ``steps`` control steps of ``level``: ``plain`` (as play without --contacts),
+    ``csv`` (plus writing the episode CSV, as play --contacts does) and ``blind`` (the arbiter reads
+    switched off: no episodes gathered). Runs are interleaved; each figure is the fastest of
+    ``repeat``, in CPU seconds of this process (the ratios are small, and on a shared machine
+    wall-clock time would measure the neighbours)."""
+    from pfarena.cli.play import write_contacts
+
+    best = {"plain": math.inf, "csv": math.inf, "blind": math.inf}
+    episodes = 0
+    for _ in range(repeat):
+        for what in best:
+            sim = Simulation(level)
+            if what == "blind":
+                w = sim.world
+                w._collect = lambda w=w: setattr(w, "_dirty", False)
+            for _ in range(warmup):
+                sim.step()
+            t0 = time.process_time()
+            for _ in range(steps):
+                sim.step()
+            if what == "csv":
+                with tempfile.TemporaryDirectory() as d, open(os.path.join(d, "c.csv"), "w", newline="") as fh:
+                    write_contacts(fh, sim)
+                episodes = sim.contacts.count
+            best[what] = min(best[what], time.process_time() - t0)
+    return {**best, "episodes": episodes, "steps": steps, "robots": len(level.robots)}
+
+
+def contact_lines(q: float) -> list[str]:
+    from pfarena.level import PAPER_LITERAL
+
+    base = lattice_level(1000, 200)
+    out = []
+    for name, lv in (("1,000 robots", base), ("1,000, literal", base.with_overrides(PAPER_LITERAL))):
+        r = time_contacts(lv, max(10, int(100 * q)))
+        out.append(f"{name:<15} --contacts: {r['episodes']:>6} episodes in {r['steps']} steps; "
+                   f"with/without --contacts {r['csv'] / r['plain']:.3f}x; "
+                   f"gathering episodes at all {r['plain'] / r['blind']:.3f}x")
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--sweep", action="store_true", help="also run the sweep benchmark (tools/bench_sweep.py)")
+    ap.add_argument("--contacts-only", action="store_true", help="only the --contacts overhead at 1,000 robots")
     args = ap.parse_args(argv)
     q = 0.25 if args.quick else 1.0
+    if args.contacts_only:
+        print("\n".join(contact_lines(q)))
+        return 0
     paper = load_level(ROOT / "levels" / "paper.json")
     rows = [("paper.json", time_steps(paper, int(3000 * q)))]
     rows.append(("100 robots", time_steps(lattice_level(100, 40), int(1000 * q))))
@@ -130,6 +183,7 @@ def main(argv=None) -> int:
               f"{r['bare_steps_per_s']:>13,.0f}{r['ratio']:>7.1f}x")
     f = time_frames(paper, int(300 * q))
     print(f"frames: {f['frames_per_s']:.0f} PNG frames/s at {f['size']} (paper.json, render + encode + write)")
+    print("\n".join(contact_lines(q)))
     if args.sweep:
         try:
             sys.path.insert(0, str(ROOT / "tools"))
