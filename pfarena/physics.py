@@ -152,7 +152,8 @@ class World:
         # touches, the space's arbiters are read in bulk and handed to the contact book as arrays. A
         # step without contacts costs nothing, and a crowded one no Python call per touching pair.
         self.contacts = ContactBook(self.n, len(level.obstacles), len(walls))
-        self._impacts: dict[int, float] = {}
+        #: pairs that began to touch in this substep: key -> (closing speed, body a, body b, normal, 1/m_a + 1/m_b)
+        self._impacts: dict[int, tuple] = {}
         self._dirty = False
         self._t0, self._step_no, self._sub, self._h = 0.0, 0, 0, self.h
         self._prev_ints, self._prev_touch, self._prev_two = b"", None, None
@@ -204,16 +205,44 @@ class World:
 
     def _begin(self, arbiter, space, data) -> None:
         """A pair began to touch: note its closing speed along the normal (the velocities are the
-        ones that brought the shapes together: pymunk calls `begin` before it solves the substep)."""
+        ones that brought the shapes together: pymunk calls `begin` before it solves the substep)
+        and what :meth:`_impact_speeds` needs once the substep is solved."""
         self._dirty = True
         try:
             sa, sb = arbiter.shapes
-            va, vb, nrm = sa.body.velocity, sb.body.velocity, arbiter.normal
-            ga, gb = self._g[sa.body.id], self._g[sb.body.id]
+            ba, bb = sa.body, sb.body
+            va, vb, nrm = ba.velocity, bb.velocity, arbiter.normal
+            ga, gb = self._g[ba.id], self._g[bb.id]
             lo, hi = (ga, gb) if ga < gb else (gb, ga)
-            self._impacts[lo * self.contacts.G + hi] = (va.x - vb.x) * nrm.x + (va.y - vb.y) * nrm.y
+            inv_m = (2.0 if hi < self.n else 1.0) / self.mass
+            self._impacts[lo * self.contacts.G + hi] = ((va.x - vb.x) * nrm.x + (va.y - vb.y) * nrm.y, ba, bb,
+                                                         (nrm.x, nrm.y), inv_m)
         except Exception:  # noqa: BLE001 - never raise inside pymunk's step; the speed stays unknown (NaN)
             pass
+
+    def _impact_speeds(self, keys: np.ndarray, impulses: np.ndarray) -> dict[int, float]:
+        """The impact speed of each pair that began in this substep (``keys`` ``(K,)`` of every
+        touching pair, ``impulses`` ``(K, 2)`` their impulse vectors): the closing speed the contact
+        itself had to stop. That is the closing speed the bodies brought into the substep, unless
+        their drives were already parting them within it: then it is the closing speed they would
+        have had at its end without this contact's impulse (the solved closing speed plus the
+        contact's normal impulse times ``1/m_a + 1/m_b``), which is <= 0 when the contact needed no
+        impulse at all. One Python step per new pair (a begin), none per touching pair."""
+        new = list(self._impacts.items())
+        order = np.argsort(keys)
+        ik = np.fromiter((k for k, _ in new), dtype=np.int64, count=len(new))
+        at = np.minimum(np.searchsorted(keys[order], ik), len(keys) - 1)
+        found = keys[order][at] == ik
+        where = order[at].tolist()
+        out = {}
+        for (key, (c0, ba, bb, (nx, ny), inv_m)), j, ok in zip(new, where, found.tolist()):
+            if not ok:
+                continue
+            va, vb = ba.velocity, bb.velocity
+            c1 = (va.x - vb.x) * nx + (va.y - vb.y) * ny
+            jn = abs(float(impulses[j, 0]) * nx + float(impulses[j, 1]) * ny)
+            out[key] = min(c0, c1 + jn * inv_m)
+        return out
 
     def _collect(self) -> None:
         """Read every arbiter after a substep and hand the touching pairs to the contact book.
@@ -249,13 +278,16 @@ class World:
         if two is not None:
             depth = np.where(two, np.maximum(depth, -floats[:, fd2]), depth)
         np.maximum(depth, 0.0, out=depth)
-        imp = np.hypot(floats[:, fimp], floats[:, fimp + 1])
+        jvec = floats[:, fimp:fimp + 2]
+        imp = np.hypot(jvec[:, 0], jvec[:, 1])
         pts = 0.5 * (floats[:, fpa:fpa + 2] + floats[:, fpb:fpb + 2])
         if same:
             self.contacts.accumulate(imp, depth, pts, time)
             return
         g = self._g_of_sorted[np.searchsorted(self._ids_sorted, ints[:, [ia, ib]])]
-        self.contacts.observe(g.min(axis=1), g.max(axis=1), imp, depth, pts, time, self._step_no, self._impacts)
+        lo, hi = g.min(axis=1), g.max(axis=1)
+        impacts = self._impact_speeds(lo * self.contacts.G + hi, jvec) if self._impacts and len(lo) else {}
+        self.contacts.observe(lo, hi, imp, depth, pts, time, self._step_no, impacts)
         self._impacts.clear()
         self._prev_ints, self._prev_touch, self._prev_two = raw, touch, two
 

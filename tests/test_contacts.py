@@ -260,3 +260,33 @@ def test_contacts_doctest():
 
     res = doctest.testmod(contacts)
     assert res.attempted >= 3 and res.failed == 0
+
+
+def test_a_touch_the_drives_part_within_the_substep_is_no_impact(make_level):
+    """Two robots 0.02 apart close at 2 u/s each; in that same control step their drives are told to
+    go back, and reverse them within the first substep. The shapes overlap at the end of it (pymunk
+    moves bodies before it solves), so there is an episode, but the contact needed no impulse: its
+    impact speed, the closing speed the contact itself had to stop, is not positive."""
+    lv = make_level(robots=[robot("a", 9.79), robot("b", 10.21)], obstacles=[])
+    w = P.World(lv)
+    w.set_velocities([[2.0, 0.0], [-2.0, 0.0]])
+    w.step(np.array([[-3.0, 0.0], [3.0, 0.0]]))
+    run(w, 2, np.array([[-3.0, 0.0], [3.0, 0.0]]))
+    (e,) = w.contacts.episodes()
+    assert e.kind == "robot-robot" and e.end_step == 1
+    assert e.impulse == 0.0 and e.impact_speed <= 0.0
+    assert np.allclose(w.velocities, [[-3.0, 0.0], [3.0, 0.0]])
+
+
+def test_impacts_above_0_1_have_impulse_in_a_contact_heavy_paper_run(paper_level):
+    """paper.json with the paper's literal controller and eq. 17's narrow robot Gaussian: robots
+    collide, some touches are parted by the drives (impulse 0), and every episode whose impact
+    speed is above 0.1 units/s has a positive impulse."""
+    lv = paper_level.with_overrides({**PAPER_LITERAL, "field.robot_sigma_factor": 1 / 16})
+    sim = Simulation(lv)
+    for _ in sim.run(800):
+        pass
+    speed, imp = sim.contacts.column("impact_speed"), sim.contacts.column("impulse")
+    assert len(speed) >= 50 and np.isfinite(speed).all()
+    assert (imp[speed > 0.1] > 0).all()
+    assert (speed > 0.1).sum() >= 40 and (imp == 0).any()
