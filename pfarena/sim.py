@@ -139,6 +139,7 @@ class Simulation:
         self._window_start = np.zeros(n, dtype=np.int64)  # step at which each robot's stall window began
         self._last_events: tuple[Event, ...] = ()
         self._contact_points = (_NO_POINTS, _NO_NEW)
+        self._obstacle_ids = tuple(o.id for o in level.obstacles)
         from .metrics import MetricsCollector
 
         self._metrics = MetricsCollector(self)
@@ -311,12 +312,7 @@ class Simulation:
         cmd = self.ctrl.safe_velocity(cmd)
         began, ended = self.world.step(cmd)
         contacts = len(began) or len(ended)
-        if contacts or self.world.contacts.touching:
-            pts, new = self.world.contacts.step_points()
-            pts.flags.writeable = new.flags.writeable = False
-            self._contact_points = (pts, new)
-        elif len(self._contact_points[0]):
-            self._contact_points = (_NO_POINTS, _NO_NEW)
+        self._note_contact_points(contacts)
 
         new_pos = self.world.positions
         delta = new_pos - self._pos
@@ -408,6 +404,15 @@ class Simulation:
         self._metrics.update(snap)
         return snap
 
+    def _note_contact_points(self, changed: bool) -> None:
+        """The contact points of the step for its snapshot (nothing to do while nothing touches)."""
+        if changed or self.world.contacts.touching:
+            pts, new = self.world.contacts.step_points()
+            pts.flags.writeable = new.flags.writeable = False
+            self._contact_points = (pts, new)
+        elif len(self._contact_points[0]):
+            self._contact_points = (_NO_POINTS, _NO_NEW)
+
     def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, began, ended):
         """Build the step's events; loops run over the robots an event happened to, not over all robots."""
         events: list[Event] = []
@@ -427,11 +432,10 @@ class Simulation:
         for i in np.flatnonzero(end_stall):
             events.append(Event(step_no, "unstall", ids[i]))
         book = self.world.contacts
-        obstacle_ids = [o.id for o in self.level.obstacles]
         for kind, rows, value in (("contact", began, "impact_speed"), ("separate", ended, "impulse")):
             if len(rows):
                 robots = book.column_at("a", rows)
-                others = book.other_ids(rows, ids, obstacle_ids)
+                others = book.other_ids(rows, ids, self._obstacle_ids)
                 kinds = book.kinds_at(rows)
                 for a, other, k, v in zip(robots.tolist(), others, kinds, book.column_at(value, rows).tolist()):
                     events.append(Event(step_no, kind, ids[a], other, k, v))
