@@ -11,8 +11,9 @@ Bodies are named by a *global index* ``g``: robots ``0..N-1`` in level order, th
 ``lo * G + hi`` (``lo < hi``). Every robot has a smaller index than every obstacle or wall, so
 ``lo`` is always a robot and, for a robot-robot pair, the one earlier in the level.
 
-The book keeps its episodes as growable arrays, and the touching pairs as a sorted key array,
-so a substep with K touching pairs costs a few numpy calls on K entries, not K Python objects.
+The book keeps its episodes as growable arrays, and the touching pairs as a sorted key array.
+Physics hands it a whole control step's substeps at once, so a step with K observations of
+touching pairs costs a few numpy calls on K entries, not K Python objects.
 
 >>> import numpy as np
 >>> book = ContactBook(n_robots=2, n_obstacles=1)
@@ -91,7 +92,6 @@ class ContactBook:
         self._grow(64)
         self._akey = np.empty(0, dtype=np.int64)  # sorted keys of the touching pairs
         self._arow = np.empty(0, dtype=np.int64)  # their episode rows
-        self._raw_rows = self._arow  # the same rows, in the order the latest observe() was given them
         self._step_first = 0
         self._ended: list[np.ndarray] = []
 
@@ -102,64 +102,99 @@ class ContactBook:
         i[: self.count] = self._i[: self.count]
         self._f, self._i, self._cap = f, i, cap
 
-    # -- fed by physics, once per substep in which any pair touches or began to ---------------
+    # -- fed by physics, once per control step in which any pair touched or began to --------
 
-    def observe(self, lo, hi, impulse, penetration, points, time: float, step: int, impacts: dict) -> None:
-        """Record one substep's touching pairs: ``lo, hi`` ``(K,)`` int64 global indices (``lo <
-        hi``), ``impulse`` ``(K,)`` this substep's impulse magnitudes, ``penetration`` ``(K,)``
-        overlaps (>= 0), ``points`` ``(K, 2)`` contact points; ``time`` the substep's end time,
-        ``step`` the control step it belongs to; ``impacts`` maps a new pair's key to its closing
-        speed. Pairs not seen before start episodes; touching pairs missing from ``lo`` end theirs."""
+    def observe_step(self, lo, hi, sub, impulse, penetration, points, times, step: int,
+                     impact_codes=None, impact_speeds=None) -> None:
+        """Record the touching pairs of one control step's substeps, in bulk.
+
+        ``lo, hi`` ``(K,)`` int64 global indices (``lo < hi``) and ``sub`` ``(K,)`` the substep
+        (1..n) of each observation; ``impulse`` ``(K,)`` that substep's impulse magnitude,
+        ``penetration`` ``(K,)`` overlap (>= 0), ``points`` ``(K, 2)`` contact point; ``times``
+        ``(n + 1,)`` the end time of each substep (``times[0]``, the step's start, is not used);
+        ``step`` the control step. ``impact_codes`` (sorted) and ``impact_speeds`` give the impact
+        speed of a pair that began in substep ``s``, under the code ``key * (n + 1) + s``.
+
+        A pair's consecutive substeps form one episode; one touching at the step's start continues
+        if it touches in substep 1. An episode ends in the first substep in which its pair does not
+        touch; one still touching in substep n stays open."""
+        n = len(times) - 1
+        times = np.asarray(times, dtype=np.float64)
         key = lo * self.G + hi
-        order = np.argsort(key)
-        skey = key[order]
+        code = key * (n + 1) + sub
+        order = np.argsort(code)
+        code, key, sub = code[order], key[order], sub[order]
+        k = len(key)
         akey, arow = self._akey, self._arow
-        if len(akey):
-            at = np.searchsorted(akey, skey)
-            np.minimum(at, len(akey) - 1, out=at)
-            hit = akey[at] == skey
-            kept = np.zeros(len(akey), dtype=bool)
+        start = np.ones(k, dtype=bool)
+        if k > 1:
+            start[1:] = (key[1:] != key[:-1]) | (sub[1:] != sub[:-1] + 1)
+        rs = np.flatnonzero(start)  # the runs of consecutive substeps: first and last observation
+        re = np.empty_like(rs)
+        re[:-1] = rs[1:] - 1
+        if len(re):
+            re[-1] = k - 1
+        rkey, s0, s1 = key[rs], sub[rs], sub[re]
+        rows = np.full(len(rs), -1, dtype=np.int64)
+        kept = np.zeros(len(akey), dtype=bool)
+        if len(akey) and len(rs):
+            at = np.minimum(np.searchsorted(akey, rkey), len(akey) - 1)
+            hit = (akey[at] == rkey) & (s0 == 1)
+            rows[hit] = arow[at[hit]]
             kept[at[hit]] = True
-            if not kept.all():
-                gone = arow[~kept]
-                self._i[gone, _END_STEP] = step
-                self._f[gone, _END_TIME] = time
-                self._ended.append(gone)
-            srows = np.where(hit, arow[at], -1)
-        else:
-            srows = np.full(len(skey), -1, dtype=np.int64)
-        new = np.flatnonzero(srows < 0)
+        if not kept.all():  # touching at the step's start, not in its first substep
+            gone = arow[~kept]
+            self._i[gone, _END_STEP] = step
+            self._f[gone, _END_TIME] = times[1]
+            self._ended.append(gone)
+        new = np.flatnonzero(rows < 0)
         if len(new):
             first = self.count
             need = first + len(new)
             if need > self._cap:
                 self._grow(max(need, 2 * self._cap))
             r = np.arange(first, need)
-            srows[new] = r
-            src = order[new]
-            lo_new, hi_new = lo[src], hi[src]
+            rows[new] = r
+            nk = rkey[new]
+            lo_new, hi_new = nk // self.G, nk % self.G
             kind = (hi_new >= self.n_robots).astype(np.int64) + (hi_new >= self.n_robots + self.n_obstacles)
             self._i[r] = np.column_stack((lo_new, hi_new - self._offsets[kind], kind,
                                           np.full(len(r), step), np.full(len(r), -1)))
             f = self._f
-            f[r, _BEGIN_TIME] = time
-            f[r, _X:_Y + 1] = points[src]
-            f[r, _IMPACT] = [impacts.get(k, np.nan) for k in skey[new].tolist()] if impacts else np.nan
+            f[r, _BEGIN_TIME] = times[s0[new]]
+            f[r, _X:_Y + 1] = points[order[rs[new]]]
+            speed = np.full(len(new), np.nan)
+            if impact_codes is not None and len(impact_codes):
+                c = code[rs[new]]
+                at = np.minimum(np.searchsorted(impact_codes, c), len(impact_codes) - 1)
+                found = impact_codes[at] == c
+                speed[found] = impact_speeds[at[found]]
+            f[r, _IMPACT] = speed
             self.count = need
-        rows = np.empty_like(srows)
-        rows[order] = srows
-        self._akey, self._arow, self._raw_rows = skey, srows, rows
-        self.accumulate(impulse, penetration, points, time)
+        if len(rs):
+            f = self._f
+            f[rows, _IMPULSE] += np.add.reduceat(impulse[order], rs)
+            f[rows, _PEN] = np.maximum(f[rows, _PEN], np.maximum.reduceat(penetration[order], rs))
+            f[rows, _LAST_X:_LAST_Y + 1] = points[order[re]]
+            still = s1 == n
+            f[rows, _END_TIME] = np.where(still, times[s1], times[np.minimum(s1 + 1, n)])
+            if not still.all():
+                done = rows[~still]
+                self._i[done, _END_STEP] = step
+                self._ended.append(done)
+            self._akey, self._arow = rkey[still], rows[still]
+        else:
+            self._akey, self._arow = rkey, rows
 
-    def accumulate(self, impulse, penetration, points, time: float) -> None:
-        """A substep in which exactly the pairs of the latest :meth:`observe` touch, given in the
-        same order: add their impulses, deepen their peaks, move their latest points."""
-        rows = self._raw_rows
-        f = self._f
-        f[rows, _IMPULSE] += impulse
-        f[rows, _PEN] = np.maximum(f[rows, _PEN], penetration)
-        f[rows, _END_TIME] = time  # an open episode's duration runs to its latest substep
-        f[rows, _LAST_X:_LAST_Y + 1] = points
+    def observe(self, lo, hi, impulse, penetration, points, time: float, step: int, impacts: dict) -> None:
+        """One substep as a control step of its own (:meth:`observe_step` with n = 1): ``impacts``
+        maps a new pair's key to its impact speed."""
+        codes = np.array(sorted(impacts), dtype=np.int64)
+        speeds = np.array([impacts[c] for c in codes.tolist()], dtype=np.float64)
+        self.observe_step(np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64),
+                          np.ones(len(lo), dtype=np.int64), np.asarray(impulse, dtype=np.float64),
+                          np.asarray(penetration, dtype=np.float64), np.asarray(points, dtype=np.float64).reshape(-1, 2),
+                          (time, time), step, codes * 2 + 1, speeds)
 
     @property
     def touching(self) -> int:

@@ -58,7 +58,7 @@ _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELO
 _SET_FIELDS = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 _AF = pb.ArbiterFields
 _ARB_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.POINT_A_1
-               | _AF.POINT_B_1 | _AF.DISTANCE_1 | _AF.DISTANCE_2)
+               | _AF.POINT_B_1 | _AF.DISTANCE_1)
 
 
 def tunnel_substeps(level: Level) -> int:
@@ -148,15 +148,18 @@ class World:
             self._static(body, pymunk.Segment(body, a, b, r), WALL, j, ph)
 
         # Contacts (pfarena.contacts): a collision handler's `begin` marks the substep and notes the
-        # closing speed of the new pair; after that substep, and after every substep while any pair
-        # touches, the space's arbiters are read in bulk and handed to the contact book as arrays. A
-        # step without contacts costs nothing, and a crowded one no Python call per touching pair.
+        # closing speed of the new pair; after that substep, and after every substep while pymunk
+        # lists any arbiter, the space's arbiters are read in bulk, and at the end of the step all
+        # the reads go to the contact book as arrays. A step without contacts costs nothing, and a
+        # crowded one no Python call per touching pair.
         self.contacts = ContactBook(self.n, len(level.obstacles), len(walls))
-        #: pairs that began to touch in this substep: key -> (closing speed, body a, body b, normal, 1/m_a + 1/m_b)
-        self._impacts: dict[int, tuple] = {}
+        #: pairs that began to touch in this substep: (key, closing speed, body a, body b, normal x, y, 1/m_a + 1/m_b)
+        self._begun: list[tuple] = []
+        #: pairs that began in this step, once solved: (code, closing speed before, after, normal x, y, 1/m sum)
+        self._new: list[tuple] = []
+        self._obs: list[tuple] = []  # this step's arbiter reads: (substep, int bytes, float bytes)
         self._dirty = False
-        self._t0, self._step_no, self._sub, self._h = 0.0, 0, 0, self.h
-        self._prev_ints, self._prev_touch, self._prev_two = b"", None, None
+        self._t0, self._step_no = 0.0, 0
         for other in (ROBOT, OBSTACLE, WALL):
             space.on_collision(ROBOT, other, begin=self._begin)
         ids = np.array(sorted(self._g), dtype=np.uintp)
@@ -166,7 +169,7 @@ class World:
         self._arb_buf = pb.Buffer()
         self._arb_int = (alay.int_stride, alay[_AF.BODY_A_ID][0], alay[_AF.BODY_B_ID][0], alay[_AF.CONTACT_COUNT][0])
         self._arb_float = (alay.float_stride, alay[_AF.TOTAL_IMPULSE][0], alay[_AF.POINT_A_1][0],
-                           alay[_AF.POINT_B_1][0], alay[_AF.DISTANCE_1][0], alay[_AF.DISTANCE_2][0])
+                           alay[_AF.POINT_B_1][0], alay[_AF.DISTANCE_1][0])
 
         self._buf = pb.Buffer()
         layout = pb.get_body_layout(_IO_FIELDS)
@@ -215,81 +218,81 @@ class World:
             ga, gb = self._g[ba.id], self._g[bb.id]
             lo, hi = (ga, gb) if ga < gb else (gb, ga)
             inv_m = (2.0 if hi < self.n else 1.0) / self.mass
-            self._impacts[lo * self.contacts.G + hi] = ((va.x - vb.x) * nrm.x + (va.y - vb.y) * nrm.y, ba, bb,
-                                                         (nrm.x, nrm.y), inv_m)
+            self._begun.append((lo * self.contacts.G + hi, (va.x - vb.x) * nrm.x + (va.y - vb.y) * nrm.y, ba, bb,
+                                nrm.x, nrm.y, inv_m))
         except Exception:  # noqa: BLE001 - never raise inside pymunk's step; the speed stays unknown (NaN)
             pass
 
-    def _impact_speeds(self, keys: np.ndarray, impulses: np.ndarray) -> dict[int, float]:
-        """The impact speed of each pair that began in this substep (``keys`` ``(K,)`` of every
-        touching pair, ``impulses`` ``(K, 2)`` their impulse vectors): the closing speed the contact
-        itself had to stop. That is the closing speed the bodies brought into the substep, unless
-        their drives were already parting them within it: then it is the closing speed they would
-        have had at its end without this contact's impulse (the solved closing speed plus the
-        contact's normal impulse times ``1/m_a + 1/m_b``), which is <= 0 when the contact needed no
-        impulse at all. One Python step per new pair (a begin), none per touching pair."""
-        new = list(self._impacts.items())
-        order = np.argsort(keys)
-        ik = np.fromiter((k for k, _ in new), dtype=np.int64, count=len(new))
-        at = np.minimum(np.searchsorted(keys[order], ik), len(keys) - 1)
-        found = keys[order][at] == ik
-        where = order[at].tolist()
-        out = {}
-        for (key, (c0, ba, bb, (nx, ny), inv_m)), j, ok in zip(new, where, found.tolist()):
-            if not ok:
-                continue
-            va, vb = ba.velocity, bb.velocity
-            c1 = (va.x - vb.x) * nx + (va.y - vb.y) * ny
-            jn = abs(float(impulses[j, 0]) * nx + float(impulses[j, 1]) * ny)
-            out[key] = min(c0, c1 + jn * inv_m)
-        return out
-
-    def _collect(self) -> None:
-        """Read every arbiter after a substep and hand the touching pairs to the contact book.
-
-        While the same pairs keep touching, pymunk lists the same arbiters in the same order, so
-        the integer part of the read (body ids, contact counts) is byte-for-byte the previous one;
-        then only the impulses, depths and points are handed on (:meth:`ContactBook.accumulate`)."""
+    def _read_arbiters(self, k: int, n: int) -> bool:
+        """After substep ``k`` of ``n``: keep a copy of the space's arbiters (one bulk read) for
+        :meth:`_flush`, and note the solved closing speed of each pair that began in it (one
+        Python step per new pair, none per touching pair). True if pymunk listed any arbiter."""
         self._dirty = False
         buf = self._arb_buf
         buf.clear()
         pb.get_space_arbiters(self.space, _ARB_FIELDS, buf)
-        raw = bytes(buf.int_buf())  # a copy: the buffer is reused by the next read
-        sf, fimp, fpa, fpb, fd1, fd2 = self._arb_float
-        floats = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, sf)
-        time = self._t0 + self._sub * self._h
-        same = not self._impacts and raw == self._prev_ints
-        if same:
-            touch, two = self._prev_touch, self._prev_two
-        else:
-            si, ia, ib, icount = self._arb_int
-            ints = np.frombuffer(raw, dtype=np.uintp).reshape(-1, si)
-            count = ints[:, icount]
-            # pymunk also lists the arbiters it keeps for a few substeps after a separation (its
-            # collision persistence), with no contact points: those pairs do not touch
-            touch = None if count.all() else np.flatnonzero(count)
-            if touch is not None:
-                ints, count = ints[touch], count[touch]
-            two = count > 1
-            two = two if two.any() else None
-        if touch is not None:
-            floats = floats[touch]
-        depth = -floats[:, fd1]
-        if two is not None:
-            depth = np.where(two, np.maximum(depth, -floats[:, fd2]), depth)
-        np.maximum(depth, 0.0, out=depth)
+        ints = bytes(buf.int_buf())  # copies: the buffer is reused by the next read
+        if not ints:
+            self._begun.clear()
+            return False
+        self._obs.append((k, ints, bytes(buf.float_buf())))
+        if self._begun:
+            for key, c0, ba, bb, nx, ny, inv_m in self._begun:
+                va, vb = ba.velocity, bb.velocity
+                self._new.append((key * (n + 1) + k, c0, (va.x - vb.x) * nx + (va.y - vb.y) * ny, nx, ny, inv_m))
+            self._begun.clear()
+        return True
+
+    def _flush(self, n: int, h: float) -> None:
+        """Hand the step's arbiter reads to the contact book in one batch: pairs (global indices),
+        substeps, impulse magnitudes, depths, contact points and the impact speeds of new pairs
+        (:meth:`_impact_speeds`)."""
+        si, ia, ib, icount = self._arb_int
+        sf, fimp, fpa, fpb, fd1 = self._arb_float
+        obs = self._obs
+        ints = np.frombuffer(b"".join(o[1] for o in obs), dtype=np.uintp).reshape(-1, si)
+        floats = np.frombuffer(b"".join(o[2] for o in obs), dtype=np.float64).reshape(-1, sf)
+        sub = np.repeat(np.array([o[0] for o in obs], dtype=np.int64),
+                        np.array([len(o[1]) // (8 * si) for o in obs], dtype=np.int64))
+        obs.clear()
+        count = ints[:, icount]
+        if not count.all():  # pymunk also lists the arbiters it keeps for a few substeps after a
+            touch = np.flatnonzero(count)  # separation (its collision persistence), with no contact points
+            ints, floats, sub = ints[touch], floats[touch], sub[touch]
+        g = self._g_of_sorted[np.searchsorted(self._ids_sorted, ints[:, ia:ib + 1] if ib == ia + 1 else ints[:, [ia, ib]])]
+        lo, hi = np.minimum(g[:, 0], g[:, 1]), np.maximum(g[:, 0], g[:, 1])
+        # every shape is a circle or a thick segment: one contact point per touching pair
+        depth = np.maximum(-floats[:, fd1], 0.0)
         jvec = floats[:, fimp:fimp + 2]
         imp = np.hypot(jvec[:, 0], jvec[:, 1])
-        pts = 0.5 * (floats[:, fpa:fpa + 2] + floats[:, fpb:fpb + 2])
-        if same:
-            self.contacts.accumulate(imp, depth, pts, time)
-            return
-        g = self._g_of_sorted[np.searchsorted(self._ids_sorted, ints[:, [ia, ib]])]
-        lo, hi = g.min(axis=1), g.max(axis=1)
-        impacts = self._impact_speeds(lo * self.contacts.G + hi, jvec) if self._impacts and len(lo) else {}
-        self.contacts.observe(lo, hi, imp, depth, pts, time, self._step_no, impacts)
-        self._impacts.clear()
-        self._prev_ints, self._prev_touch, self._prev_two = raw, touch, two
+        pts = floats[:, fpa:fpa + 2] + floats[:, fpb:fpb + 2]
+        pts *= 0.5
+        times = self._t0 + h * np.arange(n + 1)
+        codes = speeds = None
+        if self._new:
+            codes, speeds = self._impact_speeds((lo * self.contacts.G + hi) * (n + 1) + sub, jvec)
+        self.contacts.observe_step(lo, hi, sub, imp, depth, pts, times, self._step_no, codes, speeds)
+
+    def _impact_speeds(self, obs_codes: np.ndarray, impulses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The impact speed of each pair that began in this step: the closing speed the contact
+        itself had to stop. That is the closing speed the bodies brought into their first substep,
+        unless their drives were already parting them within it: then it is the closing speed they
+        would have had at its end without this contact's impulse (the solved closing speed plus the
+        contact's normal impulse times ``1/m_a + 1/m_b``), which is <= 0 when the contact needed no
+        impulse at all. ``obs_codes`` ``(K,)`` name every observation (pair and substep),
+        ``impulses`` ``(K, 2)`` are their impulse vectors. Returns sorted codes and speeds."""
+        rec = np.array(self._new, dtype=np.float64).reshape(-1, 6)
+        codes = np.array([r[0] for r in self._new], dtype=np.int64)  # exact: float64 would round large codes
+        self._new.clear()
+        order = np.argsort(obs_codes)
+        sc = obs_codes[order]
+        at = np.minimum(np.searchsorted(sc, codes), len(sc) - 1)
+        j = np.where(sc[at] == codes, order[at], -1)
+        c0, c1, nx, ny, inv_m = rec[:, 1], rec[:, 2], rec[:, 3], rec[:, 4], rec[:, 5]
+        jn = np.abs(impulses[j, 0] * nx + impulses[j, 1] * ny)
+        speed = np.where(j >= 0, np.minimum(c0, c1 + jn * inv_m), np.nan)
+        o = np.argsort(codes)
+        return codes[o], speed[o]
 
     def _read(self) -> None:
         self._buf.clear()
@@ -357,12 +360,16 @@ class World:
         h = self.dt / n
         book = self.contacts
         book.start_step()
-        self._t0, self._step_no, self._h = self._step_no * self.dt, self._step_no + 1, h
+        self._t0, self._step_no = self._step_no * self.dt, self._step_no + 1
         step = self.space.step
+        # arbiters are read after every substep from the first one in which a pair touches (or
+        # began to) until pymunk lists none; the step's reads go to the book together
+        listed = bool(book.touching)
         for k in range(1, n + 1):
             step(h)
-            if self._dirty or book.touching:
-                self._sub = k
-                self._collect()
+            if listed or self._dirty:
+                listed = self._read_arbiters(k, n)
+        if self._obs or book.touching:
+            self._flush(n, h)
         self._read()
         return book.step_changes()

@@ -136,7 +136,7 @@ def time_contacts(level, steps: int, warmup: int = 10, repeat: int = 5) -> dict:
             sim = Simulation(level)
             if what == "blind":
                 w = sim.world
-                w._collect = lambda w=w: setattr(w, "_dirty", False)
+                w._read_arbiters = lambda k, n, w=w: bool(setattr(w, "_dirty", False) or w._begun.clear())
             for _ in range(warmup):
                 sim.step()
             t0 = time.process_time()
