@@ -153,8 +153,12 @@ def evaluate(rule: Rule, metrics: dict) -> Verdict:
             value, which = (trips[bad[0]] if bad else rule.limit), "worst"
         for rid in bad:
             k = trips[rid]
-            reasons.append(f"{rid}: no goal->home trip completed" if k == 0 and rule.limit >= 1
-                           else f"{rid}: {k} trip{'' if k == 1 else 's'} completed")
+            if k == 0 and rule.limit >= 1:
+                reasons.append(f"{rid}: no goal->home trip completed")
+            else:
+                what = {">=": "fewer trips than required", ">": "fewer trips than required",
+                        "<=": "more trips than allowed", "<": "more trips than allowed"}.get(rule.op, "another trip count")
+                reasons.append(f"{rid}: {what} ({k})")
         measured = f"{which} of any robot {value:g}; {len(bad)} of {n} robots break it"
         return Verdict(rule, float(value), not bad, measured, tuple(reasons))
     if name == "depleted":
@@ -173,7 +177,7 @@ def evaluate(rule: Rule, metrics: dict) -> Verdict:
         ok = rule.holds(value)
         measured = f"{steps} of {whole} robot-steps ({100.0 * steps / whole:.3g} %)"
         if not ok:
-            reasons = [f"{rid}: stalled {m['stalled_steps']} steps" for rid, m in
+            reasons = [f"{rid}: stalled ({m['stalled_steps']} steps)" for rid, m in
                        sorted(robots.items(), key=lambda kv: -kv[1]["stalled_steps"]) if m["stalled_steps"]]
         return Verdict(rule, value, ok, measured, tuple(reasons))
     if name.startswith("contacts"):
@@ -181,9 +185,10 @@ def evaluate(rule: Rule, metrics: dict) -> Verdict:
         value = float(metrics["contacts"][kind] if kind else t["contacts"])
         ok = rule.holds(value)
         key = {"robot_robot": "robot", "robot_obstacle": "obstacle", "robot_wall": "wall"}.get(kind)
-        if not ok:
-            reasons = [f"{rid}: {_contact_text(m['contacts'])}" for rid, m in robots.items()
-                       if (m["contacts"][key] if key else sum(m["contacts"].values()))]
+        if not ok:  # the robots with the most such contacts first
+            own = {rid: (m["contacts"][key] if key else sum(m["contacts"].values())) for rid, m in robots.items()}
+            reasons = [f"{rid}: {_contact_text(robots[rid]['contacts'])}"
+                       for rid in sorted((r for r in own if own[r]), key=lambda r: -own[r])]
         ep = metrics.get("contact_episodes", {})
         kinds = [kind] if kind else list(ep)
         ctime = sum(ep[k]["contact_time"] for k in kinds if k in ep)

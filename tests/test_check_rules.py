@@ -162,7 +162,9 @@ def test_rule_semantics_on_hand_made_metrics():
     assert judge("stalled<=10").holds and not judge("stalled<=9").holds
     v = judge("trips>=1")
     assert (v.value, v.holds, v.reasons) == (0.0, False, ("b: no goal->home trip completed",))
-    assert judge("trips<=1").value == 2.0 and judge("trips<=1").reasons == ("a: 2 trips completed",)
+    assert judge("trips<=1").value == 2.0 and judge("trips<=1").reasons == ("a: more trips than allowed (2)",)
+    assert judge("trips>=3").reasons == ("a: fewer trips than required (2)", "b: no goal->home trip completed")
+    assert judge("stalled<=5").reasons == ("b: stalled (10 steps)",)
     assert judge("contacts.robot_wall=0").holds and not judge("contacts.robot_obstacle=0").holds
     assert judge("penetration<=0.02").holds and not judge("penetration<0.02").holds
     assert judge("impulse==1.5").holds and judge("impulse==1.5").rule.text == "impulse=1.5"

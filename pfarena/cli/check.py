@@ -45,7 +45,7 @@ def register(sub) -> None:
 SUMMARY_ABOVE = 20
 #: Robots listed in the summary's table, and ids named per failure reason.
 WORST = 5
-_REASON = re.compile(r"(.*?)(?: (at step \d+|robot=.*))?$")
+_REASON = re.compile(r"(.*?)(?: (at step \d+|robot=.*|\(\d+(?: steps)?\)))?$")
 
 
 def shown(text: str) -> str:
