@@ -1,5 +1,6 @@
 """The one module that imports pymunk: builds a Space from a Level, drives robots with forces,
-steps with enough substeps that nothing tunnels, and records real contacts as events.
+steps with enough substeps that nothing tunnels, and feeds real contacts to a contact book
+(:mod:`pfarena.contacts`: episodes with duration, penetration, impulse and place).
 
 No pymunk object escapes this module; callers get fresh numpy arrays.
 
@@ -37,13 +38,13 @@ speeds that actually occur.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 import pymunk.batch as pb
 
 from . import shapes
+from .contacts import KINDS, ContactBook
 from .level import Level
 
 TUNNEL_FRACTION = 0.5
@@ -52,27 +53,13 @@ DRIVE_HEADROOM = 2.0
 WALL_RADIUS = 1.0
 
 ROBOT, OBSTACLE, WALL = 1, 2, 3
-CONTACT_KINDS = {(ROBOT, ROBOT): "robot-robot", (ROBOT, OBSTACLE): "robot-obstacle", (ROBOT, WALL): "robot-wall"}
+CONTACT_KINDS = dict(zip(((ROBOT, ROBOT), (ROBOT, OBSTACLE), (ROBOT, WALL)), KINDS))
 
 _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 _SET_FIELDS = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
-_ARB_FIELDS = (pb.ArbiterFields.BODY_A_ID | pb.ArbiterFields.BODY_B_ID | pb.ArbiterFields.TOTAL_IMPULSE
-               | pb.ArbiterFields.IS_FIRST_CONTACT)
-
-
-@dataclass(frozen=True)
-class Contact:
-    """A new contact between a robot and something: kind, the two indices, the impulse magnitude.
-
-    ``a`` is a robot index; ``b`` a robot, obstacle or wall index (walls: 0 left, 1 right,
-    2 bottom, 3 top). ``substep`` counts substeps since the world was built.
-    """
-
-    kind: str
-    a: int
-    b: int
-    impulse: float
-    substep: int
+_AF = pb.ArbiterFields
+_ARB_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.POINT_A_1
+               | _AF.POINT_B_1 | _AF.DISTANCE_1)
 
 
 def _sizes(level: Level) -> list[float]:
@@ -130,7 +117,8 @@ class World:
         # Robots first (pymunk.batch then lists them first, in level order), then one static body per
         # obstacle and wall, so that an arbiter's body ids say exactly what touched what.
         self.bodies = []
-        self._who: dict[int, tuple[int, int]] = {}
+        #: pymunk body id -> global body index (robots, obstacles, walls: pfarena.contacts).
+        self._g: dict[int, int] = {}
         for i, rb in enumerate(level.robots):
             body = pymunk.Body(self.mass, math.inf)
             body.position = (rb.x, rb.y)
@@ -138,7 +126,7 @@ class World:
             shape.elasticity, shape.friction = ph.elasticity, ph.friction
             shape.collision_type = ROBOT
             space.add(body, shape)
-            self._who[body.id] = (ROBOT, i)
+            self._g[body.id] = i
             self.bodies.append(body)
         self.drive_force = drive_force(level)
         # The drive: one kinematic control body per robot, joined by a velocity-only servo
@@ -170,19 +158,29 @@ class World:
             body = pymunk.Body(body_type=pymunk.Body.STATIC)
             self._static(body, [pymunk.Segment(body, a, b, r)], WALL, j, ph)
 
-        # Contacts: a collision handler's `begin` marks the substep; only then are the space's
-        # arbiters read in bulk (ids, first-contact flag, impulse), so a step without new contacts
-        # costs nothing and a crowded one no Python call per persisting contact.
-        self._pending: list[Contact] = []
-        self._substep = 0
+        # Contacts (pfarena.contacts): a collision handler's `begin` marks the substep and notes the
+        # closing speed of the new pair; after that substep, and after every substep while pymunk
+        # lists any arbiter, the space's arbiters are read in bulk, and at the end of the step all
+        # the reads go to the contact book as arrays. A step without contacts costs nothing, and a
+        # crowded one no Python call per touching pair.
+        self.contacts = ContactBook(self.n, len(level.obstacles), len(walls))
+        #: pairs that began to touch in this substep: (key, closing speed, body a, body b, normal x, y, 1/m_a + 1/m_b)
+        self._begun: list[tuple] = []
+        #: pairs that began in this step, once solved: (code, closing speed before, after, normal x, y, 1/m sum)
+        self._new: list[tuple] = []
+        self._obs: list[tuple] = []  # this step's arbiter reads: (substep, int bytes, float bytes)
         self._dirty = False
+        self._t0, self._step_no = 0.0, 0
         for other in (ROBOT, OBSTACLE, WALL):
             space.on_collision(ROBOT, other, begin=self._begin)
+        ids = np.array(sorted(self._g), dtype=np.uintp)
+        self._ids_sorted = ids
+        self._g_of_sorted = np.array([self._g[int(i)] for i in ids], dtype=np.int64)
         alay = pb.get_arbiter_layout(_ARB_FIELDS)
         self._arb_buf = pb.Buffer()
-        self._arb_int = (alay.int_stride, alay[pb.ArbiterFields.BODY_A_ID][0], alay[pb.ArbiterFields.BODY_B_ID][0],
-                         alay[pb.ArbiterFields.IS_FIRST_CONTACT][0])
-        self._arb_float = (alay.float_stride, alay[pb.ArbiterFields.TOTAL_IMPULSE][0])
+        self._arb_int = (alay.int_stride, alay[_AF.BODY_A_ID][0], alay[_AF.BODY_B_ID][0], alay[_AF.CONTACT_COUNT][0])
+        self._arb_float = (alay.float_stride, alay[_AF.TOTAL_IMPULSE][0], alay[_AF.POINT_A_1][0],
+                           alay[_AF.POINT_B_1][0], alay[_AF.DISTANCE_1][0])
 
         self._buf = pb.Buffer()
         layout = pb.get_body_layout(_IO_FIELDS)
@@ -217,36 +215,96 @@ class World:
             shape.elasticity, shape.friction = ph.elasticity, ph.friction
             shape.collision_type = kind
         self.space.add(body, *parts)
-        self._who[body.id] = (kind, index)
+        offset = {OBSTACLE: self.n, WALL: self.n + len(self.level.obstacles)}[kind]
+        self._g[body.id] = offset + index
 
     def _begin(self, arbiter, space, data) -> None:
+        """A pair began to touch: note its closing speed along the normal (the velocities are the
+        ones that brought the shapes together: pymunk calls `begin` before it solves the substep)
+        and what :meth:`_impact_speeds` needs once the substep is solved."""
         self._dirty = True
+        try:
+            sa, sb = arbiter.shapes
+            ba, bb = sa.body, sb.body
+            va, vb, nrm = ba.velocity, bb.velocity, arbiter.normal
+            ga, gb = self._g[ba.id], self._g[bb.id]
+            lo, hi = (ga, gb) if ga < gb else (gb, ga)
+            inv_m = (2.0 if hi < self.n else 1.0) / self.mass
+            self._begun.append((lo * self.contacts.G + hi, (va.x - vb.x) * nrm.x + (va.y - vb.y) * nrm.y, ba, bb,
+                                nrm.x, nrm.y, inv_m))
+        except Exception:  # noqa: BLE001 - never raise inside pymunk's step; the speed stays unknown (NaN)
+            pass
 
-    def _collect(self) -> None:
-        """Read the arbiters after a substep in which a contact began; record the first contacts."""
+    def _read_arbiters(self, k: int, n: int) -> bool:
+        """After substep ``k`` of ``n``: keep a copy of the space's arbiters (one bulk read) for
+        :meth:`_flush`, and note the solved closing speed of each pair that began in it (one
+        Python step per new pair, none per touching pair). True if pymunk listed any arbiter."""
         self._dirty = False
-        self._arb_buf.clear()
-        pb.get_space_arbiters(self.space, _ARB_FIELDS, self._arb_buf)
-        si, ia, ib, ifirst = self._arb_int
-        ints = np.frombuffer(self._arb_buf.int_buf(), dtype=np.uintp).reshape(-1, si)
-        sf, fimp = self._arb_float
-        floats = np.frombuffer(self._arb_buf.float_buf(), dtype=np.float64).reshape(-1, sf)
-        first = np.flatnonzero(ints[:, ifirst])
-        if not len(first):
-            return
-        imp = np.hypot(floats[first, fimp], floats[first, fimp + 1]).tolist()
-        who = self._who
-        sub = self._substep
-        for ida, idb, j in zip(ints[first, ia].tolist(), ints[first, ib].tolist(), imp):
-            ka, xa = who[ida]
-            kb, xb = who[idb]
-            if ka != ROBOT:
-                ka, xa, kb, xb = kb, xb, ka, xa
-            if ka != ROBOT:
-                continue
-            if kb == ROBOT and xb < xa:
-                xa, xb = xb, xa
-            self._pending.append(Contact(CONTACT_KINDS[(ka, kb)], xa, xb, j, sub))
+        buf = self._arb_buf
+        buf.clear()
+        pb.get_space_arbiters(self.space, _ARB_FIELDS, buf)
+        ints = bytes(buf.int_buf())  # copies: the buffer is reused by the next read
+        if not ints:
+            self._begun.clear()
+            return False
+        self._obs.append((k, ints, bytes(buf.float_buf())))
+        if self._begun:
+            for key, c0, ba, bb, nx, ny, inv_m in self._begun:
+                va, vb = ba.velocity, bb.velocity
+                self._new.append((key * (n + 1) + k, c0, (va.x - vb.x) * nx + (va.y - vb.y) * ny, nx, ny, inv_m))
+            self._begun.clear()
+        return True
+
+    def _flush(self, n: int, h: float) -> None:
+        """Hand the step's arbiter reads to the contact book in one batch: pairs (global indices),
+        substeps, impulse magnitudes, depths, contact points and the impact speeds of new pairs
+        (:meth:`_impact_speeds`)."""
+        si, ia, ib, icount = self._arb_int
+        sf, fimp, fpa, fpb, fd1 = self._arb_float
+        obs = self._obs
+        ints = np.frombuffer(b"".join(o[1] for o in obs), dtype=np.uintp).reshape(-1, si)
+        floats = np.frombuffer(b"".join(o[2] for o in obs), dtype=np.float64).reshape(-1, sf)
+        sub = np.repeat(np.array([o[0] for o in obs], dtype=np.int64),
+                        np.array([len(o[1]) // (8 * si) for o in obs], dtype=np.int64))
+        obs.clear()
+        count = ints[:, icount]
+        if not count.all():  # pymunk also lists the arbiters it keeps for a few substeps after a
+            touch = np.flatnonzero(count)  # separation (its collision persistence), with no contact points
+            ints, floats, sub = ints[touch], floats[touch], sub[touch]
+        g = self._g_of_sorted[np.searchsorted(self._ids_sorted, ints[:, ia:ib + 1] if ib == ia + 1 else ints[:, [ia, ib]])]
+        lo, hi = np.minimum(g[:, 0], g[:, 1]), np.maximum(g[:, 0], g[:, 1])
+        # every shape is a circle or a thick segment: one contact point per touching pair
+        depth = np.maximum(-floats[:, fd1], 0.0)
+        jvec = floats[:, fimp:fimp + 2]
+        imp = np.hypot(jvec[:, 0], jvec[:, 1])
+        pts = floats[:, fpa:fpa + 2] + floats[:, fpb:fpb + 2]
+        pts *= 0.5
+        times = self._t0 + h * np.arange(n + 1)
+        codes = speeds = None
+        if self._new:
+            codes, speeds = self._impact_speeds((lo * self.contacts.G + hi) * (n + 1) + sub, jvec)
+        self.contacts.observe_step(lo, hi, sub, imp, depth, pts, times, self._step_no, codes, speeds)
+
+    def _impact_speeds(self, obs_codes: np.ndarray, impulses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The impact speed of each pair that began in this step: the closing speed the contact
+        itself had to stop. That is the closing speed the bodies brought into their first substep,
+        unless their drives were already parting them within it: then it is the closing speed they
+        would have had at its end without this contact's impulse (the solved closing speed plus the
+        contact's normal impulse times ``1/m_a + 1/m_b``), which is <= 0 when the contact needed no
+        impulse at all. ``obs_codes`` ``(K,)`` name every observation (pair and substep),
+        ``impulses`` ``(K, 2)`` are their impulse vectors. Returns sorted codes and speeds."""
+        rec = np.array(self._new, dtype=np.float64).reshape(-1, 6)
+        codes = np.array([r[0] for r in self._new], dtype=np.int64)  # exact: float64 would round large codes
+        self._new.clear()
+        order = np.argsort(obs_codes)
+        sc = obs_codes[order]
+        at = np.minimum(np.searchsorted(sc, codes), len(sc) - 1)
+        j = np.where(sc[at] == codes, order[at], -1)
+        c0, c1, nx, ny, inv_m = rec[:, 1], rec[:, 2], rec[:, 3], rec[:, 4], rec[:, 5]
+        jn = np.abs(impulses[j, 0] * nx + impulses[j, 1] * ny)
+        speed = np.where(j >= 0, np.minimum(c0, c1 + jn * inv_m), np.nan)
+        o = np.argsort(codes)
+        return codes[o], speed[o]
 
     def _read(self) -> None:
         self._buf.clear()
@@ -287,11 +345,20 @@ class World:
 
         return min(need, MAX_SUBSTEPS)
 
-    def step(self, velocity_command: np.ndarray) -> list[Contact]:
+    def set_velocities(self, velocities: np.ndarray) -> None:
+        """Give the robots these velocities ``(N, 2)`` units/s (applied at the next :meth:`step`):
+        a scene's initial state, e.g. robots coasting at a known speed."""
+        v = np.array(velocities, dtype=np.float64).reshape(self.n, 2)
+        if not np.isfinite(v).all():
+            raise ValueError("velocities: must be finite")
+        self._vel = v
+
+    def step(self, velocity_command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance one control step (``dt``) with each robot's drive servoing toward
         ``velocity_command`` ``(N, 2)`` units/s (finite; the caller checks it).
 
-        Returns the contacts that began during the step.
+        Returns the rows in :attr:`contacts` of the episodes that began, and of those that ended,
+        during the step.
         """
         rec = self._ctrl_rec  # every body's record: robots' as last read, so the write keeps them
         rec[self._rows, self._pos_slice] = self._pos
@@ -303,12 +370,18 @@ class World:
         n = self.substeps_for(velocity_command)
         self.last_substeps = n
         h = self.dt / n
+        book = self.contacts
+        book.start_step()
+        self._t0, self._step_no = self._step_no * self.dt, self._step_no + 1
         step = self.space.step
-        for _ in range(n):
+        # arbiters are read after every substep from the first one in which a pair touches (or
+        # began to) until pymunk lists none; the step's reads go to the book together
+        listed = bool(book.touching)
+        for k in range(1, n + 1):
             step(h)
-            self._substep += 1
-            if self._dirty:
-                self._collect()
+            if listed or self._dirty:
+                listed = self._read_arbiters(k, n)
+        if self._obs or book.touching:
+            self._flush(n, h)
         self._read()
-        out, self._pending = self._pending, []
-        return out
+        return book.step_changes()

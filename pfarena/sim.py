@@ -13,19 +13,25 @@ A control step, for all robots at once (numpy masks, no Python loop over robots)
 6. stall detection: net motion below ``stall_distance`` over ``stall_window`` steps; a stalled
    robot starts an escape (``controller.escape``).
 
+Steps 2-3 and the escape are the default controller's, :class:`pfarena.controllers.field.FieldController`;
+``Simulation(level, controller=...)`` puts any other in its place (:mod:`pfarena.controllers.base`),
+and ``step(command)`` takes one step's velocities from outside. Whoever produced it, the command is
+checked (finite, ``(N, 2)``), bounded to ``max_step / dt`` and zeroed for busy robots before the
+physics sees it.
+
 Time is an integer tick ``step``; ``time = step * dt``. Randomness comes from one
 ``np.random.default_rng(seed)`` per simulation.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterator
 
 import numpy as np
 
 from .controller import Controller
-from .escape import Escape
+from .controllers.base import ControllerError, TeamState, check_command
 from .level import Level
 from .modes import CHARGING, DEPLETED, MODES, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
 from .physics import World, drive_force
@@ -36,10 +42,12 @@ class Event:
     """Something that happened at a control step.
 
     ``kind``: ``goal``, ``home`` (arrivals), ``charge`` (charging began), ``charged`` (full again),
-    ``depleted``, ``stall``, ``unstall``, or ``contact``. ``robot`` is a robot id; ``other`` the id of
-    the place or body involved (for contacts, the other robot, obstacle or wall); ``detail``
-    holds the contact kind; ``value`` the contact impulse, or the battery level (for ``charge``:
-    the battery the robot arrived with, before charging; for ``charged``: after).
+    ``depleted``, ``stall``, ``unstall``, ``contact`` (a contact episode began) or ``separate`` (it
+    ended). ``robot`` is a robot id; ``other`` the id of the place or body involved (for contacts,
+    the other robot, obstacle or wall); ``detail`` holds the contact kind; ``value`` the closing
+    speed at impact (``contact``, units/s), the episode's summed impulse (``separate``), or the
+    battery level (for ``charge``: the battery the robot arrived with, before charging; for
+    ``charged``: after). The episodes themselves are in :attr:`Simulation.contacts`.
     """
 
     step: int
@@ -63,6 +71,16 @@ class Snapshot:
     targets: np.ndarray  # (N,) int, index into Simulation.place_ids
     odometer: np.ndarray  # (N,) distance travelled so far
     events: tuple[Event, ...] = ()
+    #: Where the contact episodes that touched during this step touched last, (M, 2) world units, and
+    #: (M,) bool: True for those that began in this step.
+    contact_points: np.ndarray = field(default_factory=lambda: _NO_POINTS)
+    contact_new: np.ndarray = field(default_factory=lambda: _NO_NEW)
+
+
+_NO_POINTS = np.zeros((0, 2))
+_NO_POINTS.flags.writeable = False
+_NO_NEW = np.zeros(0, dtype=bool)
+_NO_NEW.flags.writeable = False
 
 
 class Simulation:
@@ -73,14 +91,14 @@ class Simulation:
     >>> for snap in sim.run(100): pass  # doctest: +SKIP
     """
 
-    def __init__(self, level: Level, seed: int | None = None):
+    def __init__(self, level: Level, seed: int | None = None, controller=None, brake: bool = False):
         self.level = level
         self.seed = level.run.seed if seed is None else int(seed)
         self.rng = np.random.default_rng(self.seed)
         self.ctrl = Controller(level, accel=drive_force(level) / level.physics.robot_mass)
         self.world = World(level)
-        self.escape = Escape(level, self.rng)
         self.dt = level.run.dt
+        self._wire_controller(level, controller, brake)
         n = self.n = len(level.robots)
         self.robot_ids = tuple(r.id for r in level.robots)
 
@@ -126,12 +144,94 @@ class Simulation:
         self._history = np.repeat(self._pos[None], self.window, axis=0)
         self._window_start = np.zeros(n, dtype=np.int64)  # step at which each robot's stall window began
         self._last_events: tuple[Event, ...] = ()
+        self._contact_points = (_NO_POINTS, _NO_NEW)
+        self._obstacle_ids = tuple(o.id for o in level.obstacles)
         from .metrics import MetricsCollector
 
         self._metrics = MetricsCollector(self)
         self._refresh_places()
         self._update_chargers()
         self._metrics.update(self.snapshot())
+
+    # -- the controller ------------------------------------------------------------------------
+
+    def _wire_controller(self, level: Level, controller, brake: bool) -> None:
+        """The controller that drives the robots (default: the paper's field controller, with its
+        escape), set up with this run's level and generator; ``brake`` applies the field's safety
+        brake to the commands of any other controller, or to :meth:`step`'s ``command``."""
+        from .controllers.field import FieldController
+
+        if controller is None:
+            controller = FieldController()
+        elif not callable(getattr(controller, "command", None)):
+            raise TypeError(f"controller: {type(controller).__name__} has no command(state) method")
+        self.controller = controller
+        self.is_field = isinstance(controller, FieldController)
+        setup = getattr(controller, "setup", None)
+        if callable(setup):
+            setup(level, self.rng)
+        #: The field controller's escape (its state arrays), or None for another controller.
+        self.escape = controller.escape if self.is_field else None
+        self.max_speed = level.controller.max_step / level.run.dt
+        self.brake = bool(brake)
+        self._brake_ctrl = None
+        if self.brake:
+            lv = level if level.controller.safety == "brake" else level.with_overrides({"controller.safety": "brake"})
+            self._brake_ctrl = Controller(lv, accel=drive_force(level) / level.physics.robot_mass)
+        self._sense_cache: dict = {}
+
+    def team_state(self) -> TeamState:
+        """The state the controller sees at the next step (:class:`~pfarena.controllers.base.TeamState`):
+        read-only views of the simulation's arrays, valid until the next step. The next step's
+        mode switches (a battery below the threshold latches ``to_charger``) are made first, as
+        the step itself would make them, so an outside controller given this state commands
+        exactly what the simulation's own controller would."""
+        busy = self.depleted | self.charging
+        self._switch_modes(busy, np.count_nonzero(busy))
+        return self._team_state()
+
+    def _team_state(self) -> TeamState:
+        modes, targets = self._labels()
+        views = []
+        for a in (self._pos, self.battery, self.to_charger | self.charging, self.depleted | self.charging,
+                  self.stalled, self._task_pos, self._charger_pos if self.has_chargers else None):
+            if a is not None:
+                a = a.view()
+                a.flags.writeable = False
+            views.append(a)
+        pos, bat, to_charger, busy, stalled, task_pos, charger_pos = views
+        return TeamState(self.step_count, self.time, self.dt, self.max_speed, pos, self.world.velocities, bat,
+                         modes, targets, self.place_pos[targets], task_pos, charger_pos, to_charger, busy, stalled,
+                         self.ctrl.robot_r, self.ctrl.obstacles, self.ctrl.obs_r,
+                         (self.level.width, self.level.height), self._sense_cache)
+
+    def _command(self, command, busy: np.ndarray, any_busy: int) -> np.ndarray:
+        """The velocities ``(N, 2)`` units/s that go to the physics this step: ``command`` or the
+        controller's, checked and bounded to ``max_speed`` (:func:`check_command`), 0 for busy
+        robots, and through the safety brake when ``brake`` was asked for."""
+        external = command is not None
+        if not external:
+            try:
+                command = self.controller.command(self._team_state())
+            except (ControllerError, KeyboardInterrupt):
+                raise
+            except Exception as e:
+                if self.is_field:
+                    raise
+                from .controllers.loader import one_line
+
+                raise ControllerError(f"controller {type(self.controller).__name__}.command raised at step "
+                                      f"{self.step_count + 1}: {one_line(e)}") from e
+        who = "step(command)" if external else f"controller {type(self.controller).__name__}.command"
+        cmd = check_command(command, self.n, self.max_speed, self.robot_ids, who)
+        if any_busy:
+            cmd[busy] = 0.0
+        if self._brake_ctrl is not None and (external or not self.is_field):
+            b = self._brake_ctrl
+            pos, k, w = self._terms()
+            b.gradients(self._pos, pos, k, w)  # this step's neighbours, for the brake
+            cmd = b.safe_velocity(cmd)
+        return cmd
 
     # -- read-only state ---------------------------------------------------------------------
 
@@ -193,7 +293,13 @@ class Simulation:
         for a in arrays:
             a.flags.writeable = False
         pos, vel, bat, odo = arrays
-        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events)
+        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events,
+                        *self._contact_points)
+
+    @property
+    def contacts(self):
+        """Every contact episode so far: the :class:`pfarena.contacts.ContactBook`."""
+        return self.world.contacts
 
     def metrics(self) -> dict:
         """Run metrics so far (see :mod:`pfarena.metrics`)."""
@@ -261,12 +367,10 @@ class Simulation:
         self.charger_of[rows] = self.charger_idx[nearest]
         self._charger_pos = self.place_pos[self.charger_of]
 
-    def step(self) -> Snapshot:
-        """Advance one control step and return the new snapshot."""
-        step_no = self.step_count + 1
-        busy = self.depleted | self.charging  # robots that do not move this step
-        any_busy = np.count_nonzero(busy)
-
+    def _switch_modes(self, busy: np.ndarray, any_busy: int) -> None:
+        """Switch mode: latch ``to_charger`` for robots whose battery fell below the threshold;
+        sum mode: point robots at their nearest charger. Idempotent until the next physics step
+        (:meth:`team_state` runs it early, so a state read between steps is the one the step uses)."""
         if self.switch:
             latch = self.battery < self.threshold
             latch &= ~self.to_charger
@@ -278,19 +382,23 @@ class Simulation:
         else:
             self._update_chargers()
 
-        pos, k, w = self._terms()
-        grad, rep = self.ctrl.gradients(self._pos, pos, k, w)
-        virtual = self.escape.gradient(self._pos)
-        if virtual is not None:
-            grad += virtual
-            rep += virtual
-        cmd = self.ctrl.step(grad, self.rng, self._pos, pos[:, 0])
-        cmd = self.escape.steer(cmd, rep, self._pos, pos[:, 0])
-        if any_busy:
-            cmd[busy] = 0.0
-        cmd *= self.inv_dt
-        cmd = self.ctrl.safe_velocity(cmd)
-        contacts = self.world.step(cmd)
+    def step(self, command=None) -> Snapshot:
+        """Advance one control step and return the new snapshot.
+
+        ``command``: velocities ``(N, 2)`` units/s for this step instead of the controller's (the
+        controller is then not called). Either way the command is checked and bounded
+        (:meth:`_command`); a NaN, an infinite value or a wrong shape raises
+        :class:`~pfarena.controllers.base.CommandError` before anything moves.
+        """
+        step_no = self.step_count + 1
+        busy = self.depleted | self.charging  # robots that do not move this step
+        any_busy = np.count_nonzero(busy)
+        self._switch_modes(busy, any_busy)
+
+        cmd = self._command(command, busy, any_busy)
+        began, ended = self.world.step(cmd)
+        contacts = len(began) or len(ended)
+        self._note_contact_points(contacts)
 
         new_pos = self.world.positions
         delta = new_pos - self._pos
@@ -367,22 +475,27 @@ class Simulation:
             stalled &= (step_no - self._window_start) >= self.window
             stalled &= ~idle
         changed = stalled ^ self.stalled
-        self.stalled = stalled
-        # escape: a stalled robot that is not escaping already starts (again)
-        self.escape.tick()
-        if np.count_nonzero(stalled):
-            self.escape.start(stalled & ~self.escape.active, self._pos)
+        self.stalled = stalled  # the field controller's escape starts from it (pfarena.controllers.field)
 
         events = ()
         if contacts or any_flat or np.count_nonzero(arrived | start | done | changed):
             events = self._events(step_no, arrived, was_home, task, start, done, flat, stalled & changed,
-                                  changed & ~stalled, contacts)
+                                  changed & ~stalled, began, ended)
         self._last_events = events
         snap = self.snapshot()
         self._metrics.update(snap)
         return snap
 
-    def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, contacts):
+    def _note_contact_points(self, changed: bool) -> None:
+        """The contact points of the step for its snapshot (nothing to do while nothing touches)."""
+        if changed or self.world.contacts.touching:
+            pts, new = self.world.contacts.step_points()
+            pts.flags.writeable = new.flags.writeable = False
+            self._contact_points = (pts, new)
+        elif len(self._contact_points[0]):
+            self._contact_points = (_NO_POINTS, _NO_NEW)
+
+    def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, began, ended):
         """Build the step's events; loops run over the robots an event happened to, not over all robots."""
         events: list[Event] = []
         ids, pids = self.robot_ids, self.place_ids
@@ -400,15 +513,14 @@ class Simulation:
             events.append(Event(step_no, "stall", ids[i], pids[targets[i]]))
         for i in np.flatnonzero(end_stall):
             events.append(Event(step_no, "unstall", ids[i]))
-        lv = self.level
-        for c in contacts:
-            if c.kind == "robot-robot":
-                other = ids[c.b]
-            elif c.kind == "robot-obstacle":
-                other = lv.obstacles[c.b].id
-            else:
-                other = ("wall-left", "wall-right", "wall-bottom", "wall-top")[c.b]
-            events.append(Event(step_no, "contact", ids[c.a], other, c.kind, c.impulse))
+        book = self.world.contacts
+        for kind, rows, value in (("contact", began, "impact_speed"), ("separate", ended, "impulse")):
+            if len(rows):
+                robots = book.column_at("a", rows)
+                others = book.other_ids(rows, ids, self._obstacle_ids)
+                kinds = book.kinds_at(rows)
+                for a, other, k, v in zip(robots.tolist(), others, kinds, book.column_at(value, rows).tolist()):
+                    events.append(Event(step_no, kind, ids[a], other, k, v))
         return tuple(events)
 
     def run(self, steps: int | None = None) -> Iterator[Snapshot]:

@@ -15,9 +15,11 @@ from pathlib import Path
 
 from .common import (
     UsageError,
+    add_controller_args,
     add_set_arg,
     apply_sets,
     check_extension,
+    controller_factory,
     load,
     nonneg_int,
     positive_int,
@@ -35,8 +37,11 @@ def register(sub) -> None:
     p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
     p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
     add_set_arg(p)
+    add_controller_args(p)
     p.add_argument("--metrics", metavar="FILE", help="write run metrics as JSON")
     p.add_argument("--trace", metavar="FILE", help="write a CSV row per robot per control step")
+    p.add_argument("--contacts", metavar="FILE", help="write a CSV row per contact episode (kind, a, b, begin_step, "
+                   "end_step, duration_s, x, y, impact_speed, peak_penetration, impulse)")
     p.add_argument("--gif", metavar="FILE", help="write an animated GIF of the frames")
     p.add_argument("--scale", metavar="PX_PER_UNIT", type=float, default=40.0,
                    help="pixels per world unit (default 40: 800 px for a 20-unit world)")
@@ -58,12 +63,18 @@ def register(sub) -> None:
 
 
 TRACE_COLUMNS = ("step", "time", "robot", "x", "y", "vx", "vy", "battery", "target", "mode")
+#: ``--contacts``: one row per episode. ``a`` is a robot id, ``b`` a robot or obstacle id or a wall
+#: (``wall-left``, ...); ``end_step`` is empty for an episode still touching when the run ended
+#: (its ``duration_s`` then runs to the end); ``x, y`` where it began.
+CONTACT_COLUMNS = ("kind", "a", "b", "begin_step", "end_step", "duration_s", "x", "y", "impact_speed",
+                   "peak_penetration", "impulse")
 
 
 #: The file name endings each file output accepts (a GIF is refused as ``x.png``: exit 2).
-EXTENSIONS = {"metrics": (".json",), "trace": (".csv",), "gif": (".gif",), "apng": (".png", ".apng"),
-              "mp4": (".mp4",)}
-_FORMAT_NAMES = {"metrics": "JSON", "trace": "CSV", "gif": "GIF", "apng": "animated PNG", "mp4": "MP4"}
+EXTENSIONS = {"metrics": (".json",), "trace": (".csv",), "contacts": (".csv",), "gif": (".gif",),
+              "apng": (".png", ".apng"), "mp4": (".mp4",)}
+_FORMAT_NAMES = {"metrics": "JSON", "trace": "CSV", "contacts": "CSV", "gif": "GIF", "apng": "animated PNG",
+                 "mp4": "MP4"}
 
 
 def _check_file_target(path: str | None, overwrite: bool) -> None:
@@ -81,16 +92,19 @@ def run(args) -> int:
         raise UsageError(f"--scale: must be in (0, 200], got {args.scale:g}")
     if not (0 < args.fps <= 100):
         raise UsageError(f"--fps: must be in (0, 100], got {args.fps:g}")
-    for f in (args.metrics, args.trace, args.gif, args.apng, args.mp4):
+    for f in (args.metrics, args.trace, args.contacts, args.gif, args.apng, args.mp4):
         _check_file_target(f, args.overwrite)
+    factory = controller_factory(args)
+    controller = factory(level) if factory else None  # a bad --controller fails before any output
     view_of = _robot_index(level, args.field_of) if args.field_of else None
     if args.show:
         given = [flag for flag, v in (("--frames", args.frames), ("--gif", args.gif), ("--apng", args.apng),
-                                      ("--mp4", args.mp4), ("--trace", args.trace), ("--metrics", args.metrics)) if v]
+                                      ("--mp4", args.mp4), ("--trace", args.trace), ("--metrics", args.metrics),
+                                      ("--contacts", args.contacts)) if v]
         if given:
             raise UsageError(f"--show plays the run live and writes nothing; drop {', '.join(given)} "
                              "(or run once more without --show)")
-        return _run_show(args, level, steps, every, view_of)
+        return _run_show(args, level, steps, every, view_of, controller)
     if view_of is not None and not (args.frames or args.gif or args.apng or args.mp4):
         raise UsageError("--field-of draws into frames: add --frames, --gif, --apng, --mp4 or --show")
     if args.mp4:
@@ -124,6 +138,7 @@ def run(args) -> int:
             fh = stack.enter_context(outs.file(args.trace, "w", newline=""))
             trace = csv.writer(fh)
             trace.writerow(TRACE_COLUMNS)
+        contacts_out = outs.file(args.contacts, "w", newline="") if args.contacts else None
         metrics_out = outs.file(args.metrics, "w") if args.metrics else None
         # a path that cannot be used at all is named first (above); then one whose name says the
         # wrong format, e.g. --gif x.png: refused, exit 2, nothing is written
@@ -132,7 +147,7 @@ def run(args) -> int:
                 check_extension(f"--{name}", getattr(args, name), endings, _FORMAT_NAMES[name])
         # the heavy set-up comes after every output path was checked, so a bad path fails fast
         renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend) if want_frames else None
-        sim = Simulation(level, seed=args.seed)
+        sim = Simulation(level, seed=args.seed, controller=controller, brake=args.brake)
         view = None
         if renderer and view_of is not None:
             from ..render.fieldview import FieldView
@@ -172,6 +187,8 @@ def run(args) -> int:
         metrics["every"] = every
         metrics["seed"] = sim.seed
         metrics["level"] = level.name
+        if args.controller:
+            metrics["controller"] = args.controller
         if args.gif:
             with gif_out as fh:
                 _write_gif(fh, frames_dir, n_frames, args.fps)
@@ -182,6 +199,9 @@ def run(args) -> int:
                 write_apng(fh, _read_frames(frames_dir, n_frames), args.fps)
         if args.mp4:
             _write_mp4(mp4_out, frames_dir, n_frames, args.fps)
+        if args.contacts:
+            with contacts_out as fh:
+                write_contacts(fh, sim)
         if args.metrics:
             with metrics_out as fh:
                 json.dump(metrics, fh, indent=2, allow_nan=False)
@@ -198,6 +218,9 @@ def run(args) -> int:
     for label, path in (("trace", args.trace), ("metrics", args.metrics)):
         if path:
             print(f"  {label}: {path}")
+    if args.contacts:
+        n_ep = sim.contacts.count
+        print(f"  contacts: {args.contacts} ({n_ep} episode{'' if n_ep == 1 else 's'})")
     return 0
 
 
@@ -242,7 +265,7 @@ def _write_mp4(out, frames_dir: Path, n: int, fps: float) -> None:
             shutil.copyfileobj(src, fh)
 
 
-def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
+def _run_show(args, level, steps: int, every: int, view_of: int | None, controller=None) -> int:
     """``--show``: step the run on the window's timer, one frame per ``every`` steps."""
     from ..render.frames import FrameRenderer
     from ..render.live import LiveWindow, interactive_backend
@@ -254,7 +277,7 @@ def _run_show(args, level, steps: int, every: int, view_of: int | None) -> int:
         raise RuntimeError(f"--show needs a window, but matplotlib's backend is {matplotlib.get_backend()!r} "
                            "(no display?); use --gif/--apng/--mp4 instead")
     renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend)
-    sim = Simulation(level, seed=args.seed)
+    sim = Simulation(level, seed=args.seed, controller=controller, brake=args.brake)
     view = None
     if view_of is not None:
         from ..render.fieldview import FieldView
@@ -297,6 +320,29 @@ def _trace_rows(trace, snap, ids, pids, modes) -> None:
         (step, time, ids[i], repr(float(pos[i, 0])), repr(float(pos[i, 1])), repr(float(vel[i, 0])),
          repr(float(vel[i, 1])), repr(float(bat[i])), pids[tgt[i]] if tgt[i] >= 0 else "", modes[mode[i]])
         for i in range(len(ids)))
+
+
+def write_contacts(fh, sim) -> int:
+    """Write ``sim``'s contact episodes as CSV (CONTACT_COLUMNS) to the text file ``fh``; returns
+    the number of rows. Columns are read from the contact book in bulk."""
+    import numpy as np
+
+    from ..contacts import KINDS
+    from ..textsafe import csv_text
+
+    book = sim.contacts
+    rows = np.arange(book.count)
+    kinds = [KINDS[k] for k in book.column("kind").tolist()]
+    robot_ids = [csv_text(i) for i in sim.robot_ids]
+    others = [csv_text(o) for o in book.other_ids(rows, sim.robot_ids, [o.id for o in sim.level.obstacles])]
+    end = book.column("end_step")
+    w = csv.writer(fh)
+    w.writerow(CONTACT_COLUMNS)
+    floats = [book.column(c).tolist() for c in ("duration", "x", "y", "impact_speed", "peak_penetration", "impulse")]
+    w.writerows((k, robot_ids[a], b, s, "" if e < 0 else e, *map(repr, vals))
+                for k, a, b, s, e, *vals in zip(kinds, book.column("a").tolist(), others,
+                                                book.column("begin_step").tolist(), end.tolist(), *floats))
+    return book.count
 
 
 def _write_gif(fh, frames_dir: Path, n: int, fps: float) -> None:
