@@ -9,7 +9,7 @@ The default set is 20, 50 and 200 robots x 10 and 40 obstacles x seeds 0-9, 3,00
 * ``stalled_pct``: % of robot-steps spent in the stalled mode;
 * ``stuck``: robots with no arrival and no charge in the last ``stuck_window`` steps (a flat
   robot counts as stuck);
-* ``contacts_*_per_1k``: contact events per 1,000 robot-steps, by kind;
+* ``contacts_*_per_1k``: contact episodes per 1,000 robot-steps, by kind;
 * ``depleted``: robots whose battery ran flat;
 * ``check``: whether ``pfarena check`` (no contact, no depletion, a trip for every robot) passes.
 

@@ -98,14 +98,14 @@ def test_thin_shapes_are_never_tunnelled_or_entered(make_level, item, start, vel
     o = lv.obstacles[0]
     w = P.World(lv)
     side0 = np.sign(shapes.clearance(o, [start], 0.0)[1][0] @ np.asarray(velocity))
-    contacts = []
     for _ in range(10):
-        contacts += w.step(np.array([velocity]))
+        w.step(np.array([velocity]))
         p = w.positions
         c, n = shapes.clearance(o, p, 0.0)
         assert c[0] > -0.5 * 0.1, (c, p)  # the centre never gets inside, even by half a radius
         assert np.sign(n[0] @ np.asarray(velocity)) == side0  # still on the side it came from
-    assert [c.kind for c in contacts] == ["robot-obstacle"]
+    episodes = {k: e["episodes"] for k, e in w.contacts.stats().items()}
+    assert episodes == {"robot_robot": 0, "robot_obstacle": 1, "robot_wall": 0}
 
 
 def test_robots_pass_shaped_obstacles_without_contact():

@@ -164,7 +164,7 @@ class Core:
         self.sim = Simulation(self.level, seed=self.seed, controller=_Driven(), brake=self.options.brake)
         m = self.sim._metrics
         self._trips = m.trips.copy()
-        self._contacts = m.contacts.sum(axis=1)
+        self._contacts = m.book.per_robot()[0].sum(axis=1)
         self._battery = self.sim.battery.copy()
         self._depleted = self.sim.depleted.copy()
         self.state = self.sim.team_state()
@@ -192,7 +192,7 @@ class Core:
             self.renderer.observe(self.snap)
         m = sim._metrics
         trips = m.trips.copy()
-        contacts = m.contacts.sum(axis=1)
+        contacts = m.book.per_robot()[0].sum(axis=1)
         battery = sim.battery
         self.state = st = sim.team_state()  # with the next step's mode switches made (idempotent)
         dist = self._target_distance(st)
@@ -283,11 +283,11 @@ class Core:
         m = self.sim._metrics
         names = [MODES[k] for k in self.state.modes.tolist()]
         return [{"mode": a, "battery": b, "trips": t, "contacts": c} for a, b, t, c in
-                zip(names, self.sim.battery.tolist(), m.trips.tolist(), m.contacts.sum(axis=1).tolist())]
+                zip(names, self.sim.battery.tolist(), m.trips.tolist(), m.book.per_robot()[0].sum(axis=1).tolist())]
 
     def team_info(self) -> dict:
         t = self.sim._metrics
-        return {"step": self.sim.step_count, "trips": int(t.trips.sum()), "contacts": int(sum(t.pair_contacts.values())),
+        return {"step": self.sim.step_count, "trips": int(t.trips.sum()), "contacts": int(t.book.count),
                 "depleted": int(np.count_nonzero(self.sim.depleted)), "events": len(self.snap.events)}
 
     def render(self):
