@@ -336,8 +336,14 @@ class World:
         """Substeps for the next control step: the level's count, or more when a robot is (or is
         commanded to be) faster than ``max_step / dt`` (module docstring)."""
         v = self._vel
-        peak2 = max(float(np.max(np.einsum("ij,ij->i", v, v), initial=0.0)),
-                    float(np.max(np.einsum("ij,ij->i", velocity_command, velocity_command), initial=0.0)))
+        if not self.n:
+            return self.substeps
+        # cheap bound first: |v| <= sqrt(2) * max |component|
+        bound = 1.4142135623730951 * max(float(np.abs(v).max()), float(np.abs(velocity_command).max()))
+        if bound * self.dt <= self.max_travel * self.substeps:
+            return self.substeps
+        peak2 = max(float(np.einsum("ij,ij->i", v, v).max()),
+                    float(np.einsum("ij,ij->i", velocity_command, velocity_command).max()))
         need = math.ceil(math.sqrt(peak2) * self.dt / self.max_travel - 1e-9)
         if need <= self.substeps:
             return self.substeps
