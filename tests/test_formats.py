@@ -6,6 +6,7 @@ and Tiled's JSON map format reference. Every imported level is checked by pfaren
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -245,6 +246,8 @@ def test_tiled_round_trip_gives_the_same_level(paper_level):
         back = read_tiled(json.dumps(doc).encode())
         assert not back.warnings
         assert parse_level(back.level) == paper_level
+    with_schema = dataclasses.replace(paper_level, schema="../pfarena/data/level.schema.json")
+    assert parse_level(read_tiled(json.dumps(to_tiled(with_schema)).encode()).level) == with_schema
     imported = parse_level(irsim("collision_avoidance.yaml").level)
     assert parse_level(read_tiled(json.dumps(to_tiled(imported)).encode()).level) == imported
 

@@ -280,14 +280,17 @@ class LevelBuilder:
 
     def level(self, name: str, description: str, sections: dict | None = None,
               notes: dict | None = None) -> dict:
-        out: dict[str, Any] = {"format": "pfarena-level", "version": 1, "name": name}
+        sections = dict(sections or {})
+        schema = sections.pop("$schema", None)
+        out: dict[str, Any] = {"$schema": schema} if schema else {}
+        out.update({"format": "pfarena-level", "version": 1, "name": name})
         if description:
             out["description"] = description
         out["world"] = {"width": q(self.width), "height": q(self.height)}
         out["obstacles"] = self.obstacles
         out["robots"] = self.robots
         out.update(self.places)
-        for sec, values in (sections or {}).items():
+        for sec, values in sections.items():
             if values:
                 out[sec] = values
         if notes:

@@ -47,7 +47,7 @@ ALIASES = {"wall": "obstacle", "obstacles": "obstacle", "walls": "obstacle", "ro
 #: The properties each kind reads.
 OBJECT_PROPS = {"obstacle": ("thickness", "radius"), "robot": ("radius", "battery", "goal", "home"),
                 "home": (), "goal": (), "charger": ()}
-MAP_PROPS = ("units_per_pixel", "world_width", "world_height", "name", "description")
+MAP_PROPS = ("units_per_pixel", "world_width", "world_height", "name", "description", "$schema")
 DEFAULT_ROBOT_RADIUS = 0.2
 ELLIPSE_SIDES = 32
 
@@ -189,14 +189,18 @@ def _map_settings(mprops: dict, b: LevelBuilder):
 
     sections: dict[str, dict] = {}
     notes: dict[str, str] = {}
+    notes_schema = [None]  # the level's "$schema", kept through a round trip
     title = description = None
     for key, (value, path) in mprops.items():
         if key in ("units_per_pixel", "world_width", "world_height"):
             continue
-        if key in ("name", "description"):
+        if key in ("name", "description", "$schema"):
             if not isinstance(value, str):
                 raise FormatError(path, f"must be a string, got {short(value)}")
-            title, description = (value, description) if key == "name" else (title, value)
+            if key == "$schema":
+                notes_schema[0] = value
+            else:
+                title, description = (value, description) if key == "name" else (title, value)
         elif key.startswith("notes."):
             if not isinstance(value, str):
                 raise FormatError(path, f"must be a string, got {short(value)}")
@@ -209,6 +213,8 @@ def _map_settings(mprops: dict, b: LevelBuilder):
             close = difflib.get_close_matches(key, list(PARAM_INDEX) + list(MAP_PROPS), n=1)
             b.warn(path.rsplit(".value", 1)[0], f"map property {key!r} has no meaning for pfarena"
                    + (f" (did you mean {close[0]!r}?)" if close else "") + ", ignored")
+    if notes_schema[0] is not None:
+        sections["$schema"] = notes_schema[0]
     return sections, notes, title, description or ""
 
 
@@ -441,6 +447,8 @@ def to_tiled(level, pixels_per_unit: int = 32) -> dict:
              _prop("world_height", float(level.height)), _prop("name", level.name)]
     if level.description:
         props.append(_prop("description", level.description))
+    if level.schema:
+        props.append(_prop("$schema", level.schema))
     for p in PARAMS:
         value = getattr(getattr(level, p.section), p.key)
         if value != p.default:
