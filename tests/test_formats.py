@@ -491,3 +491,14 @@ def test_format_errors_from_python():
         import_text(b"{}", "gazebo")
     with pytest.raises(FormatError, match="YAML"):
         import_file(BAD / "bad_syntax.yaml")
+
+
+def test_a_missing_extra_is_named(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "yaml", None)  # as if PyYAML were not installed
+    with pytest.raises(FormatError, match=r"importing needs the 'pyyaml' package: pip install 'pfarena\[import\]'"):
+        read_irsim(b"world: {}\n")
+    monkeypatch.setitem(sys.modules, "shapely", None)
+    with pytest.raises(FormatError, match=r"'shapely' package: pip install 'pfarena\[import\]'"):
+        read_tiled(b"{}")
