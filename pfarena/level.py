@@ -139,14 +139,24 @@ PARAMS: tuple[Param, ...] = (
           choices=("path", "vortex", "random", "virtual", "none")),
     Param("controller", "escape_steps", "int", 20, "Control steps an escape lasts once the stall detector fires (virtual repulsors last 10x as long).",
           "steps", 1, False, 100_000),
+    Param("controller", "divert", "choice", "energy", "When a robot leaves its task for a charger (switch mode): threshold (the paper: battery below beta/alpha); energy (when the energy to reach a charger from the end of the current trip leg, plus the expected wait there and divert_reserve, would exceed what the battery will then hold; path lengths on the free-space grid).",
+          choices=("energy", "threshold"), paper="eq. 15-16 (threshold)"),
+    Param("controller", "charger_choice", "choice", "least_time", "Which charger a diverting robot heads for: nearest (shortest path on the free-space grid) or least_time (travel plus the expected queue, among the chargers its battery can reach).",
+          choices=("least_time", "nearest")),
+    Param("controller", "divert_reserve", "float", 5.0, "energy rule: battery kept in hand on arrival at the charger, on top of the predicted cost.",
+          "percent", 0.0, False, 100.0),
+    Param("controller", "path_factor", "float", 1.3, "energy rule: predicted travel = path_factor x the free-space grid's shortest path (crowds, the field's curves and the brake make real paths longer).",
+          "", 1.0, False, 100.0),
     # --- battery ------------------------------------------------------------------------------
     Param("battery", "drain_per_unit", "float", 0.25, "Battery used per world unit travelled.", "percent/unit",
           0.0, False, 1e6),
-    Param("battery", "drain_per_second", "float", 0.02, "Battery used per simulated second, moving or not (except while charging).",
+    Param("battery", "drain_per_second", "float", 0.02, "Battery used per simulated second, moving or not (except while charging, queued or flat).",
           "percent/s", 0.0, False, 1e6),
-    Param("battery", "charging", "choice", "instant", "instant: back to 100 on arrival (as in the paper); rate: charge_rate per second.",
+    Param("battery", "drain_idle", "float", 0.02, "Battery used per simulated second while waiting in a charger's queue (instead of drain_per_second).",
+          "percent/s", 0.0, False, 1e6),
+    Param("battery", "charging", "choice", "instant", "instant: back to 100 on arrival (as in the paper); rate: charge_rate per second. A charger with its own rate always charges at that rate.",
           choices=("instant", "rate")),
-    Param("battery", "charge_rate", "float", 20.0, "Charging speed when charging is 'rate'.", "percent/s",
+    Param("battery", "charge_rate", "float", 20.0, "Charging speed when charging is 'rate' (for chargers without their own rate).", "percent/s",
           1e-9, False, 1e6),
     # --- physics ------------------------------------------------------------------------------
     Param("physics", "robot_mass", "float", 1.0, "Mass of every robot body.", "mass units", 1e-6, False, 1e6),
@@ -169,13 +179,14 @@ PARAMS: tuple[Param, ...] = (
 SECTIONS = ("field", "controller", "battery", "physics", "run")
 
 #: The paper's controller as printed, without what pfarena adds (no wall field, centre-distance
-#: obstacles, no fade near the target, no arrival settling, no brake, no head-on rule, no escape).
+#: obstacles, no fade near the target, no arrival settling, no brake, no head-on rule, no escape,
+#: diversion at the beta/alpha threshold to the nearest charger).
 #: ``levels/paper-sum.json`` uses it to show eq. 9's stall; ``Level.with_overrides(PAPER_LITERAL)``
 #: gives any level the literal controller.
 PAPER_LITERAL: dict[str, Any] = {
     "field.obstacle_form": "centre", "field.wall_factor": 0.0, "field.target_zone": 0.0,
     "controller.arrival_gain": 1.0, "controller.safety": "none", "controller.keep_right": 0.0,
-    "controller.escape": "none",
+    "controller.escape": "none", "controller.divert": "threshold", "controller.charger_choice": "nearest",
 }
 PARAM_INDEX: dict[str, Param] = {f"{p.section}.{p.key}": p for p in PARAMS}
 
@@ -218,6 +229,17 @@ class Place:
 
 
 @dataclass(frozen=True)
+class Charger(Place):
+    """A charger: a point, its slots and its charging speed.
+
+    ``capacity``: robots that can charge at once (``None``: any number, as in the paper);
+    ``rate``: percent per second (``None``: the level's ``battery.charging`` rule)."""
+
+    capacity: int | None = None
+    rate: float | None = None
+
+
+@dataclass(frozen=True)
 class Obstacle:
     """A static circle; centre and radius in world units."""
 
@@ -238,6 +260,13 @@ class Robot:
     battery: float
     goal: str
     home: str
+    #: The battery's size relative to the level's standard battery: drains and charging rates in
+    #: percent are divided by it (2: twice the energy, half the percent per unit and per second).
+    battery_capacity: float = 1.0
+    #: Per-robot drains in percent (of a standard battery; ``None``: the level's ``battery`` section).
+    drain_per_unit: float | None = None
+    drain_per_second: float | None = None
+    drain_idle: float | None = None
 
 
 @dataclass(frozen=True)
@@ -275,9 +304,9 @@ class Level:
             out["description"] = self.description
         out["world"] = {"width": self.width, "height": self.height}
         out["obstacles"] = [dataclasses.asdict(o) for o in self.obstacles]
-        out["robots"] = [dataclasses.asdict(r) for r in self.robots]
+        out["robots"] = [_entity_dict(r) for r in self.robots]
         for kind in ("homes", "goals", "chargers"):
-            out[kind] = [dataclasses.asdict(p) for p in getattr(self, kind)]
+            out[kind] = [_entity_dict(p) for p in getattr(self, kind)]
         for sec in SECTIONS:
             out[sec] = dataclasses.asdict(getattr(self, sec))
         if self.notes:
@@ -287,6 +316,18 @@ class Level:
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Level":
         """A new level with ``{"field.beta": 3.0, ...}`` applied and everything re-validated."""
         return parse_level(apply_overrides(self.to_dict(), overrides))
+
+
+def _entity_dict(item) -> dict:
+    """An entity as JSON: optional fields left at their default are not written (a v1 file
+    that did not have them round-trips unchanged)."""
+    out = {}
+    for f in dataclasses.fields(item):
+        v = getattr(item, f.name)
+        if f.default is not dataclasses.MISSING and v == f.default:
+            continue
+        out[f.name] = v
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -802,11 +843,14 @@ LISTS = ("obstacles", "robots", "homes", "goals", "chargers")
 #: Fields of each entity kind: (required, optional).
 ENTITY_FIELDS = {
     "obstacles": (("id", "x", "y", "radius"), ()),
-    "robots": (("id", "x", "y", "radius", "battery"), ("goal", "home")),
+    "robots": (("id", "x", "y", "radius", "battery"),
+               ("goal", "home", "battery_capacity", "drain_per_unit", "drain_per_second", "drain_idle")),
     "homes": (("id", "x", "y"), ()),
     "goals": (("id", "x", "y"), ()),
-    "chargers": (("id", "x", "y"), ()),
+    "chargers": (("id", "x", "y"), ("capacity", "rate")),
 }
+#: Largest charger capacity (slots).
+MAX_CHARGER_SLOTS = 10_000
 
 
 def parse_level(data: Any) -> Level:
@@ -914,7 +958,14 @@ def _build(data: Any, report: _Report, depth_known: bool = False) -> Level:
         pid = ident(item["id"], f"{p}.id")
         x, y = coord(item, p, "x"), coord(item, p, "y")
         inside(p, x, y)
-        return i, Place(pid, x, y)
+        if key != "chargers":
+            return i, Place(pid, x, y)
+        cap = rate = None
+        if item.get("capacity") is not None:
+            cap = _num(item["capacity"], f"{p}.capacity", minimum=1, maximum=MAX_CHARGER_SLOTS, integer=True)
+        if item.get("rate") is not None:
+            rate = _num(item["rate"], f"{p}.rate", minimum=0, exclusive=True, maximum=1e6)
+        return i, Charger(pid, x, y, cap, rate)
 
     def obstacle(i: int, item: Any) -> tuple[int, Obstacle]:
         p = f"obstacles[{i}]"
@@ -935,7 +986,14 @@ def _build(data: Any, report: _Report, depth_known: bool = False) -> Level:
         goal = _str(item["goal"], f"{p}.goal") if "goal" in item else None
         home = _str(item["home"], f"{p}.home") if "home" in item else None
         inside(p, x, y, r)
-        return i, rid, x, y, r, b, goal, home
+        extra = {}
+        if item.get("battery_capacity") is not None:
+            extra["battery_capacity"] = _num(item["battery_capacity"], f"{p}.battery_capacity", minimum=0,
+                                             exclusive=True, maximum=1e6)
+        for k in ("drain_per_unit", "drain_per_second", "drain_idle"):
+            if item.get(k) is not None:
+                extra[k] = _num(item[k], f"{p}.{k}", minimum=0, maximum=1e6)
+        return i, rid, x, y, r, b, goal, home, extra
 
     # Entities in file order (obstacles, robots, homes, goals, chargers), so that a duplicate id
     # is reported at its second occurrence; robots' references are resolved after the places.
@@ -958,7 +1016,7 @@ def _build(data: Any, report: _Report, depth_known: bool = False) -> Level:
     broken = {item.get("id") for key in ("homes", "goals") for item in data[key]
               if isinstance(item, dict) and isinstance(item.get("id"), str)} - goal_ids - home_ids
     robots = []
-    for i, rid, x, y, r, b, goal, home in robots_pre:
+    for i, rid, x, y, r, b, goal, home, extra in robots_pre:
         if not goals or not homes:
             continue  # already reported: no goal or no home (or none valid)
         goal = goals[0].id if goal is None else goal
@@ -973,7 +1031,7 @@ def _build(data: Any, report: _Report, depth_known: bool = False) -> Level:
                 report(LevelError(f"robots[{i}].home",
                                   f"no home has id {_clip(repr(home), 70)}{_suggest(home, homes)}"))
             continue
-        robots.append((i, Robot(rid, x, y, r, b, goal, home)))
+        robots.append((i, Robot(rid, x, y, r, b, goal, home, **extra)))
 
     sections = {sec: _parse_section(data, sec, report) for sec in SECTIONS}
     level = Level(name=name, width=width, height=height, obstacles=tuple(o for _, o in obstacles),
@@ -1225,6 +1283,20 @@ def json_schema() -> dict:
         "battery": {"type": "number", "exclusiveMinimum": 0, "maximum": 100, "description": "Start battery, percent."},
         "goal": {"type": "string", "description": "Id of this robot's goal (default: the first goal)."},
         "home": {"type": "string", "description": "Id of this robot's home (default: the first home)."},
+        "battery_capacity": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e6, "default": 1.0,
+                             "description": "The robot's battery size relative to the standard battery: drains and "
+                                            "charging rates in percent are divided by it (default 1)."},
+        "drain_per_unit": {"type": "number", "minimum": 0, "maximum": 1e6,
+                           "description": "This robot's battery.drain_per_unit (percent/unit; default: the level's)."},
+        "drain_per_second": {"type": "number", "minimum": 0, "maximum": 1e6,
+                             "description": "This robot's battery.drain_per_second (percent/s; default: the level's)."},
+        "drain_idle": {"type": "number", "minimum": 0, "maximum": 1e6,
+                       "description": "This robot's battery.drain_idle (percent/s; default: the level's)."},
+        "capacity": {"type": "integer", "minimum": 1, "maximum": MAX_CHARGER_SLOTS,
+                     "description": "Charging slots: robots that can charge here at once; others wait in a queue "
+                                    "outside the dock (default: no limit)."},
+        "rate": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e6,
+                 "description": "Charging speed here, percent per second (default: the battery section's rule)."},
     }
     what = {"obstacles": "A static circular obstacle.", "robots": "A robot's start state.",
             "homes": "A home: the robot's depot.", "goals": "A goal: where a robot delivers.",

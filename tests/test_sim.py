@@ -17,7 +17,9 @@ from pfarena.sim import MODES, Simulation
 LEVELS = Path(__file__).resolve().parent.parent / "levels"
 
 # The base level (conftest): robot r1 at (5, 10), home (3, 10), goal (17, 10), charger (10, 3).
-QUIET = {"field.obstacle_amplitude": 0.0, "field.alpha": 0.05, "field.beta": 1.5}  # threshold 30
+# The paper's diversion rule (controller.divert = threshold): these tests are about the switch at beta/alpha.
+QUIET = {"field.obstacle_amplitude": 0.0, "field.alpha": 0.05, "field.beta": 1.5,
+         "controller.divert": "threshold"}  # threshold 30
 #: The paper's literal controller (pfarena.level.PAPER_LITERAL), for tests of the paper's own dynamics.
 LITERAL = PAPER_LITERAL
 NO_DRAIN = {"battery.drain_per_unit": 0.0, "battery.drain_per_second": 0.0}
