@@ -4,18 +4,30 @@
 JSON-ready dict (no NaN, ids as keys)::
 
     {"steps", "time", "robots": {id: {goal_arrivals, home_arrivals, trips, charges, min_battery,
-     final_battery, depleted, distance, stalled_steps, contacts: {robot, obstacle, wall}}},
-     "contacts": {robot_robot, robot_obstacle, robot_wall}, "totals": {...}}
+     final_battery, depleted, distance, stalled_steps, contacts: {robot, obstacle, wall},
+     waits, mean_wait, max_wait, downtime, energy, energy_per_trip}},
+     "contacts": {robot_robot, robot_obstacle, robot_wall},
+     "chargers": {id: {capacity, rate, charges, utilisation, mean_charging, max_charging,
+                       mean_queue, max_queue, mean_wait, max_wait}},
+     "totals": {...}}
 
 A *trip* is a goal arrival followed by a home arrival. Robot-robot contacts count once per
 pair in ``contacts.robot_robot`` and once for each of the two robots in their own counts.
+
+Charger metrics: a robot's *wait* is the time (s) from joining a charger's queue to starting to
+charge (0 for a robot that found a free slot); *downtime* the time (s) a robot spends off its task:
+heading to, queued at or charging at a charger, or flat; *energy* the battery it used (percent of a
+standard battery, that is times its ``battery_capacity``) and *energy_per_trip* that over its trips
+(``null`` without a trip). A charger's *utilisation* is its charging robot-time over slots x run time
+(``null`` for a charger without a slot limit, whose ``mean_charging`` says how busy it was).
+:meth:`MetricsCollector.queue_series` gives queue length and charging robots per charger per step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .modes import STALLED
+from .modes import CHARGING, DEPLETED, QUEUED, STALLED, TO_CHARGER
 
 _CONTACT_KEY = {"robot-robot": "robot", "robot-obstacle": "obstacle", "robot-wall": "wall"}
 
@@ -39,11 +51,37 @@ class MetricsCollector:
         self._been_to_goal = np.zeros(n, dtype=bool)
         self.depleted_at: dict[str, int] = {}
         self.last = None
+        lv = sim.level
+        self.charger_ids = tuple(c.id for c in lv.chargers)
+        self._charger_index = {cid: k for k, cid in enumerate(self.charger_ids)}
+        self.charger_capacity = [c.capacity for c in lv.chargers]
+        self.charger_rate = [None if not np.isfinite(r) else float(r) for r in sim.chargers.rate]
+        self.first_charger = sim.first_charger
+        self.battery_capacity = np.array([r.battery_capacity for r in lv.robots], dtype=np.float64)
+        c = len(self.charger_ids)
+        self.charger_charges = np.zeros(c, dtype=np.int64)
+        self.downtime_steps = np.zeros(n, dtype=np.int64)
+        self._queued_at = np.full(n, -1, dtype=np.int64)
+        self.waits: list[list[float]] = [[] for _ in range(n)]
+        self.charger_waits: list[list[float]] = [[] for _ in range(c)]
+        self._queue_rows: list[np.ndarray] = []  # per step: (C,) queued robots
+        self._charging_rows: list[np.ndarray] = []  # per step: (C,) charging robots
 
     def update(self, snap) -> None:
         self.last = snap
         np.minimum(self.min_battery, snap.batteries, out=self.min_battery)
-        self.stalled_steps += snap.modes == STALLED
+        modes = snap.modes
+        self.stalled_steps += modes == STALLED
+        if self.charger_ids:
+            off = (modes == TO_CHARGER) | (modes == QUEUED) | (modes == CHARGING) | (modes == DEPLETED)
+            self.downtime_steps += off
+            c = len(self.charger_ids)
+            t = snap.targets - self.first_charger
+            q = modes == QUEUED
+            self._queue_rows.append(np.bincount(t[q], minlength=c) if q.any() else np.zeros(c, dtype=np.int64))
+            ch = modes == CHARGING
+            self._charging_rows.append(np.bincount(t[ch], minlength=c) if ch.any() else np.zeros(c, dtype=np.int64))
+        self.energy = snap.energy
         for ev in snap.events:
             i = self._index[ev.robot]
             if ev.kind == "goal":
@@ -54,8 +92,17 @@ class MetricsCollector:
                 if self._been_to_goal[i]:
                     self.trips[i] += 1
                     self._been_to_goal[i] = False
+            elif ev.kind == "queue":
+                self._queued_at[i] = ev.step
             elif ev.kind == "charge":
                 self.charges[i] += 1
+                k = self._charger_index.get(ev.other)
+                wait = 0.0 if self._queued_at[i] < 0 else (ev.step - self._queued_at[i]) * self.dt
+                self._queued_at[i] = -1
+                self.waits[i].append(wait)
+                if k is not None:
+                    self.charger_charges[k] += 1
+                    self.charger_waits[k].append(wait)
                 # an instant charge refills within the step: the low point is only in the event
                 self.min_battery[i] = min(self.min_battery[i], ev.value)
             elif ev.kind == "depleted":
@@ -67,9 +114,36 @@ class MetricsCollector:
                 if key == "robot":
                     self.contacts[self._index[ev.other], 0] += 1
 
+    def queue_series(self) -> tuple[np.ndarray, np.ndarray]:
+        """Queued and charging robots per charger at every step recorded: two ``(S, C)`` int arrays."""
+        c = len(self.charger_ids)
+        if not self._queue_rows:
+            return np.zeros((0, c), dtype=np.int64), np.zeros((0, c), dtype=np.int64)
+        return np.array(self._queue_rows), np.array(self._charging_rows)
+
+    def _chargers(self, steps: int) -> dict:
+        queue, charging = self.queue_series()
+        out = {}
+        for k, cid in enumerate(self.charger_ids):
+            cap = self.charger_capacity[k]
+            w = self.charger_waits[k]
+            busy = float(charging[1:, k].sum()) if len(charging) else 0.0  # steps 1..S: charging over each step
+            out[cid] = {
+                "capacity": cap, "rate": self.charger_rate[k], "charges": int(self.charger_charges[k]),
+                "utilisation": None if cap is None or steps == 0 else round(busy / (cap * steps), 6),
+                "mean_charging": round(busy / steps, 6) if steps else 0.0,
+                "max_charging": int(charging[:, k].max()) if len(charging) else 0,
+                "mean_queue": round(float(queue[1:, k].mean()), 6) if len(queue) > 1 else 0.0,
+                "max_queue": int(queue[:, k].max()) if len(queue) else 0,
+                "mean_wait": round(float(np.mean(w)), 6) if w else 0.0,
+                "max_wait": round(float(np.max(w)), 6) if w else 0.0,
+            }
+        return out
+
     def result(self) -> dict:
         snap = self.last
         robots = {}
+        energy = (snap.energy if snap.energy is not None else np.zeros(len(self.ids))) * self.battery_capacity
         for i, rid in enumerate(self.ids):
             robots[rid] = {
                 "goal_arrivals": int(self.goal[i]),
@@ -84,6 +158,12 @@ class MetricsCollector:
                 "stalled_steps": int(self.stalled_steps[i]),
                 "contacts": {"robot": int(self.contacts[i, 0]), "obstacle": int(self.contacts[i, 1]),
                              "wall": int(self.contacts[i, 2])},
+                "waits": len(self.waits[i]),
+                "mean_wait": round(float(np.mean(self.waits[i])), 6) if self.waits[i] else 0.0,
+                "max_wait": round(float(np.max(self.waits[i])), 6) if self.waits[i] else 0.0,
+                "downtime": round(float(self.downtime_steps[i] * self.dt), 6),
+                "energy": round(float(energy[i]), 6),
+                "energy_per_trip": round(float(energy[i] / self.trips[i]), 6) if self.trips[i] else None,
             }
         totals = {
             "trips": int(self.trips.sum()),
@@ -96,8 +176,17 @@ class MetricsCollector:
             "stalled_steps": int(self.stalled_steps.sum()),
             "distance": round(float(snap.odometer.sum()), 6),
         }
+        waits = [w for ws in self.waits for w in ws]
+        trips = int(self.trips.sum())
+        totals.update({
+            "mean_wait": round(float(np.mean(waits)), 6) if waits else 0.0,
+            "max_wait": round(float(np.max(waits)), 6) if waits else 0.0,
+            "downtime": round(float(self.downtime_steps.sum() * self.dt), 6),
+            "energy": round(float(energy.sum()), 6),
+            "energy_per_trip": round(float(energy.sum() / trips), 6) if trips else None,
+        })
         return {"steps": int(snap.step), "time": round(float(snap.time), 9), "robots": robots,
-                "contacts": dict(self.pair_contacts), "totals": totals}
+                "contacts": dict(self.pair_contacts), "chargers": self._chargers(int(snap.step)), "totals": totals}
 
 
 def story_ok(metrics: dict) -> tuple[bool, list[str]]:

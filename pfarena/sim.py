@@ -2,14 +2,19 @@
 
 A control step, for all robots at once (numpy masks, no Python loop over robots):
 
-1. switch mode: latch ``to_charger`` for robots whose battery fell below ``beta/alpha``;
+1. switch mode: latch ``to_charger`` for robots that must charge now (``controller.divert``: the
+   paper's ``beta/alpha`` threshold, or the energy rule) and pick their charger
+   (``controller.charger_choice``); at chargers with limited slots, robots near a full charger
+   join its first-come, first-served queue and wait at a waiting point (:mod:`pfarena.energy`);
 2. pick each robot's attractor terms and the gradient of its field at its position;
 3. command ``-grad U`` clipped to ``max_step`` and to ``arrival_gain`` times the distance to the
    target; an escaping robot's step is bent or replaced (:mod:`pfarena.escape`); zero while
    charging or depleted; the velocity ``step/dt`` goes through the safety brake and to the physics,
    whose drive servos each robot toward it with a bounded force in every substep;
-4. drain batteries by the distance actually travelled and the time spent; flat -> depleted;
-5. arrivals: at a charger with ``B < beta/alpha`` -> charge; at the task target -> swap goal/home;
+4. drain batteries by the distance actually travelled and the time spent (idle drain while
+   queued); flat -> depleted;
+5. arrivals: at its charger (holding a slot, if slots are limited) -> charge, instantly or at the
+   charger's rate; at the task target -> swap goal/home;
 6. stall detection: net motion below ``stall_distance`` over ``stall_window`` steps; a stalled
    robot starts an escape (``controller.escape``).
 
@@ -25,9 +30,11 @@ from typing import Iterator
 import numpy as np
 
 from .controller import Controller
+from .energy import Batteries, Chargers, Diversion
 from .escape import Escape
 from .level import Level
-from .modes import CHARGING, DEPLETED, MODES, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
+from .modes import (CHARGING, DEPLETED, MODES, QUEUED, STALLED, TO_CHARGER, TO_GOAL,  # noqa: F401 (re-exported)
+                    TO_HOME)
 from .physics import World, drive_force
 
 
@@ -35,8 +42,9 @@ from .physics import World, drive_force
 class Event:
     """Something that happened at a control step.
 
-    ``kind``: ``goal``, ``home`` (arrivals), ``charge`` (charging began), ``charged`` (full again),
-    ``depleted``, ``stall``, ``unstall``, or ``contact``. ``robot`` is a robot id; ``other`` the id of
+    ``kind``: ``goal``, ``home`` (arrivals), ``queue`` (joined a full charger's queue; ``value``: the
+    battery), ``charge`` (charging began), ``charged`` (full again), ``depleted``, ``stall``,
+    ``unstall``, or ``contact``. ``robot`` is a robot id; ``other`` the id of
     the place or body involved (for contacts, the other robot, obstacle or wall); ``detail``
     holds the contact kind; ``value`` the contact impulse, or the battery level (for ``charge``:
     the battery the robot arrived with, before charging; for ``charged``: after).
@@ -63,6 +71,7 @@ class Snapshot:
     targets: np.ndarray  # (N,) int, index into Simulation.place_ids
     odometer: np.ndarray  # (N,) distance travelled so far
     events: tuple[Event, ...] = ()
+    energy: np.ndarray | None = None  # (N,) battery used so far, percent of each robot's own battery
 
 
 class Simulation:
@@ -105,10 +114,17 @@ class Simulation:
         self.stall_distance = c.stall_distance
         self.stall_d2 = c.stall_distance**2
         self.unstall_d2 = (2.0 * c.stall_distance) ** 2
-        b = level.battery
-        self.drain_unit, self.drain_time = b.drain_per_unit, b.drain_per_second
-        self.instant = b.charging == "instant"
-        self.charge_rate = b.charge_rate
+        self.bat = Batteries(level)
+        self.first_charger = first_charger
+        radii = np.array([r.radius for r in level.robots], dtype=np.float64)
+        self.chargers = Chargers(level, lambda: self.escape.grid, radii, self.dt)
+        self.limited = self.switch_limited = self.chargers.limited
+        self.diversion = Diversion(level, lambda: self.escape.grid, self.bat, self.chargers, self.place_pos) \
+            if self.has_chargers else None
+        self.energy_rule = self.switch and c.divert == "energy"
+        self.by_path = self.switch and (c.divert == "energy" or c.charger_choice == "least_time"
+                                        or len(level.chargers) > 1)
+        self._queued = self.chargers.queued
 
         self.step_count = 0
         self._pos = self.world.positions
@@ -120,6 +136,7 @@ class Simulation:
         self.stalled = np.zeros(n, dtype=bool)
         self.charger_of = np.full(n, -1 if not self.has_chargers else self.charger_idx[0], dtype=np.intp)
         self.odometer = np.zeros(n)
+        self.energy_used = np.zeros(n)
         self._none = np.zeros(n, dtype=bool)
         self._charger_tree = None
         self._label_key = None
@@ -170,11 +187,11 @@ class Simulation:
         """Modes and targets, recomputed only when the state they derive from changed (they change
         on events, not every step)."""
         key = b"".join(a.tobytes() for a in (self.heading_home, self.to_charger, self.charging, self.depleted,
-                                             self.stalled, self.charger_of))
+                                             self.stalled, self.charger_of, self._queued))
         if key != self._label_key:
             m = self.heading_home.astype(np.int8)  # TO_GOAL = 0, TO_HOME = 1
-            for mask, code in ((self.to_charger, TO_CHARGER), (self.stalled, STALLED), (self.charging, CHARGING),
-                               (self.depleted, DEPLETED)):
+            for mask, code in ((self.to_charger, TO_CHARGER), (self.stalled, STALLED), (self._queued, QUEUED),
+                               (self.charging, CHARGING), (self.depleted, DEPLETED)):
                 if np.count_nonzero(mask):
                     m[mask] = code
             t = np.where(self.to_charger | self.charging, self.charger_of, self.task_targets)
@@ -189,11 +206,12 @@ class Simulation:
     def snapshot(self) -> Snapshot:
         """The current state as an immutable Snapshot: fresh arrays, marked read-only."""
         modes, targets = self._labels()  # cached, already read-only
-        arrays = (self._pos.copy(), self.world.velocities, self.battery.copy(), self.odometer.copy())
+        arrays = (self._pos.copy(), self.world.velocities, self.battery.copy(), self.odometer.copy(),
+                  self.energy_used.copy())
         for a in arrays:
             a.flags.writeable = False
-        pos, vel, bat, odo = arrays
-        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events)
+        pos, vel, bat, odo, used = arrays
+        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events, used)
 
     def metrics(self) -> dict:
         """Run metrics so far (see :mod:`pfarena.metrics`)."""
@@ -261,21 +279,54 @@ class Simulation:
         self.charger_of[rows] = self.charger_idx[nearest]
         self._charger_pos = self.place_pos[self.charger_of]
 
+    def _divert(self, step_no: int, busy: np.ndarray, any_busy: int) -> np.ndarray:
+        """Switch mode: latch robots that must charge now, point them at a charger, and let robots
+        near a limited charger take a slot or queue. Returns the robots that joined a queue."""
+        cand = ~self.to_charger
+        if any_busy:
+            cand &= ~busy
+        ch = self.chargers
+        wait = None
+        if self.energy_rule or self.diversion.choice == "least_time":
+            committed = self.to_charger | self.charging
+            wait = ch.expected_wait(committed, self.charger_of - self.first_charger, self.battery, self.bat.capacity)
+        if self.energy_rule:
+            latch = self.diversion.need(cand, self._pos, self.battery, self.task_targets, wait)
+        else:
+            latch = cand & (self.battery < self.threshold)
+        if np.count_nonzero(latch):
+            if self.by_path:
+                rows = np.flatnonzero(latch)
+                self.charger_of[rows] = self.first_charger + self.diversion.choose(rows, self._pos, self.battery,
+                                                                                   wait if wait is not None else
+                                                                                   np.zeros(ch.n_chargers))
+                self._charger_pos = self.place_pos[self.charger_of]
+            else:
+                self._update_chargers(latch)
+            self.to_charger |= latch
+        joined = self._none
+        if self.limited:
+            joined = ch.admit(step_no, self.to_charger & ~self.charging, self.charger_of - self.first_charger,
+                              self._pos)
+            self._charger_pos = self.place_pos[self.charger_of]
+            q = np.flatnonzero(self._queued)
+            if len(q):
+                self._charger_pos[q] = ch.waiting_positions(q)
+        return joined
+
     def step(self) -> Snapshot:
         """Advance one control step and return the new snapshot."""
         step_no = self.step_count + 1
         busy = self.depleted | self.charging  # robots that do not move this step
         any_busy = np.count_nonzero(busy)
 
+        joined = self._none
         if self.switch:
-            latch = self.battery < self.threshold
-            latch &= ~self.to_charger
-            if any_busy:
-                latch &= ~busy
-            if np.count_nonzero(latch):
-                self._update_chargers(latch)
-                self.to_charger |= latch
+            held = self.chargers.slot >= 0 if self.limited else None
+            joined = self._divert(step_no, busy, any_busy)
+            called = (self.chargers.slot >= 0) & ~held if self.limited else self._none
         else:
+            called = self._none
             self._update_chargers()
 
         pos, k, w = self._terms()
@@ -299,12 +350,8 @@ class Simulation:
         self.odometer += moved
         self.step_count = step_no
 
-        # battery: distance always costs; time costs unless charging or flat
-        drain = self.drain_unit * moved
-        if any_busy:
-            drain += np.where(busy, 0.0, self.drain_time * self.dt)
-        else:
-            drain += self.drain_time * self.dt
+        # battery: distance always costs; time costs unless charging or flat (idle drain while queued)
+        drain = self.bat.drain(moved, self.dt, busy, self._queued)
         battery = self.battery - drain
         flat = self._none
         any_flat = np.count_nonzero(battery <= 0.0)
@@ -314,30 +361,49 @@ class Simulation:
             any_flat = np.count_nonzero(flat)
             self.depleted |= flat
             self.to_charger &= ~self.depleted
+            if self.limited:
+                self.chargers.release(flat)
+        self.energy_used += np.minimum(drain, self.battery)
         idle = self.charging | self.depleted
 
-        # charging at the robot's charger, only when below the switch threshold
+        # charging at the robot's charger: in switch mode when it diverted (or, under the threshold
+        # rule, is below beta/alpha), in sum mode when below beta/alpha; with limited slots only
+        # when it holds one
         start = done = self._none
         if self.has_chargers:
-            dc = self._pos - self._charger_pos
+            dock = self.place_pos[self.charger_of]
+            dc = self._pos - dock
             near = (dc * dc).sum(1) <= self.arrival_r2
             if np.count_nonzero(near):
-                start = near & (battery < self.threshold) & ~idle
+                if self.energy_rule:
+                    start = near & self.to_charger & ~idle
+                elif self.switch:
+                    start = near & (self.to_charger | (battery < self.threshold)) & ~idle
+                else:
+                    start = near & (battery < self.threshold) & ~idle
+                if self.limited and np.count_nonzero(start):
+                    if not self.switch:  # sum mode has no queue: a robot at a full charger waits its turn there
+                        self.chargers.grant(start, self.charger_of - self.first_charger)
+                    start &= self.chargers.slot >= 0
                 self._arrival_battery = battery.copy()  # what each robot arrived with (events, metrics)
-            if self.instant:
-                if np.count_nonzero(start):
-                    battery[start] = 100.0
-                done = start
-            else:
-                self.charging |= start
+            rate = self.chargers.rate[self.charger_of - self.first_charger] / self.bat.capacity
+            instant = np.isinf(rate)
+            s_inst = start & instant
+            if np.count_nonzero(s_inst):
+                battery[s_inst] = 100.0
+            done = s_inst
+            if not instant.all():
+                self.charging |= start & ~instant
                 ch = self.charging
                 if np.count_nonzero(ch):
-                    battery[ch] = np.minimum(battery[ch] + self.charge_rate * self.dt, 100.0)
-                done = ch & (battery >= 100.0)
-                self.charging &= ~done
+                    battery[ch] = np.minimum(battery[ch] + rate[ch] * self.dt, 100.0)
+                    done = s_inst | (ch & (battery >= 100.0))
+                    self.charging &= ~done
                 idle = self.charging | self.depleted
             if np.count_nonzero(done):
                 self.to_charger &= ~done
+                if self.limited:
+                    self.chargers.release(done)
         self.battery = battery
 
         # task arrivals (not while heading to or sitting at a charger)
@@ -355,7 +421,7 @@ class Simulation:
         # stalls: net motion over the last `window` steps. Arriving, starting or finishing a charge
         # restarts a robot's window (a robot that turned at its goal, or sat at the charger, has not
         # stalled), and a stalled robot must move twice stall_distance to count as moving again.
-        restart = arrived | start | done
+        restart = arrived | start | done | called
         if np.count_nonzero(restart):
             self._window_start[restart] = step_no
         slot = step_no % self.window
@@ -365,7 +431,7 @@ class Simulation:
         stalled = net2 < np.where(self.stalled, self.unstall_d2, self.stall_d2)
         if np.count_nonzero(stalled):
             stalled &= (step_no - self._window_start) >= self.window
-            stalled &= ~idle
+            stalled &= ~(idle | self._queued)
         changed = stalled ^ self.stalled
         self.stalled = stalled
         # escape: a stalled robot that is not escaping already starts (again)
@@ -374,20 +440,22 @@ class Simulation:
             self.escape.start(stalled & ~self.escape.active, self._pos)
 
         events = ()
-        if contacts or any_flat or np.count_nonzero(arrived | start | done | changed):
+        if contacts or any_flat or np.count_nonzero(arrived | start | done | changed | joined):
             events = self._events(step_no, arrived, was_home, task, start, done, flat, stalled & changed,
-                                  changed & ~stalled, contacts)
+                                  changed & ~stalled, contacts, joined)
         self._last_events = events
         snap = self.snapshot()
         self._metrics.update(snap)
         return snap
 
-    def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, contacts):
+    def _events(self, step_no, arrived, was_home, task, start, done, flat, new_stall, end_stall, contacts, joined):
         """Build the step's events; loops run over the robots an event happened to, not over all robots."""
         events: list[Event] = []
         ids, pids = self.robot_ids, self.place_ids
         for i in np.flatnonzero(arrived):
             events.append(Event(step_no, "home" if was_home[i] else "goal", ids[i], pids[task[i]]))
+        for i in np.flatnonzero(joined):
+            events.append(Event(step_no, "queue", ids[i], pids[self.charger_of[i]], value=float(self.battery[i])))
         for i in np.flatnonzero(start):
             events.append(Event(step_no, "charge", ids[i], pids[self.charger_of[i]],
                                 value=float(self._arrival_battery[i])))

@@ -21,7 +21,7 @@ from pfarena.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "levels" / "paper.json"
-MODES = {"to_goal", "to_home", "to_charger", "charging", "depleted", "stalled"}
+MODES = {"to_goal", "to_home", "to_charger", "charging", "depleted", "stalled", "queued"}
 CONSOLE_SCRIPT = Path(sys.executable).with_name("pfarena")
 
 

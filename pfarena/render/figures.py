@@ -63,7 +63,7 @@ SIZE = {
 }
 
 #: Robot modes, as in ``pfarena.sim.MODES`` (index = code); repeated so render needs no sim import.
-MODE_NAMES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled")
+MODE_NAMES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled", "queued")
 
 #: The pure-field scene of fig. 9 (no physics): goal, charger and start in world units, and the tabulated
 #: gamma/alpha ratios (docs/figures.md lists their final distances).
