@@ -18,7 +18,9 @@ loops run over chargers, or over the few robots an event happened to):
   per unit, the travel time times the drain per second, the expected wait at the charger times the
   idle drain, plus ``divert_reserve`` -- would exceed its battery. Because the path from here to a
   charger is never longer than the path through the target, a robot that diverts the first step the
-  test fails still holds the energy to get there. ``controller.charger_choice`` picks the charger:
+  test fails still holds the energy to get there. A leg that even a full battery cannot afford is
+  driven anyway, and the robot turns back the step its battery would no longer reach a charger from
+  where it is (charging first would not make the leg affordable). ``controller.charger_choice`` picks the charger:
   ``nearest`` by path, or ``least_time`` (travel plus expected wait) among those it can reach.
 
 :func:`unreachable` lists (robot, charger) pairs with no path between them on the free-space grid.
@@ -344,7 +346,17 @@ class Diversion:
         back = self.cost(rows, onward, wait)
         back[~np.isfinite(onward)] = np.inf
         best = back.min(axis=1)
-        need = battery[rows] < leg_cost + np.where(np.isfinite(best), best, 0.0)
+        required = leg_cost + np.where(np.isfinite(best), best, 0.0)
+        need = battery[rows] < required
+        # A leg that even a full battery cannot afford: charging first would not help (and at an
+        # instant charger it would loop), so the robot sets off and turns back at the last moment
+        # its battery still reaches a charger from where it is.
+        refill = onward * b.per_unit[rows, None] + onward / self.speed * b.per_second[rows, None]
+        hopeless = need & (refill.min(axis=1) + best > 100.0)  # charger -> target -> charger, from full
+        if np.count_nonzero(hopeless):
+            h = rows[hopeless]
+            here = self.cost(h, self.to_chargers(positions[h]), wait).min(axis=1)
+            need[hopeless] = battery[h] < here
         out[rows[need]] = True
         return out
 

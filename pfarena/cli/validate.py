@@ -6,7 +6,9 @@ any is not (or cannot be found or read as a file).
 
 Checking goes on past a problem inside one entity or parameter, so a file can yield several
 lines (at most ``--max-problems``); the first is always the error that ``play`` or ``check``
-would stop at. ``--print-schema`` writes the level JSON Schema (draft 2020-12) to stdout.
+would stop at. A valid level whose robots have no path to a charger on the free-space grid gets a
+warning line per (robot, charger) pair, ``FILE: warning: robot 'r1' has no path to charger 'c2'``
+(not an error: another charger may do). ``--print-schema`` writes the level JSON Schema (draft 2020-12) to stdout.
 """
 
 from __future__ import annotations
@@ -41,6 +43,15 @@ def problems(path: str, limit: int = 20) -> list[str]:
         return [f"$: cannot read: {e.strerror or e}"]
 
 
+def warnings_for(path: str) -> list[str]:
+    """Warnings about a valid level file: robots that cannot reach a charger."""
+    from pfarena.energy import unreachable
+    from pfarena.level import load_level
+
+    pairs = unreachable(load_level(path))
+    return [f"warning: robot {r!r} has no path to charger {c!r} on the free-space grid" for r, c in pairs]
+
+
 def run(args) -> int:
     from pfarena.cli.common import UsageError
     from pfarena.level import schema_text
@@ -60,7 +71,10 @@ def run(args) -> int:
             bad += 1
             for line in found:
                 print(f"{name}: {line}")
-        elif not args.quiet:
-            print(f"{name}: ok")
+        else:
+            for line in warnings_for(path):
+                print(f"{name}: {line}")
+            if not args.quiet:
+                print(f"{name}: ok")
     sys.stdout.flush()
     return 2 if bad else 0
