@@ -188,10 +188,11 @@ def _fmt(v: Any) -> str:
 
 ROBOT_COLUMNS = ("goal_arrivals", "home_arrivals", "trips", "charges", "min_battery", "final_battery", "depleted",
                  "depleted_at_step", "distance", "stalled_steps", "contacts.robot", "contacts.obstacle",
-                 "contacts.wall")
+                 "contacts.wall", "mean_wait", "max_wait", "downtime", "energy_per_trip")
 
 #: Units shown in the per-robot table's header (``min_battery (%)``); columns not listed are counts.
-ROBOT_UNITS = {"min_battery": "%", "final_battery": "%", "distance": "world units"}
+ROBOT_UNITS = {"min_battery": "%", "final_battery": "%", "distance": "world units", "mean_wait": "s",
+               "max_wait": "s", "downtime": "s", "energy_per_trip": "%"}
 
 
 def robot_header() -> tuple[str, ...]:
@@ -204,6 +205,7 @@ def robot_header() -> tuple[str, ...]:
 EVENT_TEXT = {
     "goal": "arrived at {place}",
     "home": "arrived at {place}",
+    "queue": "joined the queue at {place} with {value:.1f} %",
     "charge": "arrived at {place} with {value:.1f} % and started charging",
     "charged": "fully charged at {place} ({value:.1f} %)",
     "depleted": "battery ran flat",
@@ -219,7 +221,18 @@ METRIC_UNITS = {
     "totals.min_battery": "%",
     "totals.stalled_steps": "robot-steps",
     "totals.distance": "world units",
+    "totals.mean_wait": "s", "totals.max_wait": "s", "totals.downtime": "robot-s",
+    "totals.energy": "% of a standard battery", "totals.energy_per_trip": "% of a standard battery",
 }
+#: Units of each charger's metrics (``chargers.<id>.<metric>``).
+CHARGER_UNITS = {"capacity": "slots", "rate": "%/s", "utilisation": "fraction of slot-time", "mean_charging": "robots",
+                 "mean_queue": "robots", "max_queue": "robots", "mean_wait": "s", "max_wait": "s"}
+
+
+def _unit(key: str) -> str:
+    if key.startswith("chargers."):
+        return CHARGER_UNITS.get(key.rsplit(".", 1)[-1], "")
+    return METRIC_UNITS.get(key, "")
 
 
 def _place_kinds(level: Level) -> dict[str, str]:
@@ -237,7 +250,7 @@ def _event_text(e, kinds: dict[str, str] | None = None) -> str:
 def _sections(level: Level, rec, manifest: dict, cmd: str):
     """The report's content as plain data, rendered by both writers."""
     m = rec.metrics
-    flat = [(k, v, METRIC_UNITS.get(k, "")) for k, v in flatten_metrics({k: v for k, v in m.items() if k != "robots"})]
+    flat = [(k, v, _unit(k)) for k, v in flatten_metrics({k: v for k, v in m.items() if k != "robots"})]
     robots = []
     for rid, rm in m["robots"].items():
         fr = dict(flatten_metrics(rm))
@@ -259,8 +272,31 @@ def _sections(level: Level, rec, manifest: dict, cmd: str):
     counts: dict[str, int] = {}
     for e in events:
         counts[e.kind] = counts.get(e.kind, 0) + 1
+    chargers = [(cid, _fmt(c["capacity"]) if c["capacity"] is not None else "no limit",
+                 _fmt(c["rate"]) if c["rate"] is not None else "instant", str(c["charges"]),
+                 "-" if c["utilisation"] is None else f"{100 * c['utilisation']:.1f} %",
+                 f"{c['mean_queue']:.2f}", str(c["max_queue"]), f"{c['mean_wait']:.1f}", f"{c['max_wait']:.1f}")
+                for cid, c in m.get("chargers", {}).items()]
     return {"flat": flat, "robots": robots, "params": params, "scene": scene, "timeline": timeline,
-            "omitted": len(events) - len(shown), "counts": counts, "entities": _entities(level)}
+            "omitted": len(events) - len(shown), "counts": counts, "entities": _entities(level),
+            "chargers": chargers}
+
+
+#: Columns of the report's charger table.
+CHARGER_HEADER = ("charger", "slots", "rate (%/s)", "charges", "utilisation", "mean queue", "max queue",
+                  "mean wait (s)", "max wait (s)")
+
+
+def charger_summary(m: dict, level: Level) -> str:
+    """One sentence on the diversion rule, waits and downtime (empty without chargers)."""
+    if not level.chargers:
+        return ""
+    t = m["totals"]
+    ept = t.get("energy_per_trip")
+    return (f"Diversion: {level.controller.divert}, charger choice: {level.controller.charger_choice}. "
+            f"Waits at chargers: mean {t['mean_wait']:.1f} s, max {t['max_wait']:.1f} s; robot downtime "
+            f"(to, queued at or charging at a charger, or flat) {t['downtime']:.0f} robot-s"
+            + (f"; {ept:.2f} % of a battery per trip." if ept is not None else "."))
 
 
 def _entities(level: Level) -> list[tuple[str, str, str]]:
@@ -295,6 +331,7 @@ def _figure_list(manifest: dict):
         "fig7_battery": "Fig. 7: battery per robot, with the beta/alpha threshold and charge events",
         "fig8_sum_vs_switch": "Fig. 8: sum (eq. 9) versus switch (eqs. 15/16) on the same scene",
         "fig9_stall_band": "Fig. 9: the stall band of the literal sum (pure field)",
+        "fig10_chargers": "Fig. 10: chargers: each slot over time (a bar per charge, coloured by robot) and the queues",
     }
     out = []
     for stem, entry in manifest["figures"].items():
@@ -322,8 +359,10 @@ def render_markdown(level: Level, rec, manifest: dict, cmd: str, fig_prefix: str
               f"minimum battery {t['min_battery']:.1f} %.", "",
               "## Metrics", "", _md_table(("metric", "value", "unit"), [(k, _fmt(v), u) for k, v, u in s["flat"]]), "",
               "### Per robot (`robots.<id>.<metric>`)", "",
-              _md_table(robot_header(), s["robots"]), "",
-              "## Figures", ""]
+              _md_table(robot_header(), s["robots"]), ""]
+    if s["chargers"]:
+        lines += ["## Chargers", "", charger_summary(m, level), "", _md_table(CHARGER_HEADER, s["chargers"]), ""]
+    lines += ["## Figures", ""]
     for stem, file, cap in _figure_list(manifest):
         lines += [f"![{md_text(cap)}]({fig_prefix}{file})", "", f"*{md_text(cap)}*", ""]
     lines += ["## Timeline of events", ""]
@@ -407,7 +446,11 @@ def render_html(level: Level, rec, manifest: dict, cmd: str, fig_dir: str | os.P
                  f"{t['contacts']} contacts, minimum battery {t['min_battery']:.1f} %.</p>")
     parts += ["<h2>Metrics</h2>", _html_table(("metric", "value", "unit"), [(k, _fmt(v), u) for k, v, u in s["flat"]]),
               "<h3>Per robot (<code>robots.&lt;id&gt;.&lt;metric&gt;</code>)</h3>",
-              _html_table(robot_header(), s["robots"]), "<h2>Figures</h2>"]
+              _html_table(robot_header(), s["robots"])]
+    if s["chargers"]:
+        parts += ["<h2>Chargers</h2>", f"<p>{inline_html(charger_summary(rec.metrics, level))}</p>",
+                  _html_table(CHARGER_HEADER, s["chargers"])]
+    parts.append("<h2>Figures</h2>")
     for stem, file, cap in _figure_list(manifest):
         with open(os.path.join(os.fspath(fig_dir), file), "rb") as fh:
             data = base64.b64encode(fh.read()).decode("ascii")

@@ -33,8 +33,7 @@ from .controller import Controller
 from .energy import Batteries, Chargers, Diversion
 from .escape import Escape
 from .level import Level
-from .modes import (CHARGING, DEPLETED, MODES, QUEUED, STALLED, TO_CHARGER, TO_GOAL,  # noqa: F401 (re-exported)
-                    TO_HOME)
+from .modes import CHARGING, DEPLETED, MODES, QUEUED, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
 from .physics import World, drive_force
 
 

@@ -9,10 +9,13 @@ Figures (``FIGURES`` lists the file stems):
 
 * fig. 1 / fig. 2: the goal and obstacle potentials as a 3D surface and a top-down heatmap;
 * figs. 3-6: snapshots at moments chosen from the run's events (:func:`choose_moments`);
-* fig. 7: each robot's battery over time with the beta/alpha threshold and charge events;
+* fig. 7: each robot's battery over time with the beta/alpha threshold and charge events (for more
+  than :data:`BAND_ROBOTS` robots: the median and percentile bands instead of one line per robot);
 * fig. 8: ``sum`` versus ``switch`` trajectories on the same scene, with the stalls marked;
 * fig. 9: the stall band of the literal sum (pure field, no physics; the scene of
-  docs/paper-notes.md, "The stall of the literal sum").
+  docs/paper-notes.md, "The stall of the literal sum");
+* fig. 10: the chargers: a timeline of each charger's slots (which robot charged when) and the
+  length of each charger's queue over time.
 
 Every figure has a fixed size in pixels (``figsize * dpi``; no tight bounding box), so a caller
 can check the files it gets.
@@ -29,7 +32,7 @@ import numpy as np
 
 from .. import field as F
 from ..level import Level
-from ..modes import CHARGING, DEPLETED, STALLED
+from ..modes import CHARGING, DEPLETED, QUEUED, STALLED
 from ..textsafe import mpl_text  # ids from the level are text, never mathtext
 from . import style
 
@@ -44,6 +47,7 @@ FIGURES = (
     "fig7_battery",
     "fig8_sum_vs_switch",
     "fig9_stall_band",
+    "fig10_chargers",
 )
 
 #: Figure sizes in inches; pixels are these times ``dpi``.
@@ -60,7 +64,11 @@ SIZE = {
     "fig7_battery": SIZE_PLOT,
     "fig8_sum_vs_switch": SIZE_WIDE,
     "fig9_stall_band": SIZE_WIDE,
+    "fig10_chargers": (10.0, 6.4),
 }
+
+#: Fig. 7 draws one line per robot up to this many robots, percentile bands beyond.
+BAND_ROBOTS = 12
 
 #: Robot modes, as in ``pfarena.sim.MODES`` (index = code); repeated so render needs no sim import.
 MODE_NAMES = ("to_goal", "to_home", "to_charger", "charging", "depleted", "stalled", "queued")
@@ -490,16 +498,37 @@ def fig_battery(rec: Recording, dpi: float = 100):
     ax = fig.add_subplot(1, 1, 1)
     t = np.arange(rec.steps + 1) * rec.dt
     n = len(rec.robot_ids)
-    for i in range(n):
-        ax.plot(t, rec.batteries[:, i], color=_rgb(style.robot_color(i)), lw=1.2,
-                label=mpl_text(rec.robot_ids[i]) if n <= 10 else None)
+    band = n > BAND_ROBOTS
+    if band:  # many robots: the fleet's distribution, not a tangle of lines
+        b = rec.batteries
+        lo, p10, p25, med, p75, p90, hi = np.percentile(b, [0, 10, 25, 50, 75, 90, 100], axis=1)
+        blue = _rgb(style.ROBOT_COLORS[0])
+        ax.fill_between(t, lo, hi, color=blue, alpha=0.12, lw=0, label="min - max")
+        ax.fill_between(t, p10, p90, color=blue, alpha=0.22, lw=0, label="10th - 90th percentile")
+        ax.fill_between(t, p25, p75, color=blue, alpha=0.35, lw=0, label="25th - 75th percentile")
+        ax.plot(t, med, color=blue, lw=1.6, label=f"median of {n} robots")
+        ax.plot(t, lo, color=_rgb(style.BATTERY_BAD), lw=0.8, label="lowest robot")
+    else:
+        for i in range(n):
+            ax.plot(t, rec.batteries[:, i], color=_rgb(style.robot_color(i)), lw=1.2,
+                    label=mpl_text(rec.robot_ids[i]) if n <= 10 else None)
     thr = rec.threshold
-    ax.axhline(thr, color=_rgb(style.INK), ls="--", lw=1.0)
-    # the label sits in the right margin, level with the line: no battery curve or charge drop can cross it
-    ax.annotate(f"switch\nthreshold\nbeta/alpha\n= {thr:g} %", (1.0, thr), xycoords=("axes fraction", "data"),
-                xytext=(6, 0), textcoords="offset points", ha="left", va="center", fontsize=8, annotation_clip=False)
+    rule = getattr(rec.level.controller, "divert", "threshold")
+    if rule == "threshold" or rec.mode == "sum":
+        ax.axhline(thr, color=_rgb(style.INK), ls="--", lw=1.0)
+        # the label sits in the right margin, level with the line: no battery curve or charge drop can cross it
+        ax.annotate(f"switch\nthreshold\nbeta/alpha\n= {thr:g} %", (1.0, thr), xycoords=("axes fraction", "data"),
+                    xytext=(6, 0), textcoords="offset points", ha="left", va="center", fontsize=8,
+                    annotation_clip=False)
+    else:
+        ax.annotate("energy rule:\neach robot\ndiverts when\nits path to a\ncharger needs\nit", (1.0, 0.5),
+                    xycoords="axes fraction", xytext=(6, 0), textcoords="offset points", ha="left", va="center",
+                    fontsize=8, annotation_clip=False)
     charges = [e for e in rec.events if e.kind == "charge"]
-    if charges:
+    if charges and band:
+        ax.scatter([e.step * rec.dt for e in charges], [e.value for e in charges], marker="v", s=10,
+                   c=[_rgb(style.INK)], alpha=0.6, zorder=5, label=f"charge begins ({len(charges)})")
+    elif charges:
         idx = {r: i for i, r in enumerate(rec.robot_ids)}
         cs = np.array([e.step for e in charges])
         ci = np.array([idx[e.robot] for e in charges])
@@ -514,9 +543,115 @@ def fig_battery(rec: Recording, dpi: float = 100):
     ax.set_ylim(0, 105)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("battery (%)")
-    ax.set_title(f"Fig. 7  battery per robot ({rec.mode} mode, {rec.steps} steps)")
-    ax.legend(loc="lower left", ncol=min(6, n + 2), framealpha=0.85)
+    what = f"battery of {n} robots" if band else "battery per robot"
+    ax.set_title(f"Fig. 7  {what} ({rec.mode} mode, divert: {rule}, {rec.steps} steps)")
+    ax.legend(loc="lower left", ncol=3 if band else min(6, n + 2), framealpha=0.85, fontsize=8 if band else None)
     fig.subplots_adjust(left=0.08, right=0.88, bottom=0.12, top=0.91)
+    return fig
+
+
+def charger_intervals(rec: Recording) -> dict[int, list[tuple[int, int, int]]]:
+    """Charging intervals per charger (local index): ``(robot, first step, last step)``, one per
+    charge (a robot's run of steps in mode ``charging`` at that charger; an instant charge is the
+    one step of its ``charge`` event)."""
+    first = next((k for k, kind in enumerate(_place_kinds(rec)) if kind == "charger"), len(rec.place_ids))
+    out: dict[int, list[tuple[int, int, int]]] = {k: [] for k in range(len(rec.place_ids) - first)}
+    ch = rec.modes == CHARGING  # (S+1, N)
+    pad = np.zeros((1, ch.shape[1]), dtype=bool)
+    edges = np.diff(np.vstack([pad, ch, pad]).astype(np.int8), axis=0)
+    for i in np.flatnonzero(ch.any(axis=0)):
+        starts = np.flatnonzero(edges[:, i] == 1)
+        ends = np.flatnonzero(edges[:, i] == -1) - 1
+        for a, b in zip(starts, ends):
+            out[int(rec.targets[a, i]) - first].append((int(i), int(a), int(b)))
+    pid = {p: k for k, p in enumerate(rec.place_ids)}
+    idx = {r: k for k, r in enumerate(rec.robot_ids)}
+    for e in rec.events:  # instant charges leave no charging step
+        if e.kind == "charge" and not ch[min(e.step, rec.steps), idx[e.robot]]:
+            out[pid[e.other] - first].append((idx[e.robot], e.step, e.step))
+    for v in out.values():
+        v.sort(key=lambda x: (x[1], x[0]))
+    return out
+
+
+def _place_kinds(rec: Recording) -> list[str]:
+    lv = rec.level
+    return ["home"] * len(lv.homes) + ["goal"] * len(lv.goals) + ["charger"] * len(lv.chargers)
+
+
+def queue_lengths(rec: Recording) -> np.ndarray:
+    """Robots queued at each charger at each step, ``(S+1, C)``."""
+    first = len(rec.level.homes) + len(rec.level.goals)
+    c = len(rec.level.chargers)
+    out = np.zeros((rec.steps + 1, c), dtype=np.int64)
+    for k in range(c):
+        out[:, k] = ((rec.modes == QUEUED) & (rec.targets == first + k)).sum(axis=1)
+    return out
+
+
+def fig_chargers(rec: Recording, dpi: float = 100):
+    """Fig. 10: each charger's slots over time (a bar per charge, coloured by robot) and its queue."""
+    from matplotlib.patches import Patch
+
+    fig = _figure("fig10_chargers", dpi)
+    lv = rec.level
+    spans = charger_intervals(rec)
+    queue = queue_lengths(rec)
+    t_end = rec.steps * rec.dt if rec.steps else 1.0
+    ax = fig.add_axes([0.08, 0.42, 0.78, 0.48])
+    ay = fig.add_axes([0.08, 0.09, 0.78, 0.24], sharex=ax)
+    y = 0.0
+    ticks, labels = [], []
+    for k, c in enumerate(lv.chargers):
+        lanes: list[int] = []  # last step of each slot lane in use
+        bars: list[tuple[int, int, int, int]] = []
+        for i, a, b in spans.get(k, []):
+            lane = next((j for j, last in enumerate(lanes) if last < a), None)
+            if lane is None:
+                lanes.append(b)
+                lane = len(lanes) - 1
+            else:
+                lanes[lane] = b
+            bars.append((lane, i, a, b))
+        n_lanes = c.capacity if c.capacity is not None else max(1, len(lanes))
+        for lane, i, a, b in bars:
+            w = max((b - a + 1) * rec.dt, t_end / 400.0)  # an instant charge: a visible sliver
+            ax.broken_barh([(a * rec.dt, w)], (y + lane + 0.1, 0.8), facecolors=_rgb(style.robot_color(i)),
+                           edgecolor=_rgb(style.INK), linewidth=0.3)
+        for lane in range(n_lanes):
+            ticks.append(y + lane + 0.5)
+            labels.append(f"{mpl_text(c.id)} slot {lane + 1}" if c.capacity is not None else
+                          (f"{mpl_text(c.id)} (no limit)" if lane == 0 else ""))
+        y += n_lanes
+        ax.axhline(y, color=_rgb(style.INK), lw=0.6)
+    ax.set_ylim(0, max(y, 1.0))
+    ax.set_yticks(ticks, labels, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlim(0, t_end)
+    ax.tick_params(labelbottom=False)
+    n_charges = sum(len(v) for v in spans.values())
+    m = rec.metrics.get("chargers", {})
+    util = ", ".join(f"{mpl_text(cid)} {100 * v['utilisation']:.0f} %" for cid, v in m.items()
+                     if v.get("utilisation") is not None)
+    ax.set_title(f"Fig. 10  chargers: {n_charges} charges" + (f"; utilisation {util}" if util else ""))
+    n = len(rec.robot_ids)
+    if n <= 10:
+        ax.legend(handles=[Patch(color=_rgb(style.robot_color(i)), label=mpl_text(r))
+                           for i, r in enumerate(rec.robot_ids)], loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  fontsize=8, frameon=False)
+    else:
+        ax.annotate("bars coloured\nby robot", (1.01, 0.5), xycoords="axes fraction", fontsize=8, va="center")
+    t = np.arange(rec.steps + 1) * rec.dt
+    for k, c in enumerate(lv.chargers):
+        ay.step(t, queue[:, k], where="post", lw=1.3, label=f"{mpl_text(c.id)} (max {int(queue[:, k].max())})")
+    ay.set_ylabel("robots\nqueued")
+    ay.set_xlabel("time (s)")
+    ay.set_ylim(0, max(1, int(queue.max()) + 1))
+    if len(lv.chargers):
+        ay.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    if not queue.any():
+        ay.text(0.5, 0.5, "no robot queued (no charger was full)", transform=ay.transAxes, ha="center",
+                va="center", fontsize=9, color="#555")
     return fig
 
 
@@ -725,8 +860,12 @@ def write_all(rec: Recording, other: Recording | None, out_dir: str | os.PathLik
         emit("fig9_stall_band", fig_stall_band(level, dpi), {"table": [
             {"gamma_over_alpha": r, "d_goal": round(float(a), 2), "d_charger": round(float(b), 2)}
             for r, a, b in zip(BAND_TABLE_RATIOS, dg, dc)]})
+        q = queue_lengths(rec)
+        emit("fig10_chargers", fig_chargers(rec, dpi), {
+            "charges": sum(len(v) for v in charger_intervals(rec).values()),
+            "max_queue": {c.id: int(q[:, k].max()) for k, c in enumerate(level.chargers)}})
     return manifest
 
 
 __all__ = ["FIGURES", "Recording", "choose_moments", "write_all", "stall_band", "pixel_size", "sum_traps",
-           "sum_vs_switch_title"]
+           "sum_vs_switch_title", "charger_intervals", "queue_lengths", "fig_chargers"]
