@@ -58,11 +58,15 @@ MIN_RADIUS = 0.02
 #: Editable fields per kind (``id`` renames and updates robots' references).
 FIELDS = {
     "obstacles": ("id", "x", "y", "radius"),
-    "robots": ("id", "x", "y", "radius", "battery", "goal", "home"),
+    "robots": ("id", "x", "y", "radius", "battery", "goal", "home", "battery_capacity", "drain_per_unit",
+               "drain_per_second", "drain_idle"),
     "homes": ("id", "x", "y"),
     "goals": ("id", "x", "y"),
-    "chargers": ("id", "x", "y"),
+    "chargers": ("id", "x", "y", "capacity", "rate"),
 }
+#: Optional numeric fields: an empty value removes the key (the level's default applies).
+OPTIONAL_NUMBERS = {"battery_capacity": "positive", "drain_per_unit": "nonneg", "drain_per_second": "nonneg",
+                    "drain_idle": "nonneg", "capacity": "slots", "rate": "positive"}
 
 # Messages of the loader that only mean "not finished yet" (a draft may be saved by the CLI).
 _INCOMPLETE_PATHS = ("robots", "homes", "goals")
@@ -356,6 +360,19 @@ def set_field(data: dict, item_id: str, name: str, value: Any) -> dict:
         if b > 100:
             raise EditError(f"battery must be in (0, 100], got {b:g}")
         item[name] = b
+    elif name in OPTIONAL_NUMBERS:
+        if str(value).strip() == "":
+            item.pop(name, None)
+        else:
+            v = _number(name, value)
+            rule = OPTIONAL_NUMBERS[name]
+            if rule == "slots" and (v < 1 or not float(v).is_integer()):
+                raise EditError(f"{name} must be a whole number of slots >= 1, got {v:g}")
+            if rule == "positive" and not v > 0:
+                raise EditError(f"{name} must be > 0, got {v:g}")
+            if rule == "nonneg" and v < 0:
+                raise EditError(f"{name} must be >= 0, got {v:g}")
+            item[name] = int(v) if rule == "slots" else v
     elif name in ("goal", "home"):
         ref = str(value).strip()
         if not ref:

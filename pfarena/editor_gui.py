@@ -40,6 +40,11 @@ TOOL_LABELS = {"select": "Select  v", "obstacle": "Obstacle  o", "robot": "Robot
                "goal": "Goal  g", "charger": "Charger  c", "delete": "Delete  x"}
 #: Pick radius of the mouse, in screen pixels.
 PICK_PX = 9.0
+#: Item fields with a text box, in panel order; each kind shows those of :data:`pfarena.editing.FIELDS`
+#: it has (a robot's per-robot drains are edited with ``pfarena level`` or in the file).
+GUI_FIELDS = ("id", "x", "y", "radius", "battery", "goal", "home", "battery_capacity", "capacity", "rate")
+#: Vertical distance between two item text boxes (figure fraction).
+BOX_STEP = 0.040
 
 _BG = "#f4f4f2"
 _PANEL = "#ffffff"
@@ -132,7 +137,7 @@ class LevelEditorApp:
         self.sel_title = fig.text(px, 0.832, "", fontsize=11, weight="bold")
         self.sel_hint = fig.text(px, 0.810, "", fontsize=8, color="#555")
         self.boxes: dict[str, TextBox] = {}
-        fields = ("id", "x", "y", "radius", "battery", "goal", "home")
+        fields = GUI_FIELDS
         def textbox(y: float, label: str, initial: str = "") -> TextBox:
             tb = TextBox(fig.add_axes([px + 0.075, y, 0.2, 0.036]), f"{label} ", initial=initial,
                          color="#fafafa", hovercolor="#f0f0f0", label_pad=0.02)
@@ -141,7 +146,7 @@ class LevelEditorApp:
             return tb
 
         for k, name in enumerate(fields):
-            tb = textbox(0.755 - k * 0.043, name)
+            tb = textbox(0.755 - min(k, len(GUI_FIELDS) - 1) * BOX_STEP, name)
             tb.on_submit(lambda text, n=name: self._field_submit(n, text))
             self.boxes[name] = tb
         self.world_title = fig.text(px, 0.445, "World", fontsize=11, weight="bold")
@@ -254,10 +259,13 @@ class LevelEditorApp:
             reason = self.ed.validation().faults.get(self.selected)
             self.sel_hint.set_text(("✗ " + reason) if reason else "edit a field, then press Enter")
             self.sel_hint.set_color(_RED if reason else "#555")
+            shown = [f for f in GUI_FIELDS if f in E.FIELDS[kind]]
             for name, tb in self.boxes.items():
-                show = name in E.FIELDS[kind]
+                show = name in shown
                 tb.ax.set_visible(show)
-                if show:
+                if show:  # the kind's fields, one under the other
+                    x0, _, w0, h0 = tb.ax.get_position().bounds
+                    tb.ax.set_position([x0, 0.755 - shown.index(name) * BOX_STEP, w0, h0])
                     val = it.get(name, "")
                     if name in ("goal", "home") and not val:  # the loader's default: the first one
                         first = E.items(data, name + "s")
