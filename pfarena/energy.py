@@ -20,7 +20,9 @@ loops run over chargers, or over the few robots an event happened to):
   charger is never longer than the path through the target, a robot that diverts the first step the
   test fails still holds the energy to get there. A leg that even a full battery cannot afford is
   driven anyway, and the robot turns back the step its battery would no longer reach a charger from
-  where it is (charging first would not make the leg affordable). ``controller.charger_choice`` picks the charger:
+  where it is (charging first would not make the leg affordable). The paper's ``beta/alpha`` stays a
+  floor: under ``energy`` a robot below it diverts too, so the energy rule never diverts later than
+  the threshold rule. ``controller.charger_choice`` picks the charger:
   ``nearest`` by path, or ``least_time`` (travel plus expected wait) among those it can reach.
 
 :func:`unreachable` lists (robot, charger) pairs with no path between them on the free-space grid.
@@ -36,6 +38,10 @@ from .level import Level
 
 #: Fraction of the top speed (max_step / dt) a robot is assumed to average when predicting travel time.
 SPEED_SHARE = 0.5
+#: ``least_time``: seconds added to a charger's expected time for every robot already heading to,
+#: waiting at or charging at it (a crowd round a dock slows everyone down, even at a charger with
+#: no slot limit, where the expected wait is zero).
+CROWD_SECONDS = 1.0
 
 
 def _per_robot(level: Level, key: str) -> np.ndarray:
@@ -358,12 +364,19 @@ class Diversion:
             here = self.cost(h, self.to_chargers(positions[h]), wait).min(axis=1)
             need[hopeless] = battery[h] < here
         out[rows[need]] = True
+        # beta/alpha stays a floor: the energy rule never diverts later than the paper's rule (real
+        # paths through crowds can be far longer than any prediction)
+        out |= candidates & (battery < self.threshold)
         return out
 
-    def choose(self, rows: np.ndarray, positions: np.ndarray, battery: np.ndarray, wait: np.ndarray) -> np.ndarray:
+    def choose(self, rows: np.ndarray, positions: np.ndarray, battery: np.ndarray, wait: np.ndarray,
+               crowd: np.ndarray | None = None) -> np.ndarray:
         """Local charger index ``(R,)`` for robots ``rows`` (int indices) that divert now. ``wait``
-        ``(C,)`` is updated in place as each robot commits (the next one sees the longer queue)."""
+        ``(C,)`` and ``crowd`` ``(C,)`` (robots committed to each charger) are updated in place as
+        each robot commits (the next one sees the longer queue)."""
         dist = self.to_chargers(positions[rows])  # (R, C)
+        if crowd is None:
+            crowd = np.zeros(self.ch.n_chargers)
         out = np.zeros(len(rows), dtype=np.intp)
         reach = np.isfinite(dist)
         for k, i in enumerate(rows):  # only the robots that divert this step
@@ -373,12 +386,13 @@ class Diversion:
             else:
                 cost = self.cost(np.array([i]), d[None, :], wait)[0]
                 ok = reach[k] & (cost <= battery[i])
-                score = d / self.speed + wait
+                score = d / self.speed + wait + CROWD_SECONDS * crowd
                 score = np.where(ok, score, np.inf)
                 if not ok.any():  # nothing within reach of the battery: the cheapest
                     score = np.where(reach[k], cost, np.inf)
             c = int(np.argmin(score)) if np.isfinite(score).any() else int(np.argmin(np.where(reach[k], d, 0)))
             out[k] = c
+            crowd[c] += 1
             if np.isfinite(self.ch.rate[c]) and np.isfinite(self.ch.capacity[c]):
                 wait[c] += (100.0 - battery[i]) / (self.ch.rate[c] / self.bat.capacity[i]) / self.ch.capacity[c]
         return out

@@ -133,6 +133,7 @@ class Simulation:
         self.charging = np.zeros(n, dtype=bool)
         self.depleted = np.zeros(n, dtype=bool)
         self.stalled = np.zeros(n, dtype=bool)
+        self._was_stalled = self.stalled.copy()
         self.charger_of = np.full(n, -1 if not self.has_chargers else self.charger_idx[0], dtype=np.intp)
         self.odometer = np.zeros(n)
         self.energy_used = np.zeros(n)
@@ -293,14 +294,20 @@ class Simulation:
             latch = self.diversion.need(cand, self._pos, self.battery, self.task_targets, wait)
         else:
             latch = cand & (self.battery < self.threshold)
+        # a robot on its way to a charger that has just stalled chooses again (the crowd it is stuck
+        # in counts against that charger)
+        rethink = self.to_charger & self.stalled & ~self._was_stalled & (ch.slot < 0) & ~self._queued
+        self._was_stalled = self.stalled.copy()
+        if (np.count_nonzero(latch) or np.count_nonzero(rethink)) and self.by_path:
+            rows = np.flatnonzero(latch | rethink)
+            committed = (self.to_charger | self.charging) & ~rethink
+            crowd = np.bincount(self.charger_of[committed] - self.first_charger,
+                                minlength=ch.n_chargers).astype(np.float64)
+            self.charger_of[rows] = self.first_charger + self.diversion.choose(
+                rows, self._pos, self.battery, wait if wait is not None else np.zeros(ch.n_chargers), crowd)
+            self._charger_pos = self.place_pos[self.charger_of]
         if np.count_nonzero(latch):
-            if self.by_path:
-                rows = np.flatnonzero(latch)
-                self.charger_of[rows] = self.first_charger + self.diversion.choose(rows, self._pos, self.battery,
-                                                                                   wait if wait is not None else
-                                                                                   np.zeros(ch.n_chargers))
-                self._charger_pos = self.place_pos[self.charger_of]
-            else:
+            if not self.by_path:
                 self._update_chargers(latch)
             self.to_charger |= latch
         joined = self._none
