@@ -40,10 +40,10 @@ def figs(tmp_path_factory):
 def test_summary_line_counts_every_png_written(figs):
     out, manifest, _ = figs
     pngs = sorted(p.name for p in out.iterdir() if p.suffix == ".png")
-    assert len(pngs) == len(FG.FIGURES) + 1 == 10
+    assert len(pngs) == len(FG.FIGURES) + 1 == 11
     line = (out.parent / "stdout.txt").read_text().strip()
     assert len(line.splitlines()) == 1
-    assert line.startswith(f"paper: 10 PNGs (9 figures and field_view.png) to {out} (fig3@0, "), line
+    assert line.startswith(f"paper: 11 PNGs (10 figures and field_view.png) to {out} (fig3@0, "), line
 
 
 def test_summary_line_without_the_comparison_run(tmp_path, capsys):

@@ -42,7 +42,7 @@ def test_summary_line_counts_every_png(report):
     pngs = list((out / "figures").glob("*.png"))
     assert len(pngs) == 10
     line = (out.parent / "stdout.txt").read_text().strip()
-    assert "with 10 PNGs (9 figures and field_view.png); trips " in line, line
+    assert "with 11 PNGs (10 figures and field_view.png); trips " in line, line
     assert line.count("(") == line.count(")") == 1
 
 

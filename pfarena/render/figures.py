@@ -545,8 +545,12 @@ def fig_battery(rec: Recording, dpi: float = 100):
     ax.set_ylabel("battery (%)")
     what = f"battery of {n} robots" if band else "battery per robot"
     ax.set_title(f"Fig. 7  {what} ({rec.mode} mode, divert: {rule}, {rec.steps} steps)")
-    ax.legend(loc="lower left", ncol=3 if band else min(6, n + 2), framealpha=0.85, fontsize=8 if band else None)
-    fig.subplots_adjust(left=0.08, right=0.88, bottom=0.12, top=0.91)
+    if band:  # the bands fill the plot: the legend goes under it
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=4, framealpha=0.85, fontsize=7.5)
+        fig.subplots_adjust(left=0.08, right=0.88, bottom=0.28, top=0.91)
+    else:
+        ax.legend(loc="lower left", ncol=min(6, n + 2), framealpha=0.85)
+        fig.subplots_adjust(left=0.08, right=0.88, bottom=0.12, top=0.91)
     return fig
 
 
@@ -598,8 +602,8 @@ def fig_chargers(rec: Recording, dpi: float = 100):
     spans = charger_intervals(rec)
     queue = queue_lengths(rec)
     t_end = rec.steps * rec.dt if rec.steps else 1.0
-    ax = fig.add_axes([0.08, 0.42, 0.78, 0.48])
-    ay = fig.add_axes([0.08, 0.09, 0.78, 0.24], sharex=ax)
+    ax = fig.add_axes([0.14, 0.42, 0.70, 0.48])
+    ay = fig.add_axes([0.14, 0.09, 0.70, 0.24], sharex=ax)
     y = 0.0
     ticks, labels = [], []
     for k, c in enumerate(lv.chargers):
@@ -621,7 +625,7 @@ def fig_chargers(rec: Recording, dpi: float = 100):
         for lane in range(n_lanes):
             ticks.append(y + lane + 0.5)
             labels.append(f"{mpl_text(c.id)} slot {lane + 1}" if c.capacity is not None else
-                          (f"{mpl_text(c.id)} (no limit)" if lane == 0 else ""))
+                          (f"{mpl_text(c.id)}\n(no slot limit)" if lane == 0 else ""))
         y += n_lanes
         ax.axhline(y, color=_rgb(style.INK), lw=0.6)
     ax.set_ylim(0, max(y, 1.0))
