@@ -5,7 +5,7 @@ JSON-ready dict (no NaN, ids as keys)::
 
     {"steps", "time", "robots": {id: {goal_arrivals, home_arrivals, trips, charges, min_battery,
      final_battery, depleted, distance, stalled_steps, contacts: {robot, obstacle, wall},
-     waits, mean_wait, max_wait, downtime, energy, energy_per_trip}},
+     downtime, energy_per_trip}},
      "contacts": {robot_robot, robot_obstacle, robot_wall},
      "chargers": {id: {capacity, rate, charges, utilisation, mean_charging, max_charging,
                        mean_queue, max_queue, mean_wait, max_wait}},
@@ -14,11 +14,11 @@ JSON-ready dict (no NaN, ids as keys)::
 A *trip* is a goal arrival followed by a home arrival. Robot-robot contacts count once per
 pair in ``contacts.robot_robot`` and once for each of the two robots in their own counts.
 
-Charger metrics: a robot's *wait* is the time (s) from joining a charger's queue to starting to
-charge (0 for a robot that found a free slot); *downtime* the time (s) a robot spends off its task:
-heading to, queued at or charging at a charger, or flat; *energy* the battery it used (percent of a
-standard battery, that is times its ``battery_capacity``) and *energy_per_trip* that over its trips
-(``null`` without a trip). A charger's *utilisation* is its charging robot-time over slots x run time
+Charger metrics: a *wait* is the time (s) from joining a charger's queue to starting to charge (0
+for a robot that found a free slot), summed up per charger and in ``totals``; a robot's *downtime* the time (s) a robot spends off its task:
+heading to, queued at or charging at a charger, or flat; *energy_per_trip* the battery it used
+(percent of a standard battery, that is times its ``battery_capacity``) over its trips (``null``
+without a trip); ``totals.energy`` is the team's total. A charger's *utilisation* is its charging robot-time over slots x run time
 (``null`` for a charger without a slot limit, whose ``mean_charging`` says how busy it was).
 :meth:`MetricsCollector.queue_series` gives queue length and charging robots per charger per step.
 """
@@ -158,12 +158,8 @@ class MetricsCollector:
                 "stalled_steps": int(self.stalled_steps[i]),
                 "contacts": {"robot": int(self.contacts[i, 0]), "obstacle": int(self.contacts[i, 1]),
                              "wall": int(self.contacts[i, 2])},
-                "waits": len(self.waits[i]),
-                "mean_wait": round(float(np.mean(self.waits[i])), 6) if self.waits[i] else 0.0,
-                "max_wait": round(float(np.max(self.waits[i])), 6) if self.waits[i] else 0.0,
-                "downtime": round(float(self.downtime_steps[i] * self.dt), 6),
-                "energy": round(float(energy[i]), 6),
-                "energy_per_trip": round(float(energy[i] / self.trips[i]), 6) if self.trips[i] else None,
+                "downtime": round(float(self.downtime_steps[i] * self.dt), 3),
+                "energy_per_trip": round(float(energy[i] / self.trips[i]), 3) if self.trips[i] else None,
             }
         totals = {
             "trips": int(self.trips.sum()),

@@ -188,11 +188,11 @@ def _fmt(v: Any) -> str:
 
 ROBOT_COLUMNS = ("goal_arrivals", "home_arrivals", "trips", "charges", "min_battery", "final_battery", "depleted",
                  "depleted_at_step", "distance", "stalled_steps", "contacts.robot", "contacts.obstacle",
-                 "contacts.wall", "mean_wait", "max_wait", "downtime", "energy_per_trip")
+                 "contacts.wall", "downtime", "energy_per_trip")
 
 #: Units shown in the per-robot table's header (``min_battery (%)``); columns not listed are counts.
-ROBOT_UNITS = {"min_battery": "%", "final_battery": "%", "distance": "world units", "mean_wait": "s",
-               "max_wait": "s", "downtime": "s", "energy_per_trip": "%"}
+ROBOT_UNITS = {"min_battery": "%", "final_battery": "%", "distance": "world units", "downtime": "s",
+               "energy_per_trip": "%"}
 
 
 def robot_header() -> tuple[str, ...]:

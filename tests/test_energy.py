@@ -120,7 +120,7 @@ def test_charger_metrics_add_up(crowd_run):
     assert c["max_wait"] >= c["mean_wait"] > 0
     assert m["totals"]["max_wait"] == c["max_wait"]
     r0 = m["robots"]["r0"]
-    assert r0["downtime"] > 0 and r0["energy"] > 0
+    assert r0["downtime"] > 0 and m["totals"]["energy"] > 0
 
 
 def test_unlimited_instant_charger_has_no_queue(make_level):
@@ -156,8 +156,9 @@ def test_per_robot_drains_and_battery_capacity(make_level):
     used = 100.0 - sim.batteries
     np.testing.assert_allclose(used[:3], [1.0, 0.5, 3.0], rtol=1e-9)
     assert used[3] == pytest.approx(1.0 + sim.odometer[3], rel=1e-9)
-    m = sim.metrics()["robots"]
-    assert m["r2"]["energy"] == pytest.approx(1.0)  # 0.5 % of a battery twice the standard size
+    np.testing.assert_allclose(sim.snapshot().energy[:3], [1.0, 0.5, 3.0], rtol=1e-9)  # own battery %
+    # the team's energy in standard batteries: r2's 0.5 % of a battery twice the size counts 1 %
+    assert sim.metrics()["totals"]["energy"] == pytest.approx(1.0 + 1.0 + 3.0 + used[3], rel=1e-6)
 
 
 def test_v1_levels_round_trip_without_new_keys(paper_level):
@@ -275,3 +276,18 @@ def test_warehouse_threshold_strands_and_energy_does_not():
     assert p["depleted"] >= 3 and o["depleted"] == 0
     assert o["max_wait"] < 0.5 * p["max_wait"] and o["mean_wait"] < 0.5 * p["mean_wait"]
     assert o["contacts"] == 0
+
+
+def test_level_set_edits_charger_and_robot_battery_fields(tmp_path, make_level):
+    from pfarena.cli import main
+
+    path = tmp_path / "lv.json"
+    path.write_text(json.dumps(make_level().to_dict()), encoding="utf-8")
+    assert main(["level", "set", str(path), "charger", "--capacity", "2", "--rate", "5"]) == 0
+    assert main(["level", "set", str(path), "r1", "--battery-capacity", "2", "--drain-idle", "0.1"]) == 0
+    lv = load_level(path)
+    assert (lv.chargers[0].capacity, lv.chargers[0].rate) == (2, 5.0)
+    assert (lv.robots[0].battery_capacity, lv.robots[0].drain_idle) == (2.0, 0.1)
+    assert main(["level", "set", str(path), "charger", "--capacity", ""]) == 0
+    assert load_level(path).chargers[0].capacity is None
+    assert main(["level", "set", str(path), "charger", "--capacity", "1.5"]) == 2

@@ -53,8 +53,8 @@ def test_summary_line_without_the_comparison_run(tmp_path, capsys):
     assert main(["figures", str(LEVELS / "paper.json"), "--out", str(out), "--steps", "20", "--dpi", "20",
                  "--no-compare"]) == 0
     pngs = [p for p in out.iterdir() if p.suffix == ".png"]
-    assert len(pngs) == 9 and not (out / "fig8_sum_vs_switch.png").exists()
-    assert "9 PNGs (8 figures and field_view.png)" in capsys.readouterr().out
+    assert len(pngs) == 10 and not (out / "fig8_sum_vs_switch.png").exists()
+    assert "10 PNGs (9 figures and field_view.png)" in capsys.readouterr().out
 
 
 @pytest.fixture(scope="module")

@@ -83,6 +83,13 @@ def register(sub) -> None:
     q.add_argument("--goal", help="goal id this robot serves ('' for the first goal)")
     q.add_argument("--home", help="home id this robot returns to ('' for the first home)")
     q.add_argument("--id", dest="new_id", help="rename the item (robots' references follow)")
+    for name, what in (("capacity", "charging slots (chargers; '' for no limit)"),
+                       ("rate", "charging rate, percent/s (chargers; '' for the battery section's rule)"),
+                       ("battery-capacity", "battery size relative to the standard battery (robots; '' for 1)"),
+                       ("drain-per-unit", "this robot's drain, percent/unit ('' for the level's)"),
+                       ("drain-per-second", "this robot's drain, percent/s ('' for the level's)"),
+                       ("drain-idle", "this robot's drain while queued, percent/s ('' for the level's)")):
+        q.add_argument(f"--{name}", dest=name.replace("-", "_"), metavar="V", help=what)
     q.set_defaults(func=run_set)
 
     q = lsub.add_parser("rm", help="remove an item by id")
@@ -186,7 +193,8 @@ def run_set(args) -> int:
         if args.at is not None:
             data = move_item(data, item_id, args.at[0], args.at[1])
             changes.append(f"at ({args.at[0]:g}, {args.at[1]:g})")
-        for name in ("radius", "battery", "goal", "home"):
+        for name in ("radius", "battery", "goal", "home", "capacity", "rate", "battery_capacity", "drain_per_unit",
+                     "drain_per_second", "drain_idle"):
             value = getattr(args, name)
             if value is not None:
                 data = set_field(data, item_id, name, value)
@@ -197,7 +205,8 @@ def run_set(args) -> int:
     except EditError as e:
         raise UsageError(f"{args.file}: {e}") from None
     if not changes:
-        raise UsageError("level set: nothing to change (give --at, --radius, --battery, --goal, --home or --id)")
+        raise UsageError("level set: nothing to change (give --at, --radius, --battery, --goal, --home, --id, "
+                         "--capacity, --rate, --battery-capacity or a --drain-...)")
     note = _write(data, args.file)
     print(f"{args.file}: {args.item_id}: {', '.join(changes)}{note}")
     return 0

@@ -10,7 +10,7 @@ Figures (``FIGURES`` lists the file stems):
 * fig. 1 / fig. 2: the goal and obstacle potentials as a 3D surface and a top-down heatmap;
 * figs. 3-6: snapshots at moments chosen from the run's events (:func:`choose_moments`);
 * fig. 7: each robot's battery over time with the beta/alpha threshold and charge events (for more
-  than :data:`BAND_ROBOTS` robots: the median and percentile bands instead of one line per robot);
+  than 12 robots (``BAND_ROBOTS``): the median and percentile bands instead of one line per robot);
 * fig. 8: ``sum`` versus ``switch`` trajectories on the same scene, with the stalls marked;
 * fig. 9: the stall band of the literal sum (pure field, no physics; the scene of
   docs/paper-notes.md, "The stall of the literal sum");
