@@ -44,7 +44,9 @@ PICK_PX = 9.0
 #: it has (a robot's per-robot drains are edited with ``pfarena level`` or in the file).
 GUI_FIELDS = ("id", "x", "y", "radius", "battery", "goal", "home", "battery_capacity", "capacity", "rate")
 #: Vertical distance between two item text boxes (figure fraction).
-BOX_STEP = 0.040
+BOX_STEP = 0.039
+#: Labels shorter than the field name, where the name would not fit the panel (empty box: default 1).
+GUI_LABELS = {"battery_capacity": "battery size"}
 
 _BG = "#f4f4f2"
 _PANEL = "#ffffff"
@@ -146,7 +148,7 @@ class LevelEditorApp:
             return tb
 
         for k, name in enumerate(fields):
-            tb = textbox(0.755 - min(k, len(GUI_FIELDS) - 1) * BOX_STEP, name)
+            tb = textbox(0.755 - min(k, len(GUI_FIELDS) - 1) * BOX_STEP, GUI_LABELS.get(name, name))
             tb.on_submit(lambda text, n=name: self._field_submit(n, text))
             self.boxes[name] = tb
         self.world_title = fig.text(px, 0.445, "World", fontsize=11, weight="bold")
