@@ -5,23 +5,34 @@ JSON-ready dict (no NaN, ids as keys)::
 
     {"steps", "time", "robots": {id: {goal_arrivals, home_arrivals, trips, charges, min_battery,
      final_battery, depleted, distance, stalled_steps, contacts: {robot, obstacle, wall},
-     contact_time}},
+     contact_time, downtime, energy_per_trip}},
      "contacts": {robot_robot, robot_obstacle, robot_wall},
      "contact_episodes": {robot_robot: {episodes, contact_time, worst_penetration, max_impulse,
-     max_impact_speed}, robot_obstacle: {...}, robot_wall: {...}}, "totals": {...}}
+     max_impact_speed}, robot_obstacle: {...}, robot_wall: {...}},
+     "chargers": {id: {capacity, rate, charges, utilisation, mean_charging, max_charging,
+                       mean_queue, max_queue, mean_wait, max_wait}},
+     "totals": {...}}
 
 A *trip* is a goal arrival followed by a home arrival. Contacts are counted as episodes
 (:mod:`pfarena.contacts`): a press held for many steps is one, each bounce is one. A robot-robot
 episode counts once per pair in ``contacts.robot_robot`` and once for each of the two robots in
 their own counts and contact time. ``contact_time`` is in seconds, penetrations in world units,
 impulses in mass units x units/s, speeds in units/s.
+
+Charger metrics: a *wait* is the time (s) from joining a charger's queue to starting to charge (0
+for a robot that found a free slot), summed up per charger and in ``totals``; a robot's *downtime* the time (s) a robot spends off its task:
+heading to, queued at or charging at a charger, or flat; *energy_per_trip* the battery it used
+(percent of a standard battery, that is times its ``battery_capacity``) over its trips (``null``
+without a trip); ``totals.energy`` is the team's total. A charger's *utilisation* is its charging robot-time over slots x run time
+(``null`` for a charger without a slot limit, whose ``mean_charging`` says how busy it was).
+:meth:`MetricsCollector.queue_series` gives queue length and charging robots per charger per step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .modes import STALLED
+from .modes import CHARGING, DEPLETED, QUEUED, STALLED, TO_CHARGER
 
 
 class MetricsCollector:
@@ -42,11 +53,37 @@ class MetricsCollector:
         self._been_to_goal = np.zeros(n, dtype=bool)
         self.depleted_at: dict[str, int] = {}
         self.last = None
+        lv = sim.level
+        self.charger_ids = tuple(c.id for c in lv.chargers)
+        self._charger_index = {cid: k for k, cid in enumerate(self.charger_ids)}
+        self.charger_capacity = [c.capacity for c in lv.chargers]
+        self.charger_rate = [None if not np.isfinite(r) else float(r) for r in sim.chargers.rate]
+        self.first_charger = sim.first_charger
+        self.battery_capacity = np.array([r.battery_capacity for r in lv.robots], dtype=np.float64)
+        c = len(self.charger_ids)
+        self.charger_charges = np.zeros(c, dtype=np.int64)
+        self.downtime_steps = np.zeros(n, dtype=np.int64)
+        self._queued_at = np.full(n, -1, dtype=np.int64)
+        self.waits: list[list[float]] = [[] for _ in range(n)]
+        self.charger_waits: list[list[float]] = [[] for _ in range(c)]
+        self._queue_rows: list[np.ndarray] = []  # per step: (C,) queued robots
+        self._charging_rows: list[np.ndarray] = []  # per step: (C,) charging robots
 
     def update(self, snap) -> None:
         self.last = snap
         np.minimum(self.min_battery, snap.batteries, out=self.min_battery)
-        self.stalled_steps += snap.modes == STALLED
+        modes = snap.modes
+        self.stalled_steps += modes == STALLED
+        if self.charger_ids:
+            off = (modes == TO_CHARGER) | (modes == QUEUED) | (modes == CHARGING) | (modes == DEPLETED)
+            self.downtime_steps += off
+            c = len(self.charger_ids)
+            t = snap.targets - self.first_charger
+            q = modes == QUEUED
+            self._queue_rows.append(np.bincount(t[q], minlength=c) if q.any() else np.zeros(c, dtype=np.int64))
+            ch = modes == CHARGING
+            self._charging_rows.append(np.bincount(t[ch], minlength=c) if ch.any() else np.zeros(c, dtype=np.int64))
+        self.energy = snap.energy
         for ev in snap.events:
             i = self._index[ev.robot]
             if ev.kind == "goal":
@@ -57,18 +94,54 @@ class MetricsCollector:
                 if self._been_to_goal[i]:
                     self.trips[i] += 1
                     self._been_to_goal[i] = False
+            elif ev.kind == "queue":
+                self._queued_at[i] = ev.step
             elif ev.kind == "charge":
                 self.charges[i] += 1
+                k = self._charger_index.get(ev.other)
+                wait = 0.0 if self._queued_at[i] < 0 else (ev.step - self._queued_at[i]) * self.dt
+                self._queued_at[i] = -1
+                self.waits[i].append(wait)
+                if k is not None:
+                    self.charger_charges[k] += 1
+                    self.charger_waits[k].append(wait)
                 # an instant charge refills within the step: the low point is only in the event
                 self.min_battery[i] = min(self.min_battery[i], ev.value)
             elif ev.kind == "depleted":
                 self.depleted_at.setdefault(ev.robot, ev.step)
+
+    def queue_series(self) -> tuple[np.ndarray, np.ndarray]:
+        """Queued and charging robots per charger at every step recorded: two ``(S, C)`` int arrays."""
+        c = len(self.charger_ids)
+        if not self._queue_rows:
+            return np.zeros((0, c), dtype=np.int64), np.zeros((0, c), dtype=np.int64)
+        return np.array(self._queue_rows), np.array(self._charging_rows)
+
+    def _chargers(self, steps: int) -> dict:
+        queue, charging = self.queue_series()
+        out = {}
+        for k, cid in enumerate(self.charger_ids):
+            cap = self.charger_capacity[k]
+            w = self.charger_waits[k]
+            busy = float(charging[1:, k].sum()) if len(charging) else 0.0  # steps 1..S: charging over each step
+            out[cid] = {
+                "capacity": cap, "rate": self.charger_rate[k], "charges": int(self.charger_charges[k]),
+                "utilisation": None if cap is None or steps == 0 else round(busy / (cap * steps), 6),
+                "mean_charging": round(busy / steps, 6) if steps else 0.0,
+                "max_charging": int(charging[:, k].max()) if len(charging) else 0,
+                "mean_queue": round(float(queue[1:, k].mean()), 6) if len(queue) > 1 else 0.0,
+                "max_queue": int(queue[:, k].max()) if len(queue) else 0,
+                "mean_wait": round(float(np.mean(w)), 6) if w else 0.0,
+                "max_wait": round(float(np.max(w)), 6) if w else 0.0,
+            }
+        return out
 
     def result(self) -> dict:
         snap = self.last
         counts, ctime = self.book.per_robot()
         episodes = self.book.stats()
         robots = {}
+        energy = (snap.energy if snap.energy is not None else np.zeros(len(self.ids))) * self.battery_capacity
         for i, rid in enumerate(self.ids):
             robots[rid] = {
                 "goal_arrivals": int(self.goal[i]),
@@ -83,6 +156,8 @@ class MetricsCollector:
                 "stalled_steps": int(self.stalled_steps[i]),
                 "contacts": {"robot": int(counts[i, 0]), "obstacle": int(counts[i, 1]), "wall": int(counts[i, 2])},
                 "contact_time": round(float(ctime[i]), 9),
+                "downtime": round(float(self.downtime_steps[i] * self.dt), 3),
+                "energy_per_trip": round(float(energy[i] / self.trips[i]), 3) if self.trips[i] else None,
             }
         totals = {
             "trips": int(self.trips.sum()),
@@ -95,9 +170,18 @@ class MetricsCollector:
             "stalled_steps": int(self.stalled_steps.sum()),
             "distance": round(float(snap.odometer.sum()), 6),
         }
+        waits = [w for ws in self.waits for w in ws]
+        trips = int(self.trips.sum())
+        totals.update({
+            "mean_wait": round(float(np.mean(waits)), 6) if waits else 0.0,
+            "max_wait": round(float(np.max(waits)), 6) if waits else 0.0,
+            "downtime": round(float(self.downtime_steps.sum() * self.dt), 6),
+            "energy": round(float(energy.sum()), 6),
+            "energy_per_trip": round(float(energy.sum() / trips), 6) if trips else None,
+        })
         return {"steps": int(snap.step), "time": round(float(snap.time), 9), "robots": robots,
                 "contacts": {k: e["episodes"] for k, e in episodes.items()}, "contact_episodes": episodes,
-                "totals": totals}
+                "chargers": self._chargers(int(snap.step)), "totals": totals}
 
 
 def story_ok(metrics: dict) -> tuple[bool, list[str]]:
