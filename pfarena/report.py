@@ -434,8 +434,8 @@ padding:0 1em;color:#222;line-height:1.45}
 table{border-collapse:collapse;margin:.6em 0 1.4em;font-size:.9em}
 th,td{border:1px solid #ccc;padding:.25em .55em;text-align:left;vertical-align:top}
 .wide{max-width:100%;overflow-x:auto}
-.wide table{font-size:.8em}
-.wide th,.wide td{padding:.2em .35em}
+.wide table{font-size:.74em}
+.wide th,.wide td{padding:.2em .28em}
 .wide th{vertical-align:bottom}
 th{background:#f3f3f3}
 tr:nth-child(even) td{background:#fafafa}

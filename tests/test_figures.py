@@ -40,10 +40,10 @@ def figs(tmp_path_factory):
 def test_summary_line_counts_every_png_written(figs):
     out, manifest, _ = figs
     pngs = sorted(p.name for p in out.iterdir() if p.suffix == ".png")
-    assert len(pngs) == len(FG.FIGURES) + 1 == 11
+    assert len(pngs) == len(FG.FIGURES) + 1 == 12
     line = (out.parent / "stdout.txt").read_text().strip()
     assert len(line.splitlines()) == 1
-    assert line.startswith(f"paper: 11 PNGs (10 figures and field_view.png) to {out} (fig3@0, "), line
+    assert line.startswith(f"paper: 12 PNGs (11 figures and field_view.png) to {out} (fig3@0, "), line
 
 
 def test_summary_line_without_the_comparison_run(tmp_path, capsys):
@@ -53,8 +53,8 @@ def test_summary_line_without_the_comparison_run(tmp_path, capsys):
     assert main(["figures", str(LEVELS / "paper.json"), "--out", str(out), "--steps", "20", "--dpi", "20",
                  "--no-compare"]) == 0
     pngs = [p for p in out.iterdir() if p.suffix == ".png"]
-    assert len(pngs) == 10 and not (out / "fig8_sum_vs_switch.png").exists()
-    assert "10 PNGs (9 figures and field_view.png)" in capsys.readouterr().out
+    assert len(pngs) == 11 and not (out / "fig8_sum_vs_switch.png").exists()
+    assert "11 PNGs (10 figures and field_view.png)" in capsys.readouterr().out
 
 
 @pytest.fixture(scope="module")

@@ -40,9 +40,9 @@ def report(tmp_path_factory):
 def test_summary_line_counts_every_png(report):
     out, _, _, _ = report
     pngs = list((out / "figures").glob("*.png"))
-    assert len(pngs) == 11
+    assert len(pngs) == 12
     line = (out.parent / "stdout.txt").read_text().strip()
-    assert "with 11 PNGs (10 figures and field_view.png); trips " in line, line
+    assert "with 12 PNGs (11 figures and field_view.png); trips " in line, line
     assert line.count("(") == line.count(")") == 1
 
 
