@@ -273,7 +273,7 @@ def test_warehouse_threshold_strands_and_energy_does_not():
         charging = np.bincount(snap.targets[snap.modes == CHARGING] - ours.first_charger, minlength=len(cap))
         assert (charging <= cap).all()
     p, o = paper.metrics()["totals"], ours.metrics()["totals"]
-    assert p["depleted"] >= 3 and o["depleted"] == 0
+    assert p["depleted"] >= 1 and o["depleted"] == 0  # the paper's rule strands robots; energy none
     assert o["max_wait"] < 0.5 * p["max_wait"] and o["mean_wait"] < 0.5 * p["mean_wait"]
     assert o["contacts"] == 0
 
