@@ -5,21 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_field import fd_grad  # central differences, shared with the field tests
 
 from pfarena import field as F
 from pfarena.controller import Controller
 from pfarena.level import PAPER_LITERAL
 from pfarena.sim import Simulation
-
-
-def _fd_grad(f, pts, h=1e-6):
-    g = np.zeros_like(pts)
-    for k in range(2):
-        e = np.zeros(2)
-        e[k] = h
-        g[:, k] = (f(pts + e) - f(pts - e)) / (2 * h)
-    return g
-
 
 # -- the clearance field ----------------------------------------------------------------------------
 
@@ -34,18 +25,18 @@ def test_clearance_repulsion_gradient_matches_finite_differences():
     pts = pts[np.all(np.abs(clear) > 1e-3, axis=1)]
     u = lambda p: F.circle_repulsion(p, centres, radii, 10.0, 1.0, 0.2)[0]  # noqa: E731
     _, g = F.circle_repulsion(pts, centres, radii, 10.0, 1.0, 0.2)
-    np.testing.assert_allclose(g, _fd_grad(u, pts), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(g, fd_grad(u, pts), rtol=1e-5, atol=1e-6)
 
 
 def test_wall_repulsion_and_target_fade_gradients_match_finite_differences():
     rng = np.random.default_rng(5)
     pts = rng.uniform(0.1, 9.9, size=(200, 2))
     u = lambda p: F.wall_repulsion(p, 10.0, 8.0, 7.0, 0.8, 0.2)[0]  # noqa: E731
-    np.testing.assert_allclose(F.wall_repulsion(pts, 10.0, 8.0, 7.0, 0.8, 0.2)[1], _fd_grad(u, pts),
+    np.testing.assert_allclose(F.wall_repulsion(pts, 10.0, 8.0, 7.0, 0.8, 0.2)[1], fd_grad(u, pts),
                                rtol=1e-5, atol=1e-6)
     t = np.array([4.0, 4.0])
     fade = lambda p: F.target_fade(p, t, 2.0)[0]  # noqa: E731
-    np.testing.assert_allclose(F.target_fade(pts, t, 2.0)[1], _fd_grad(fade, pts), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(F.target_fade(pts, t, 2.0)[1], fd_grad(fade, pts), rtol=1e-5, atol=1e-6)
 
 
 def test_every_size_repels_alike_at_its_surface():
@@ -71,7 +62,7 @@ def test_sim_gradient_is_the_controllers_team_gradient(paper_level):
     for i in range(sim.n):
         np.testing.assert_allclose(sim.gradient(i, sim.positions[i:i + 1])[0], team[i], rtol=1e-9, atol=1e-9)
         pts = sim.positions[i:i + 1] + np.array([[0.3, -0.2]])
-        np.testing.assert_allclose(sim.gradient(i, pts), _fd_grad(lambda p: sim.potential(i, p), pts),
+        np.testing.assert_allclose(sim.gradient(i, pts), fd_grad(lambda p: sim.potential(i, p), pts),
                                    rtol=1e-5, atol=1e-5)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_field import fd_grad  # central differences, shared with the field tests
 
 from pfarena import shapes
 from pfarena.level import PAPER_LITERAL, LevelError, load_level, parse_level
@@ -21,22 +22,13 @@ def _level(obstacles, **over):
     return lv.with_overrides(over) if over else lv
 
 
-def _fd(f, pts, h=1e-6):
-    g = np.zeros_like(pts)
-    for k in range(2):
-        e = np.zeros(2)
-        e[k] = h
-        g[:, k] = (f(pts + e) - f(pts - e)) / (2 * h)
-    return g
-
-
 @pytest.mark.parametrize("item", [L_SHAPE, WALL])
 def test_clearance_normal_is_the_gradient_of_the_clearance(item):
     o = _level([item]).obstacles[0]
     rng = np.random.default_rng(2)
     pts = rng.uniform(5, 18, size=(400, 2))
     c, n = shapes.clearance(o, pts, 0.2)
-    fd = _fd(lambda p: shapes.clearance(o, p, 0.2)[0], pts)
+    fd = fd_grad(lambda p: shapes.clearance(o, p, 0.2)[0], pts)
     # away from the medial axis (where the nearest feature switches) the normal is the gradient
     ok = np.hypot(*(fd - n).T) < 1e-3
     assert ok.mean() > 0.97
