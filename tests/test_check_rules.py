@@ -28,25 +28,6 @@ def rule_lines(out: str) -> list[str]:
     return [ln for ln in lines[k + 1:] if ln.startswith(("  pass  ", "  FAIL  "))]
 
 
-@pytest.fixture(scope="module")
-def crowd(tmp_path_factory):
-    """Eight robots pulled at a goal behind a post with the paper's literal controller and no
-    repulsion: contacts with the post and between robots."""
-    d = json.loads(PAPER.read_text(encoding="utf-8"))
-    d["name"] = "crowd"
-    d["robots"] = [{"id": f"r{k}", "x": 3.0 + 0.5 * (k % 4), "y": 9.0 + 0.6 * (k // 4), "radius": 0.2,
-                    "battery": 100, "goal": d["goals"][0]["id"], "home": d["homes"][0]["id"]} for k in range(8)]
-    d["obstacles"] = [{"id": "post", "x": 10.0, "y": 9.3, "radius": 1.0}]
-    d["goals"][0].update(x=17.0, y=9.3)
-    d.setdefault("field", {}).update(alpha=10.0, obstacle_amplitude=0.0, robot_amplitude_factor=0.0,
-                                     obstacle_form="centre", wall_factor=0.0, target_zone=0.0)
-    d.setdefault("controller", {}).update(safety="none", keep_right=0.0, escape="none", arrival_gain=1.0,
-                                          max_step=0.48)
-    f = tmp_path_factory.mktemp("crowd") / "crowd.json"
-    f.write_text(json.dumps(d), encoding="utf-8")
-    return f
-
-
 def test_paper_contacts_rule_alone_passes_a_short_run(capsys):
     rc, out, err = run(capsys, "check", PAPER, "--require", "contacts=0", "--steps", 20)
     assert rc == 0, out + err

@@ -18,12 +18,10 @@ from ..rules import DEFAULT_RULES, QUANTITIES
 from .common import (
     UsageError,
     add_controller_args,
-    add_set_arg,
+    add_run_args,
     apply_sets,
     controller_factory,
     load,
-    nonneg_int,
-    positive_int,
     progress,
 )
 
@@ -34,9 +32,7 @@ def register(sub) -> None:
                        description="Collision-contact check: run headless and judge the run by rules; exit 0 when "
                                    "every rule holds, 1 when one fails, 2 for a bad rule.")
     p.add_argument("level", help="level JSON file")
-    p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
-    p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
-    add_set_arg(p)
+    add_run_args(p)
     add_controller_args(p)
     p.add_argument("--require", metavar="RULE", action="append", default=[],
                    help="a rule the run must satisfy, NAME OP VALUE, e.g. contacts=0, depleted=0, trips>=1, "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 
 class UsageError(ValueError):
@@ -59,6 +60,22 @@ def progress(total: int, desc: str, enabled: bool | None = None):
 
 SET_HELP = ("set a parameter for this run, e.g. field.beta=3 or controller.mode=sum (repeatable; keys "
             "as in docs/level-format.md; the level file is not changed)")
+
+
+def refuse_existing(path: str, overwrite: bool) -> None:
+    """Refuse to write over a directory, or over a file unless ``--overwrite``."""
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{path}: is a directory")
+    if p.exists() and not overwrite:
+        raise UsageError(f"{path}: exists (pass --overwrite to replace it)")
+
+
+def add_run_args(p) -> None:
+    """``--steps N``, ``--seed S`` and ``--set``: how one run of a level differs from its file."""
+    p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
+    p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
+    add_set_arg(p)
 
 
 def add_set_arg(p) -> None:

@@ -15,7 +15,7 @@ import math
 import sys
 from pathlib import Path
 
-from .common import UsageError, check_extension, load, nonneg_int
+from .common import UsageError, check_extension, load, nonneg_int, refuse_existing
 
 
 def _positive(text: str) -> float:
@@ -61,14 +61,6 @@ def register(sub) -> None:
     q.set_defaults(func=run_export)
 
 
-def _refuse_existing(path: str, overwrite: bool) -> None:
-    p = Path(path)
-    if p.is_dir():
-        raise UsageError(f"{path}: is a directory")
-    if p.exists() and not overwrite:
-        raise UsageError(f"{path}: exists (pass --overwrite to replace it)")
-
-
 def run_import(args) -> int:
     import json
 
@@ -76,7 +68,7 @@ def run_import(args) -> int:
     from ..level import LevelError, parse_level, read_file_capped, save_level
 
     check_extension("-o", args.out, (".json",), "a level (JSON)")
-    _refuse_existing(args.out, args.overwrite)
+    refuse_existing(args.out, args.overwrite)
     src = args.source
     try:
         fmt = args.fmt or detect_format(src)
@@ -125,7 +117,7 @@ def run_export(args) -> int:
         check_extension("-o", out, (".tmj", ".json"), "a Tiled JSON map")
     if Path(out).resolve() == Path(args.level).resolve():
         raise UsageError(f"-o {out}: is the level itself")
-    _refuse_existing(out, args.overwrite)
+    refuse_existing(out, args.overwrite)
     level = load(args.level)
     if irsim:
         from ..formats.irsim import dumps_irsim, to_irsim

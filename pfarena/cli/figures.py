@@ -12,14 +12,12 @@ import argparse
 from .common import (
     UsageError,
     add_controller_args,
-    add_set_arg,
     apply_sets,
     controller_factory,
     load,
-    nonneg_int,
-    positive_int,
     progress,
 )
+from .common import add_run_args as add_level_run_args
 
 
 def register(sub) -> None:
@@ -35,9 +33,7 @@ def add_run_args(p) -> None:
     """Arguments shared by ``figures`` and ``report``."""
     p.add_argument("level", help="level JSON file, e.g. levels/paper.json")
     p.add_argument("--out", metavar="DIR", required=True, help="output directory (created; must be empty)")
-    p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
-    p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
-    add_set_arg(p)
+    add_level_run_args(p)
     p.add_argument("--dpi", type=float, default=100.0, help="figure resolution (default 100)")
     p.add_argument("--no-compare", dest="compare", action="store_false",
                    help="skip the second run in the other controller mode (and fig. 8)")

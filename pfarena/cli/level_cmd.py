@@ -21,10 +21,9 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 
 from ..level import PARAM_INDEX
-from .common import UsageError, check_extension, load, nonneg_int
+from .common import UsageError, check_extension, load, nonneg_int, refuse_existing
 
 
 def _float(text: str) -> float:
@@ -123,14 +122,6 @@ def register(sub) -> None:
     q.set_defaults(func=run_random)
 
 
-def _refuse_existing(path: str, overwrite: bool) -> None:
-    p = Path(path)
-    if p.is_dir():
-        raise UsageError(f"{path}: is a directory")
-    if p.exists() and not overwrite:
-        raise UsageError(f"{path}: exists (pass --overwrite to replace it)")
-
-
 def _open_draft(path: str) -> dict:
     from ..editing import load_draft
 
@@ -167,7 +158,7 @@ def run_new(args) -> int:
     from ..editing import EditError, new_level
 
     check_extension("level new", args.file, (".json",), "a level (JSON)")
-    _refuse_existing(args.file, args.overwrite)
+    refuse_existing(args.file, args.overwrite)
     try:
         data = new_level(args.size[0], args.size[1], args.name or "untitled")
     except EditError as e:
@@ -277,7 +268,7 @@ def run_render(args) -> int:
     from ..render.frames import FrameRenderer
     from ..sim import Simulation
     check_extension("--png", args.png, (".png",), "a PNG image")
-    _refuse_existing(args.png, args.overwrite)
+    refuse_existing(args.png, args.overwrite)
     if args.scale > 200:
         raise UsageError(f"--scale: must be in (0, 200], got {args.scale:g}")
     level = load(args.file)
@@ -296,7 +287,7 @@ def run_random(args) -> int:
     from ..level import save_level
 
     check_extension("level random", args.file, (".json",), "a level (JSON)")
-    _refuse_existing(args.file, args.overwrite)
+    refuse_existing(args.file, args.overwrite)
     try:
         level = random_level(args.robots, args.obstacles, args.seed, size=tuple(args.size) if args.size else None)
     except GenerateError as e:

@@ -16,7 +16,7 @@ from pathlib import Path
 from .common import (
     UsageError,
     add_controller_args,
-    add_set_arg,
+    add_run_args,
     apply_sets,
     check_extension,
     controller_factory,
@@ -34,9 +34,7 @@ def register(sub) -> None:
     p.add_argument("--frames", metavar="DIR", help="write frame_00000.png, ... into DIR")
     p.add_argument("--every", metavar="K", type=positive_int, help="one frame every K control steps "
                    "(default: the level's run.frame_every)")
-    p.add_argument("--steps", metavar="N", type=positive_int, help="control steps (default: the level's run.steps)")
-    p.add_argument("--seed", metavar="S", type=nonneg_int, help="random seed (default: the level's run.seed)")
-    add_set_arg(p)
+    add_run_args(p)
     add_controller_args(p)
     p.add_argument("--metrics", metavar="FILE", help="write run metrics as JSON")
     p.add_argument("--trace", metavar="FILE", help="write a CSV row per robot per control step")
@@ -213,7 +211,7 @@ def run(args) -> int:
     shown = f"{n_frames} frames, steps {', '.join(map(str, _shown_steps(steps, every)))}"
     for label, path in (("frames", args.frames), ("gif", args.gif), ("apng", args.apng), ("mp4", args.mp4)):
         if path:
-            print(f"  {label}: {path}{'/' if label == 'frames' else ''} ({shown}"
+            print(f"  {label}: {path}{'/' if label == 'frames' and not str(path).endswith('/') else ''} ({shown}"
                   f"{'' if label == 'frames' else f', {args.fps:g} fps'})")
     for label, path in (("trace", args.trace), ("metrics", args.metrics)):
         if path:
