@@ -58,9 +58,22 @@ def _terminate_like_ctrl_c(seen: list[int]):
         yield
         return
 
+    in_hook = threading.Event()  # set while redeliver runs: a signal then is sent again later
+    delivered = threading.Event()  # set once the handler has raised outside a finaliser
+
     def handler(signum, frame):
         seen.append(signum)
+        if in_hook.is_set():
+            return  # inside redeliver itself: the resending thread tries again in a moment
+        delivered.set()
         raise Terminated(signum)
+
+    def resend(signum):
+        # SIGINT keeps Python's own handler, which cannot tell us it ran: it is sent once
+        for _ in range(500 if signum in old else 1):  # ~10 s, should each one land in a finaliser
+            if delivered.wait(0.02):
+                return
+            os.kill(os.getpid(), signum)
 
     old_hook = sys.unraisablehook
 
@@ -70,8 +83,14 @@ def _terminate_like_ctrl_c(seen: list[int]):
         exc = unraisable.exc_value
         if isinstance(exc, KeyboardInterrupt):  # Terminated included
             signum = exc.signum if isinstance(exc, Terminated) else signal.SIGINT
-            # from another thread, a moment later: the handler then runs outside the finaliser
-            threading.Timer(0.01, os.kill, (os.getpid(), signum)).start()
+            # from another thread, until the handler has run outside any finaliser; however long
+            # this thread takes to start on a loaded machine, a signal landing here is not lost
+            delivered.clear()
+            in_hook.set()
+            try:
+                threading.Thread(target=resend, args=(signum,), daemon=True).start()
+            finally:
+                in_hook.clear()
         else:
             old_hook(unraisable)
 
