@@ -65,6 +65,9 @@ FIELDS = {
     "goals": ("id", "x", "y"),
     "chargers": ("id", "x", "y", "capacity", "rate"),
 }
+#: Editable fields of the obstacles that have points instead of a centre and a radius (they are
+#: moved by dragging or the arrow keys; their points are drawn with the polygon and wall tools).
+SHAPE_FIELDS = {"polygon": ("id",), "segment": ("id", "thickness")}
 #: Optional numeric fields: an empty value removes the key (the level's default applies).
 OPTIONAL_NUMBERS = {"battery_capacity": "positive", "drain_per_unit": "nonneg", "drain_per_second": "nonneg",
                     "drain_idle": "nonneg", "capacity": "slots", "rate": "positive"}
@@ -216,6 +219,55 @@ def anchor(item: dict) -> tuple[float, float]:
         ys = [float(q[1]) for q in item["points"]]
         return 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
     return float(item["x"]), float(item["y"])
+
+
+def item_fields(data: dict, item_id: str) -> tuple[str, ...]:
+    """The editable fields of this item: :data:`FIELDS` of its kind, or :data:`SHAPE_FIELDS` of a
+    polygon or wall obstacle."""
+    kind, i = find(data, item_id)
+    item = data[kind][i]
+    if kind == "obstacles" and is_shaped(item):
+        return SHAPE_FIELDS.get(item.get("shape"), ("id",))
+    return FIELDS[kind]
+
+
+def shape_summary(item: dict) -> dict:
+    """What the editor shows of a polygon or wall obstacle: ``kind`` ("polygon" or "wall"), the
+    number of ``points``, the ``centroid`` (a polygon's area centroid, a wall's length-weighted
+    midpoint), and ``area`` (polygon) or ``length`` (wall) and ``thickness`` (wall).
+
+    >>> s = shape_summary({"id": "p", "shape": "polygon", "points": [[0, 0], [4, 0], [4, 2], [0, 2]]})
+    >>> s["kind"], s["points"], s["centroid"], s["area"]
+    ('polygon', 4, (2.0, 1.0), 8.0)
+    >>> s = shape_summary({"id": "w", "shape": "segment", "points": [[0, 0], [2, 0], [2, 6]], "thickness": 0.2})
+    >>> s["kind"], s["centroid"], s["length"]
+    ('wall', (1.75, 2.25), 8.0)
+    """
+    pts = [(float(a), float(b)) for a, b in item["points"]]
+    out: dict[str, Any] = {"points": len(pts)}
+    if item.get("shape") == "polygon":
+        area2 = cx = cy = 0.0
+        for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1]):
+            c = x0 * y1 - x1 * y0
+            area2 += c
+            cx += (x0 + x1) * c
+            cy += (y0 + y1) * c
+        if area2 != 0.0:
+            centroid = (cx / (3.0 * area2), cy / (3.0 * area2))
+        else:  # degenerate (all points on a line): their mean
+            centroid = (sum(p[0] for p in pts) / len(pts), sum(p[1] for p in pts) / len(pts))
+        out.update(kind="polygon", area=abs(area2) / 2.0)
+    else:
+        total = mx = my = 0.0
+        for (x0, y0), (x1, y1) in zip(pts, pts[1:]):
+            seg = ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5
+            total += seg
+            mx += 0.5 * (x0 + x1) * seg
+            my += 0.5 * (y0 + y1) * seg
+        centroid = (mx / total, my / total) if total > 0 else pts[0]
+        out.update(kind="wall", length=total, thickness=float(item.get("thickness", DEFAULT_WALL_THICKNESS)))
+    out["centroid"] = (round(centroid[0], 6) + 0.0, round(centroid[1], 6) + 0.0)
+    return out
 
 
 def _shape_clearance(item: dict, x: float, y: float) -> float:
@@ -406,8 +458,11 @@ def set_field(data: dict, item_id: str, name: str, value: Any) -> dict:
     box). Renaming a goal/home updates the robots that reference it. An empty goal/home string
     removes the robot's explicit reference (the first goal/home is then used)."""
     kind, i = find(data, item_id)
-    if name not in FIELDS[kind]:
-        raise EditError(f"a {kind[:-1]} has no field {name!r}; fields: {', '.join(FIELDS[kind])}")
+    fields = item_fields(data, item_id)
+    if name not in fields:
+        what = ("wall" if data[kind][i].get("shape") == "segment" else "polygon obstacle") \
+            if kind == "obstacles" and is_shaped(data[kind][i]) else kind[:-1]
+        raise EditError(f"a {what} has no field {name!r}; fields: {', '.join(fields)}")
     item = dict(data[kind][i])
     if name == "id":
         new_id = _check_id(data, str(value).strip(), item_id)
@@ -420,6 +475,8 @@ def set_field(data: dict, item_id: str, name: str, value: Any) -> dict:
     if name in ("x", "y"):
         item[name] = _number(name, value)
     elif name == "radius":
+        item[name] = _number(name, value, positive=True)
+    elif name == "thickness":
         item[name] = _number(name, value, positive=True)
     elif name == "battery":
         b = _number(name, value, positive=True)

@@ -43,11 +43,13 @@ TOOL_LABELS = {"select": "Select  v", "obstacle": "Obstacle  o", "polygon": "Pol
 SHAPE_TOOLS = {"polygon": "polygon", "wall": "segment"}
 #: Pick radius of the mouse, in screen pixels.
 PICK_PX = 9.0
-#: Item fields with a text box, in panel order; each kind shows those of :data:`pfarena.editing.FIELDS`
-#: it has (a robot's per-robot drains are edited with ``pfarena level`` or in the file).
-GUI_FIELDS = ("id", "x", "y", "radius", "battery", "goal", "home", "battery_capacity", "capacity", "rate")
+#: Item fields with a text box, in panel order; each item shows those of
+#: :func:`pfarena.editing.item_fields` it has (a polygon its id, a wall its id and thickness) (a robot's per-robot drains are edited with ``pfarena level`` or in the file).
+GUI_FIELDS = ("id", "x", "y", "radius", "thickness", "battery", "goal", "home", "battery_capacity", "capacity", "rate")
 #: Vertical distance between two item text boxes (figure fraction).
 BOX_STEP = 0.039
+#: Vertical distance between two of the world's text boxes (figure fraction).
+WORLD_STEP = 0.042
 #: Labels shorter than the field name, where the name would not fit the panel (empty box: default 1).
 GUI_LABELS = {"battery_capacity": "battery size"}
 
@@ -143,6 +145,8 @@ class LevelEditorApp:
             self.page_buttons[name] = b
         self.sel_title = fig.text(px, 0.832, "", fontsize=11, weight="bold")
         self.sel_hint = fig.text(px, 0.810, "", fontsize=8, color="#555")
+        #: A polygon's or wall's points, size and centroid, under its boxes.
+        self.shape_text = fig.text(px, 0.6, "", fontsize=9, color="#333", linespacing=1.5, va="top")
         self.boxes: dict[str, TextBox] = {}
         fields = GUI_FIELDS
         def textbox(y: float, label: str, initial: str = "") -> TextBox:
@@ -159,18 +163,20 @@ class LevelEditorApp:
         self.world_title = fig.text(px, 0.445, "World", fontsize=11, weight="bold")
         self.world_boxes: dict[str, TextBox] = {}
         for k, name in enumerate(("width", "height", "name")):
-            tb = textbox(0.395 - k * 0.046, name)
+            tb = textbox(0.400 - k * WORLD_STEP, name)
             tb.on_submit(lambda text, n=name: self._world_submit(n, text))
             self.world_boxes[name] = tb
-        self.steps_box = textbox(0.395 - 3 * 0.046, "preview steps", str(self.preview_steps))
+        self.steps_box = textbox(0.400 - 3 * WORLD_STEP, "preview steps", str(self.preview_steps))
         self.steps_box.on_submit(self._steps_submit)
-        help_text = ("click: place / select   drag: move   right click: delete\n"
+        help_text = ("o r h g c: place obstacle, robot, home, goal, charger\n"
+                     "y polygon  w wall: click points, Enter ends, Esc drops\n"
+                     "v select  x delete   drag: move   right click: delete\n"
                      f"scroll: resize   arrows: nudge (shift ×10)   {SNAP_KEY}: snap\n"
                      "^Z undo   ^Y redo   ^S save   p preview\n"
                      "text box: Enter applies, Esc cancels")
-        self.help_text = fig.text(px, 0.118, help_text, fontsize=8, color="#444", linespacing=1.5,
+        self.help_text = fig.text(px, 0.112, help_text, fontsize=8, color="#444", linespacing=1.5,
                                   family="monospace")
-        self.counts_text = fig.text(px, 0.205, "", fontsize=9, color="#333", linespacing=1.5)
+        self.counts_text = fig.text(px, 0.243, "", fontsize=9, color="#333", linespacing=1.5)
         from .editor_params import ParamPanel
 
         self.params = ParamPanel(self, (px, 0.115, 0.29, 0.735))
@@ -221,7 +227,7 @@ class LevelEditorApp:
                                              ec="#d8b55a" if v.incomplete else _RED)
         self.info.set_text(self.message)
         n = {k: len(E.items(data, k)) for k in E.KINDS}
-        self.counts_text.set_text(f"obstacles {n['obstacles']}   robots {n['robots']}\n"
+        self.counts_text.set_text(f"obstacles {n['obstacles']}   robots {n['robots']}   "
                                   f"homes {n['homes']}   goals {n['goals']}   chargers {n['chargers']}")
         for t in TOOLS:
             b = self.buttons[t]
@@ -246,14 +252,24 @@ class LevelEditorApp:
         tb.text_disp.set_text(text)
         tb.cursor.set_visible(False)
 
+    @staticmethod
+    def _shape_lines(s: dict) -> str:
+        """The panel's lines about a polygon or wall (:func:`pfarena.editing.shape_summary`)."""
+        cx, cy = s["centroid"]
+        size = f"area {s['area']:.3g}" if s["kind"] == "polygon" else f"length {s['length']:.3g}"
+        return (f"{s['points']} points   {size}\ncentroid ({cx:.3g}, {cy:.3g})\n"
+                "drag or arrows move it; y / w draw new points")
+
     def _fill_panel(self) -> None:
         data = self.ed.state
         if self.page != "item":
+            self.shape_text.set_text("")
             for tb in self.boxes.values():
                 tb.ax.set_visible(False)
             self.params.fill(data)
             return
         if self.selected is None:
+            self.shape_text.set_text("")
             self.sel_title.set_text("Nothing selected")
             self.sel_hint.set_text("click an item to edit its fields")
             self.sel_hint.set_color("#555")
@@ -263,11 +279,15 @@ class LevelEditorApp:
         else:
             it = E.get(data, self.selected)
             kind = E.kind_of(data, self.selected)
-            self.sel_title.set_text(f"{kind[:-1].capitalize()} {self.selected}")
+            shaped = kind == "obstacles" and E.is_shaped(it)
+            summary = E.shape_summary(it) if shaped else None
+            label = ("Polygon obstacle" if summary["kind"] == "polygon" else "Wall") if shaped \
+                else kind[:-1].capitalize()
+            self.sel_title.set_text(f"{label} {self.selected}")
             reason = self.ed.validation().faults.get(self.selected)
             self.sel_hint.set_text(("✗ " + reason) if reason else "edit a field, then press Enter")
             self.sel_hint.set_color(_RED if reason else "#555")
-            shown = [f for f in GUI_FIELDS if f in E.FIELDS[kind]]
+            shown = [f for f in GUI_FIELDS if f in E.item_fields(data, self.selected)]
             for name, tb in self.boxes.items():
                 show = name in shown
                 tb.ax.set_visible(show)
@@ -279,6 +299,8 @@ class LevelEditorApp:
                         first = E.items(data, name + "s")
                         val = first[0]["id"] if first else ""
                     self._show_text(tb, f"{val:g}" if isinstance(val, float) else str(val))
+            self.shape_text.set_text(self._shape_lines(summary) if shaped else "")
+            self.shape_text.set_y(0.755 - len(shown) * BOX_STEP + 0.012)
         w, h = E.world_size(data)
         for name, val in (("width", f"{w:g}"), ("height", f"{h:g}"), ("name", str(data.get("name", "")))):
             self._show_text(self.world_boxes[name], val)
@@ -322,7 +344,7 @@ class LevelEditorApp:
         item = name == "item"
         for tb in [*self.world_boxes.values(), self.steps_box]:
             tb.ax.set_visible(item)
-        for t in (self.sel_title, self.sel_hint, self.world_title, self.help_text, self.counts_text):
+        for t in (self.sel_title, self.sel_hint, self.shape_text, self.world_title, self.help_text, self.counts_text):
             t.set_visible(item)
         self.params.set_visible(not item)
         for n, b in self.page_buttons.items():
@@ -473,8 +495,7 @@ class LevelEditorApp:
     def _field_submit(self, name: str, text: str) -> None:
         if self._updating or self.selected is None:
             return
-        kind = E.kind_of(self.ed.state, self.selected)
-        if name not in E.FIELDS[kind]:
+        if name not in E.item_fields(self.ed.state, self.selected):
             return
         cur = E.get(self.ed.state, self.selected).get(name, "")
         if name in ("goal", "home") and not cur:
@@ -575,7 +596,8 @@ class LevelEditorApp:
             it = E.get(self.ed.state, hit)
             ax_, ay_ = E.anchor(it)
             self.drag = (hit, x - ax_, y - ay_, self._drag_count)
-            self.message = f"Selected {hit}: drag to move, scroll to resize, or edit its fields."
+            resize = "" if E.kind_of(self.ed.state, hit) not in E.CIRCLES or E.is_shaped(it) else "scroll to resize, "
+            self.message = f"Selected {hit}: drag to move, {resize}or edit its fields."
         elif self.tool in E.KIND_OF:
             x, y = self.snap_xy(x, y)
             new_id = self._do(E.add_item, self.tool, x, y)
@@ -611,7 +633,9 @@ class LevelEditorApp:
             return
         if (E.kind_of(self.ed.state, self.selected) not in E.CIRCLES
                 or E.is_shaped(E.get(self.ed.state, self.selected))):
-            self.message = f"{self.selected} has no radius; only circle obstacles and robots do."
+            it = E.get(self.ed.state, self.selected)
+            hint = " (type its thickness in the panel)" if it.get("shape") == "segment" else ""
+            self.message = f"{self.selected} has no radius; only circle obstacles and robots do{hint}."
             self.refresh()
             return
         step = getattr(event, "step", 0) or (1 if event.button == "up" else -1)

@@ -227,3 +227,18 @@ def test_save_draft_allows_incomplete_only(tmp_path):
     with pytest.raises(LevelError, match="inside obstacle"):
         E.save_draft(d, p)
     assert len(json.loads(p.read_text())["homes"]) == 0
+
+
+def test_shaped_obstacles_have_their_own_fields():
+    d = {"world": {"width": 20, "height": 20}, "obstacles": [
+        {"id": "p", "shape": "polygon", "points": [[0, 0], [2, 0], [0, 2]]},
+        {"id": "w", "shape": "segment", "points": [[1, 1], [1, 5]], "thickness": 0.2}]}
+    assert E.item_fields(d, "p") == ("id",) and E.item_fields(d, "w") == ("id", "thickness")
+    s = E.shape_summary(d["obstacles"][0])
+    assert s["kind"] == "polygon" and s["area"] == 2.0 and s["centroid"] == pytest.approx((2 / 3, 2 / 3))
+    out = E.set_field(d, "w", "thickness", "0.4")
+    assert out["obstacles"][1]["thickness"] == 0.4 and d["obstacles"][1]["thickness"] == 0.2
+    with pytest.raises(E.EditError, match="a polygon obstacle has no field 'x'"):
+        E.set_field(d, "p", "x", "3")
+    with pytest.raises(E.EditError, match="thickness must be > 0"):
+        E.set_field(d, "w", "thickness", "0")

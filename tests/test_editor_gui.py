@@ -333,3 +333,45 @@ def test_drawing_a_polygon_and_a_wall_with_the_mouse(app):
     assert len(E.items(app.ed.state, "obstacles")) == n0 + 1
     key(app, "ctrl+s")
     assert [o.shape for o in load_level(app.ed.path).obstacles][-1] == "polygon"
+
+
+def test_selecting_a_polygon_or_wall_shows_its_shape_and_the_wall_thickness_box(tmp_path):
+    """A selected polygon shows its kind, points, area and centroid (no empty x/y/radius boxes); a
+    wall also shows a thickness box that edits it; a circle still shows x, y and radius."""
+    import matplotlib.pyplot as plt
+
+    d = load_level(LEVELS / "paper.json").to_dict()
+    d["obstacles"] += [{"id": "sq", "shape": "polygon", "points": [[8, 6], [12, 6], [12, 8], [8, 8]]},
+                       {"id": "w", "shape": "segment", "points": [[13, 16], [16, 16]], "thickness": 0.3}]
+    path = tmp_path / "shapes.json"
+    path.write_text(json.dumps(d))
+    a = G.LevelEditorApp(E.Editor.open(path), preview_steps=20)
+    try:
+        visible = lambda: [n for n, tb in a.boxes.items() if tb.ax.get_visible()]  # noqa: E731
+        a.selected = "sq"
+        a.refresh()
+        assert visible() == ["id"]
+        assert a.sel_title.get_text() == "Polygon obstacle sq"
+        assert "4 points" in a.shape_text.get_text() and "area 8" in a.shape_text.get_text()
+        assert "centroid (10, 7)" in a.shape_text.get_text()
+        a.selected = "w"
+        a.refresh()
+        assert visible() == ["id", "thickness"] and a.sel_title.get_text() == "Wall w"
+        assert a.boxes["thickness"].text_disp.get_text() == "0.3"
+        assert "length 3" in a.shape_text.get_text() and "centroid (14.5, 16)" in a.shape_text.get_text()
+        a._field_submit("thickness", "0.5")
+        assert E.get(a.ed.state, "w")["thickness"] == 0.5
+        key(a, "ctrl+s")
+        assert load_level(path).obstacles[-1].thickness == 0.5
+        a._field_submit("radius", "2")  # not a wall's field: ignored, nothing changes
+        assert "radius" not in E.get(a.ed.state, "w")
+        a.selected = d["obstacles"][0]["id"]
+        a.refresh()
+        assert visible() == ["id", "x", "y", "radius"] and a.shape_text.get_text() == ""
+    finally:
+        plt.close(a.fig)
+
+
+def test_help_lists_the_polygon_and_wall_tools(app):
+    text = app.help_text.get_text()
+    assert "y polygon" in text and "w wall" in text
