@@ -170,6 +170,42 @@ def test_irsim_random_obstacles_are_seeded_and_clear_of_the_robot():
     assert irsim("random_obstacle.yaml", seed=7).level["obstacles"] != lv["obstacles"]
 
 
+@pytest.mark.parametrize("seed", [0, 4])
+def test_imported_random_obstacle_world_passes_check(capsys, tmp_path, seed):
+    """The random obstacles keep the robot's home, goal and the straight line between them clear
+    by its radius + CLEARANCE_MARGIN: the imported level passes `pfarena check` (no contact, a
+    trip). Before, seeds 0 and 4 left the 2.4-radius car stalled in a cluster across its way."""
+    from pfarena.formats.irsim import CLEARANCE_MARGIN
+
+    out = tmp_path / "ro.json"
+    code, _, err = run(capsys, "import", IRSIM / "random_obstacle.yaml", "-o", out, "--seed", seed)
+    assert code == 0, err
+    import shapely.geometry as sg
+
+    d = json.loads(out.read_text())
+    rob, goal = d["robots"][0], d["goals"][0]
+    route = sg.LineString([(rob["x"], rob["y"]), (goal["x"], goal["y"])])
+    for o in d["obstacles"][10:]:  # the random circles
+        assert route.distance(sg.Point(o["x"], o["y"])) >= o["radius"] + rob["radius"] + CLEARANCE_MARGIN - 1e-9
+    code, text, err = run(capsys, "check", out, "--steps", 600, "--no-progress")
+    assert code == 0, text + err
+    assert "PASS: 3 of 3 rules hold" in text
+
+
+def test_random_obstacles_keep_a_passage_between_them_where_the_range_has_room():
+    """A sparse random group: every two obstacles at least the robot's diameter + margin apart."""
+    from pfarena.formats.irsim import CLEARANCE_MARGIN
+
+    doc = ("world: {width: 40, height: 40}\n"
+           "robot: {shape: {name: circle, radius: 0.5}, state: [2, 2, 0], goal: [38, 38, 0]}\n"
+           "obstacle:\n  - number: 8\n    distribution: {name: random}\n    shape: {name: circle, radius: 1}\n")
+    r = read_irsim(doc.encode(), name="sparse", seed=3)
+    pts = np.array([[o["x"], o["y"]] for o in r.level["obstacles"]])
+    d = np.hypot(*(pts[:, None] - pts[None]).transpose(2, 0, 1))[np.triu_indices(len(pts), 1)]
+    assert d.min() - 2.0 >= 2 * 0.5 + CLEARANCE_MARGIN
+    assert not [w for w in r.warnings if "crowded" in w]
+
+
 def test_random_polygon_is_simple_and_within_twice_the_average_radius():
     import shapely.geometry as sg
 

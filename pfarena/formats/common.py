@@ -254,6 +254,11 @@ class LevelBuilder:
             best = min(best, d)
         return best
 
+    def gap(self, geom, pad: float = 0.0) -> float:
+        """Smallest distance from a shapely geometry (grown by ``pad``) to the obstacles added so
+        far (0 where they touch or overlap; ``inf`` with no obstacles)."""
+        return min((geom.distance(g) - pad - p for g, p in self._geoms), default=math.inf)
+
     # ---------------------------------------------------------------- robots and places
 
     def add_place(self, kind: str, src: str, x: float, y: float, name: str | None = None) -> str:

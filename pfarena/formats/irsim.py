@@ -25,7 +25,15 @@ What becomes what (IR-SIM coordinates minus ``world.offset`` are pfarena's; both
 Every other key gets one warning line (``robot[0].sensors: no equivalent in pfarena, ignored``);
 a key IR-SIM does not know either gets a "did you mean" suggestion. Random placements and random
 shapes come from one ``numpy.random.default_rng(seed)``, and are re-drawn until the level is
-valid (no robot overlapping an obstacle or another robot, no target inside an obstacle).
+valid and playable: a random obstacle keeps every robot, home and goal clear by the robot's
+radius plus :data:`CLEARANCE_MARGIN`, and the straight line between each robot's home and goal by
+as much (so a robot fits at its targets, out of the worst of the repulsion, and a field-driven
+robot is not led into a dead end on its way), and leaves a gap of at least the largest robot's diameter plus the margin to every
+other obstacle (so robots can pass between any two). Where a world is too dense for that gap
+within :data:`MAX_TRIES` draws, the gap is relaxed in steps (half of it, then none: obstacles
+may touch, as IR-SIM lets them), with one warning naming the group. Random robots and goals keep
+the same clearance from the obstacles (a random goal its straight line too, where the first 60 %
+of its draws can find one).
 """
 
 from __future__ import annotations
@@ -64,6 +72,13 @@ SHAPE_KEYS = {
 SHAPE_KEYS["linestring"] = SHAPE_KEYS["polygon"]
 DISTRIBUTIONS = ("manual", "random", "circle")
 MAX_TRIES = 1000
+#: Free space (world units) a random obstacle leaves around a robot's disc at its home or goal, and
+#: on top of the largest robot's diameter between two obstacles: the reach of the default
+#: field's clearance repulsion (``field.obstacle_sigma`` = 1).
+CLEARANCE_MARGIN = 1.0
+#: (share of an obstacle's draws, share of the full gap to the other obstacles they must keep): the
+#: first 60 % keep all of it, the next 30 % half, the last 10 % need only not overlap another one.
+GAP_TIERS = ((0.6, 1.0), (0.9, 0.5), (1.0, 0.0))
 
 #: IR-SIM's defaults (its object factory), used when a key is missing.
 DEFAULT_STATE = [1.0, 1.0, 0.0]
@@ -226,7 +241,10 @@ class _Reader:
         self.speeds: list[tuple[float, str]] = []
         self.thresholds: list[tuple[float, str]] = []
         self.robot_discs: list[tuple[float, float, float]] = []  # x, y, r of robots placed so far
-        self.points: list[tuple[float, float]] = []  # homes and goals placed so far
+        #: Each robot placed so far: its home, its goal and its radius. Random obstacles keep the
+        #: straight line between the two clear by the radius + CLEARANCE_MARGIN.
+        self.routes: list[tuple[tuple[float, float], tuple[float, float], float]] = []
+        self.passage = 0.0  # gap random obstacles leave between them: the largest robot's diameter + margin
 
     # ------------------------------------------------------------- top level
 
@@ -275,6 +293,7 @@ class _Reader:
         obstacles = self._groups(doc.get("obstacle"), "obstacle")
         if not robots:
             raise FormatError("robot", "the world has no robot (a pfarena level needs at least one)")
+        self.passage = 2.0 * self._largest_robot_radius(robots) + CLEARANCE_MARGIN
         # Fixed things first, random ones after, so that random draws can avoid everything fixed.
         for g in obstacles:
             if not g["random"]:
@@ -442,19 +461,25 @@ class _Reader:
                 self.b.warn(f"{path}.{key}", self._why(key, OBJECT_KEYS))
         states = self._positions(grp, "state")
         taken: list[tuple[float, float]] = []
+        narrow = 0  # obstacles of this group placed with less than the full gap to the others
         for k in range(n):
             src = path if n == 1 else f"{path} #{k + 1}"
             shape, spath = grp["shapes"][k]
+            tier = 0
             for attempt in range(MAX_TRIES):
+                while attempt >= GAP_TIERS[tier][0] * MAX_TRIES:
+                    tier += 1
                 st = states[k][0] if states[k] is not None else self._draw(grp, taken)
                 geom = self._shape(shape, spath, st, k == 0 and attempt == 0)
-                if not grp["random"] or self._obstacle_fits(geom):
+                if not grp["random"] or self._obstacle_fits(geom, GAP_TIERS[tier][1] * self.passage):
                     break
                 if states[k] is not None and not (isinstance(shape, dict) and shape.get("random_shape")):
                     break  # nothing to re-draw
             else:
-                raise FormatError(src, f"could not place the obstacle clear of the robots and targets after "
-                                  f"{MAX_TRIES} tries")
+                raise FormatError(src, f"could not place the obstacle clear of the robots and targets (by their "
+                                  f"radius + {CLEARANCE_MARGIN:g}) after {MAX_TRIES} tries: the world is too "
+                                  "crowded for it")
+            narrow += grp["random"] and tier > 0
             taken.append((st[0], st[1]))
             kind, data = geom
             if kind == "circle":
@@ -464,9 +489,33 @@ class _Reader:
                 self.b.add_polygon(src, data)
             else:
                 self.b.add_segment(src, data, self.thickness)
+        if narrow:
+            self.b.warn(path, f"{narrow} of its {n} random obstacles could only be placed less than "
+                        f"{self.passage:g} (the largest robot's diameter + {CLEARANCE_MARGIN:g}) from another "
+                        "obstacle: the range is crowded, and robots may not pass everywhere")
 
-    def _obstacle_fits(self, geom) -> bool:
-        """Whether a random obstacle leaves every robot placed so far and every home/goal clear."""
+    def _largest_robot_radius(self, robots: list[dict]) -> float:
+        """The largest disc radius any robot of these groups can get (a random radius: the top of its
+        range), without drawing a random number."""
+        best = 0.0
+        for grp in robots:
+            if not grp["number"]:
+                continue
+            for shape, spath in grp["shapes"]:
+                nm, s = _named(shape, spath, "circle")
+                if nm == "circle" and s.get("random_shape"):
+                    best = max(best, _range(s.get("radius_range"), f"{spath}.radius_range", [0.1, 1.0])[1])
+                elif nm == "polygon" and s.get("random_shape"):
+                    best = max(best, 2.0 * _range(s.get("avg_radius_range"), f"{spath}.avg_radius_range",
+                                                  [0.1, 1.0])[1])
+                else:
+                    best = max(best, self._robot_radius(shape, spath)[0])
+        return best
+
+    def _obstacle_fits(self, geom, gap: float) -> bool:
+        """Whether a random obstacle keeps every robot placed so far and every home/goal clear by
+        the robot's radius + CLEARANCE_MARGIN, and is at least ``gap`` from every other obstacle
+        (not overlapping one when ``gap`` is 0)."""
         from shapely.geometry import LineString, Point, Polygon
 
         kind, data = geom
@@ -477,9 +526,13 @@ class _Reader:
         else:
             shp, pad = LineString(data), 0.5 * self.thickness
         for x, y, r in self.robot_discs:
-            if shp.distance(Point(x, y)) < r + pad:
+            if shp.distance(Point(x, y)) < r + pad + CLEARANCE_MARGIN:
                 return False
-        return all(shp.distance(Point(x, y)) > pad for x, y in self.points)
+        for a, b, r in self.routes:
+            if shp.distance(LineString([a, b]) if a != b else Point(a)) < r + pad + CLEARANCE_MARGIN:
+                return False
+        d = self.b.gap(shp, pad)
+        return d >= gap if gap > 0.0 else d > 0.0
 
     def _shape(self, shape: Any, path: str, state, first: bool):
         """An obstacle's shape at ``state`` in pfarena coordinates: ("circle", (x, y, r)),
@@ -587,20 +640,20 @@ class _Reader:
                 warned_shape = True
             if states[k] is None:
                 start = self._draw_robot(grp, taken_s, r, (dx, dy), src)
-                goal = self._draw_goal(grp, taken_g, src)
             else:
-                start, goal = states[k][0], goals[k][0]
-            taken_s.append(start[:2])
-            taken_g.append(goal[:2])
+                start = states[k][0]
             c, sn = math.cos(start[2]), math.sin(start[2])
             sx, sy = start[0] - self.ox + dx * c - dy * sn, start[1] - self.oy + dx * sn + dy * c
+            goal = self._draw_goal(grp, taken_g, r, (sx, sy), src) if states[k] is None else goals[k][0]
+            taken_s.append(start[:2])
+            taken_g.append(goal[:2])
             gx, gy = goal[0] - self.ox, goal[1] - self.oy
             num_ = len(self.b.robots) + 1
             home_id = self.b.add_place("homes", f"{src}.state" if states[k] is not None else src, sx, sy, f"h{num_}")
             goal_id = self.b.add_place("goals", f"{src}.goal" if goals[k] is not None else src, gx, gy, f"g{num_}")
             self.b.add_robot(src, sx, sy, r, 100.0, goal_id, home_id, f"r{num_}")
             self.robot_discs.append((sx, sy, r))
-            self.points += [(sx, sy), (gx, gy)]
+            self.routes.append(((sx, sy), (gx, gy), r))
 
     def _robot_radius(self, shape: Any, path: str) -> tuple[float, tuple[float, float], str]:
         """A robot's disc: radius, centre in the robot's frame, and a warning for a shape that is
@@ -631,7 +684,7 @@ class _Reader:
             py = y - self.oy + centre[0] * s + centre[1] * c
             if not (r <= px <= W - r and r <= py <= H - r):
                 continue
-            if self.b.clearance(px, py) < r:
+            if self.b.clearance(px, py) < r + CLEARANCE_MARGIN:
                 continue
             if any(math.hypot(px - a, py - b) < r + rb for a, b, rb in self.robot_discs):
                 continue
@@ -639,13 +692,21 @@ class _Reader:
         raise FormatError(src, f"could not place the robot clear of the obstacles and other robots after "
                           f"{MAX_TRIES} tries")
 
-    def _draw_goal(self, grp: dict, taken, src: str):
-        for _ in range(MAX_TRIES):
+    def _draw_goal(self, grp: dict, taken, r: float, home: tuple[float, float], src: str):
+        """A random goal where the robot's disc fits, clear of the obstacles by CLEARANCE_MARGIN;
+        in the first draws also with the straight line from ``home`` to it clear by as much."""
+        from shapely.geometry import LineString
+
+        for attempt in range(MAX_TRIES):
             x, y, th = self._draw(grp, taken)
             px, py = x - self.ox, y - self.oy
-            if 0 <= px <= self.b.width and 0 <= py <= self.b.height and self.b.clearance(px, py) > 0:
-                return x, y, th
-        raise FormatError(src, f"could not place the goal outside the obstacles after {MAX_TRIES} tries")
+            if r <= px <= self.b.width - r and r <= py <= self.b.height - r \
+                    and self.b.clearance(px, py) >= r + CLEARANCE_MARGIN:
+                if attempt >= GAP_TIERS[0][0] * MAX_TRIES or (px, py) == home \
+                        or self.b.gap(LineString([home, (px, py)])) >= r + CLEARANCE_MARGIN:
+                    return x, y, th
+        raise FormatError(src, f"could not place the goal clear of the obstacles (by the robot's radius + "
+                          f"{CLEARANCE_MARGIN:g}) after {MAX_TRIES} tries")
 
 
 def _fmt(v) -> str:
