@@ -77,3 +77,153 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     dist[:, :kk] = d
     off[:, :kk] = o
     return idx, off, dist
+
+
+class Obstacles:
+    """A level's static obstacles, prepared once for :func:`nearest_obstacles`: circle centres and
+    radii, and the edges of the polygon and segment obstacles (``shaped``, any objects with the
+    :class:`pfarena.level.Obstacle` fields ``shape``, ``points`` and ``thickness``).
+
+    Obstacle ``j`` is circle ``j`` for ``j < n_circles`` and ``shaped[j - n_circles]`` after.
+    :attr:`disc_radii` is, per obstacle, the radius of the disc that :func:`nearest_obstacles`
+    reports it as: a circle's radius, half a wall's thickness, 0 for a polygon.
+    """
+
+    def __init__(self, centres, radii, shaped=()):
+        self.centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        self.radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+        self.n_circles = len(self.centres)
+        self.shaped = tuple(shaped)
+        a, b, owner, half, poly = [], [], [], [], []
+        for j, o in enumerate(self.shaped):
+            pts = np.asarray(o.points, dtype=np.float64).reshape(-1, 2)
+            closed = o.shape == "polygon"
+            ea, eb = (pts, np.roll(pts, -1, axis=0)) if closed else (pts[:-1], pts[1:])
+            a.append(ea)
+            b.append(eb)
+            owner.append(np.full(len(ea), j, dtype=np.intp))
+            half.append(0.0 if closed else 0.5 * float(o.thickness))
+            poly.append(closed)
+        self.edge_a = np.concatenate(a) if a else np.empty((0, 2))
+        self.edge_b = np.concatenate(b) if b else np.empty((0, 2))
+        self.edge_owner = np.concatenate(owner) if owner else np.empty(0, dtype=np.intp)
+        self.starts = np.flatnonzero(np.r_[True, self.edge_owner[1:] != self.edge_owner[:-1]]) if a else \
+            np.empty(0, dtype=np.intp)
+        self.half = np.array(half, dtype=np.float64)
+        self.is_polygon = np.array(poly, dtype=bool)
+        self.disc_radii = np.concatenate([self.radii, self.half])
+        ab = self.edge_b - self.edge_a
+        self._ab = ab
+        self._len2 = np.einsum("ej,ej->e", ab, ab)
+        # edges of the polygons only, for the even-odd inside test
+        self._pe = np.flatnonzero(self.is_polygon[self.edge_owner]) if a else np.empty(0, dtype=np.intp)
+        self.tree = None
+
+    def __len__(self) -> int:
+        return self.n_circles + len(self.shaped)
+
+    def shaped_clearance(self, points: np.ndarray):
+        """Clearance ``(N, S)`` of ``points`` (as points) from each shaped obstacle's surface
+        (negative inside a polygon) and the offsets ``(N, S, 2)`` from each point to the nearest
+        point of the polygon's boundary or of the wall's centreline."""
+        p = points
+        n, s = len(p), len(self.shaped)
+        ap = p[:, None, :] - self.edge_a[None]  # (N, E, 2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.where(self._len2 > 0, np.einsum("nej,ej->ne", ap, self._ab) / self._len2, 0.0)
+        np.clip(t, 0.0, 1.0, out=t)
+        rel = self.edge_a[None] + t[..., None] * self._ab[None] - p[:, None, :]  # nearest point - p
+        d2 = np.einsum("nej,nej->ne", rel, rel)
+        best = np.minimum.reduceat(d2, self.starts, axis=1)  # (N, S)
+        e = np.arange(d2.shape[1])
+        first = np.minimum.reduceat(np.where(d2 == best[:, self.edge_owner], e, d2.shape[1]), self.starts, axis=1)
+        off = np.take_along_axis(rel, first[..., None], axis=1)  # (N, S, 2)
+        clear = np.sqrt(best) - self.half
+        if self._pe.size:  # inside a polygon: the even-odd rule over its edges, counted per polygon
+            va, vb = self.edge_a[self._pe], self.edge_b[self._pe]
+            py = p[:, 1:2]
+            crosses = (va[None, :, 1] > py) != (vb[None, :, 1] > py)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                x_at = va[None, :, 0] + (py - va[None, :, 1]) * (vb[None, :, 0] - va[None, :, 0]) / \
+                    (vb[None, :, 1] - va[None, :, 1])
+            hits = (crosses & (p[:, 0:1] < x_at)).astype(np.intp)
+            count = np.zeros((n, s), dtype=np.intp)
+            np.add.at(count.T, self.edge_owner[self._pe], hits.T)
+            inside = count % 2 == 1
+            clear = np.where(inside, -clear, clear)
+        return clear, off
+
+
+def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
+    """The ``k`` obstacles nearest to each of ``points`` ``(N, 2)`` by clearance, the distance from
+    the point to the obstacle's surface (of any shape: :class:`Obstacles`), nearest first.
+
+    Each obstacle is reported as the disc that touches the point's nearest part of it: a circle
+    as its centre and radius, a wall as the nearest point of its centreline and half its thickness,
+    a polygon as the nearest point of its boundary and radius 0 (``Obstacles.disc_radii``). So for
+    every shape, ``clearance = |offset| - disc radius`` (a point inside a polygon gets a negative
+    clearance, and the offset to the polygon's nearest edge). Returns ``(index (N, k), offset
+    (N, k, 2), clearance (N, k))``; missing rows (fewer than ``k`` obstacles) are ``-1`` / 0 /
+    ``inf``.
+
+    >>> import numpy as np
+    >>> from types import SimpleNamespace as O
+    >>> wall = O(shape="segment", points=((2.0, -20.0), (2.0, -1.0)), thickness=0.5)
+    >>> obs = Obstacles([[0.0, 3.0]], [0.5], [wall])  # a circle and a long wall (obstacle 1)
+    >>> idx, off, clear = nearest_obstacles(np.array([[0.0, 0.0]]), 2, obs)
+    >>> idx.tolist(), off.tolist(), clear.round(6).tolist()
+    ([[1, 0]], [[[2.0, -1.0], [0.0, 3.0]]], [[1.986068, 2.5]])
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    n, mc, ms = len(p), obstacles.n_circles, len(obstacles.shaped)
+    m = mc + ms
+    idx = np.full((n, k), -1, dtype=np.intp)
+    clear = np.full((n, k), np.inf)
+    off = np.zeros((n, k, 2))
+    kk = min(k, m)
+    if kk <= 0 or n == 0:
+        return idx, off, clear
+    parts_c, parts_i, parts_o = [], [], []
+    if mc:
+        c = obstacles.centres
+        if n * mc <= DENSE_LIMIT or mc <= kk:
+            o = c[None, :, :] - p[:, None, :]  # (N, Mc, 2)
+            ci = np.broadcast_to(np.arange(mc), (n, mc))
+        else:  # a KD-tree over the centres: enough candidates that the kk best by clearance are among them
+            if obstacles.tree is None:
+                from scipy.spatial import cKDTree
+
+                obstacles.tree = cKDTree(c)
+            spread = float(obstacles.radii.max() - obstacles.radii.min())
+            q = kk
+            while True:
+                d, ci = obstacles.tree.query(p, k=q)
+                d, ci = d.reshape(n, q), ci.reshape(n, q)
+                cl = d - obstacles.radii[ci]
+                kth = np.partition(cl, kk - 1, axis=1)[:, kk - 1]
+                if q == mc or (d[:, -1] >= kth + spread + obstacles.radii.min()).all():
+                    break  # any farther centre has a clearance above the kk-th best
+                q = min(mc, 2 * q)
+            o = c[ci] - p[:, None, :]
+        parts_o.append(o)
+        parts_i.append(ci)
+        parts_c.append(np.sqrt(np.einsum("nmj,nmj->nm", o, o)) - obstacles.radii[ci])
+    if ms:
+        sc, so = obstacles.shaped_clearance(p)
+        parts_c.append(sc)
+        parts_o.append(so)
+        parts_i.append(np.broadcast_to(np.arange(mc, m), (n, ms)))
+    cl = np.concatenate(parts_c, axis=1) if len(parts_c) > 1 else parts_c[0]
+    ci = np.concatenate(parts_i, axis=1) if len(parts_i) > 1 else parts_i[0]
+    oo = np.concatenate(parts_o, axis=1) if len(parts_o) > 1 else parts_o[0]
+    w = cl.shape[1]
+    if kk < w:
+        part = np.argpartition(cl, kk - 1, axis=1)[:, :kk]
+        sel = np.take_along_axis(part, np.argsort(np.take_along_axis(cl, part, axis=1), axis=1, kind="stable"),
+                                 axis=1)
+    else:
+        sel = np.argsort(cl, axis=1, kind="stable")
+    idx[:, :kk] = np.take_along_axis(ci, sel, axis=1)
+    clear[:, :kk] = np.take_along_axis(cl, sel, axis=1)
+    off[:, :kk] = np.take_along_axis(oo, sel[..., None], axis=1)
+    return idx, off, clear

@@ -193,6 +193,7 @@ class Simulation:
             lv = level if level.controller.safety == "brake" else level.with_overrides({"controller.safety": "brake"})
             self._brake_ctrl = Controller(lv, accel=drive_force(level) / level.physics.robot_mass)
         self._sense_cache: dict = {}
+        self._shaped = tuple(o for o in level.obstacles if o.shape != "circle")  # TeamState.shaped_obstacles
 
     def team_state(self) -> TeamState:
         """The state the controller sees at the next step (:class:`~pfarena.controllers.base.TeamState`):
@@ -217,7 +218,7 @@ class Simulation:
         return TeamState(self.step_count, self.time, self.dt, self.max_speed, pos, self.world.velocities, bat,
                          modes, targets, self.place_pos[targets], task_pos, charger_pos, to_charger, busy, stalled,
                          self.ctrl.robot_r, self.ctrl.obstacles, self.ctrl.obs_r,
-                         (self.level.width, self.level.height), self._sense_cache)
+                         (self.level.width, self.level.height), self._sense_cache, shaped_obstacles=self._shaped)
 
     def _command(self, command, busy: np.ndarray, any_busy: int) -> np.ndarray:
         """The velocities ``(N, 2)`` units/s that go to the physics this step: ``command`` or the

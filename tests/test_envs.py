@@ -127,7 +127,7 @@ def test_observations_hold_own_state_target_and_neighbours():
     assert np.allclose(obs[:, 5:7], st.target_positions - st.positions, atol=1e-5)
     idx, off, dist = st.nearest_obstacles(3)
     o = obs[:, 9:21].reshape(5, 3, 4)
-    assert np.allclose(o[..., :2], off, atol=1e-5) and np.allclose(o[..., 2], st.obstacle_radii[idx])
+    assert np.allclose(o[..., :2], off, atol=1e-5) and np.allclose(o[..., 2], st.obstacle_disc_radii[idx])
     assert (o[..., 3] == 1).all()
     r = obs[:, 21:].reshape(5, 2, 5)
     assert np.allclose(r[..., :2], st.nearest_robots(2)[1], atol=1e-5) and (r[..., 4] == 1).all()

@@ -170,11 +170,12 @@ def test_irsim_random_obstacles_are_seeded_and_clear_of_the_robot():
     assert irsim("random_obstacle.yaml", seed=7).level["obstacles"] != lv["obstacles"]
 
 
-@pytest.mark.parametrize("seed", [0, 4])
+@pytest.mark.parametrize("seed", [0, 2])
 def test_imported_random_obstacle_world_passes_check(capsys, tmp_path, seed):
     """The random obstacles keep the robot's home, goal and the straight line between them clear
     by its radius + CLEARANCE_MARGIN: the imported level passes `pfarena check` (no contact, a
-    trip). Before, seeds 0 and 4 left the 2.4-radius car stalled in a cluster across its way."""
+    trip). Before, seeds 0 and 2 (of 0-9: also 5, 8 and 9) left the 2.4-radius car stalled in a
+    cluster across its way."""
     from pfarena.formats.irsim import CLEARANCE_MARGIN
 
     out = tmp_path / "ro.json"

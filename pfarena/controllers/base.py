@@ -62,11 +62,14 @@ class TeamState:
     busy: np.ndarray  # (N,) bool: charging or depleted; such a robot's command is replaced by 0
     stalled: np.ndarray  # (N,) bool: the stall detector's verdict after the last step
     radii: np.ndarray  # (N,) robot radii
-    obstacles: np.ndarray  # (M, 2) obstacle centres
+    obstacles: np.ndarray  # (M, 2) centres of the circle obstacles
     obstacle_radii: np.ndarray  # (M,)
     world: tuple[float, float]  # (width, height)
     _static: dict = field(default_factory=dict, repr=False)  # shared across steps (the obstacles' KD-tree)
     _cache: dict = field(default_factory=dict, repr=False)  # this state's neighbour queries
+    #: The polygon and segment obstacles (:class:`pfarena.level.Obstacle`); in
+    #: :meth:`nearest_obstacles` they are obstacles ``M, M + 1, ...``.
+    shaped_obstacles: tuple = ()
 
     @property
     def n(self) -> int:
@@ -83,20 +86,36 @@ class TeamState:
             self._cache[key] = nearest(self.positions, k, exclude_self=True)
         return self._cache[key]
 
+    @property
+    def obstacle_set(self):
+        """The obstacles of every shape, prepared for :func:`pfarena.sense.nearest_obstacles`
+        (built once per run): the circles ``0 .. M-1``, then :attr:`shaped_obstacles`."""
+        obs = self._static.get("obstacle_set")
+        if obs is None:  # the obstacles do not move
+            from ..sense import Obstacles
+
+            obs = self._static["obstacle_set"] = Obstacles(self.obstacles, self.obstacle_radii, self.shaped_obstacles)
+        return obs
+
+    @property
+    def obstacle_disc_radii(self) -> np.ndarray:
+        """Per obstacle of :meth:`nearest_obstacles`: the radius of the disc it is reported as (a
+        circle's radius, half a wall's thickness, 0 for a polygon)."""
+        return self.obstacle_set.disc_radii
+
     def nearest_obstacles(self, k: int):
-        """Each robot's ``k`` nearest obstacles by centre distance, as :meth:`nearest_robots`."""
+        """Each robot's ``k`` nearest obstacles by clearance (centre to the obstacle's surface, any
+        shape): ``(index (N, k), offset (N, k, 2), clearance (N, k))``, nearest first. Index
+        ``j < M`` is circle ``j`` of :attr:`obstacles`, ``M + i`` is ``shaped_obstacles[i]``.
+        The offset goes from the robot's centre to a circle's centre, to the nearest point of a
+        wall's centreline, or to the nearest point of a polygon's boundary, so that ``clearance =
+        |offset| - obstacle_disc_radii[index]`` (:func:`pfarena.sense.nearest_obstacles`); ``-1``
+        / 0 / ``inf`` where the level has fewer than ``k`` obstacles."""
         key = ("obstacles", k)
         if key not in self._cache:
-            from ..sense import DENSE_LIMIT, nearest
+            from ..sense import nearest_obstacles
 
-            tree = None
-            if len(self.positions) * len(self.obstacles) > DENSE_LIMIT:
-                tree = self._static.get("obstacle_tree")  # the obstacles do not move: built once per run
-                if tree is None:
-                    from scipy.spatial import cKDTree
-
-                    tree = self._static["obstacle_tree"] = cKDTree(self.obstacles)
-            self._cache[key] = nearest(self.positions, k, self.obstacles, tree=tree)
+            self._cache[key] = nearest_obstacles(self.positions, k, self.obstacle_set)
         return self._cache[key]
 
 

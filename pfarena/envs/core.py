@@ -13,11 +13,16 @@ index                 meaning (world units, seconds)
 5, 6                  current target (goal, home or charger) relative to the robot: tx - x, ty - y
 7                     1 if charging or depleted (the robot cannot move), else 0
 8                     1 if heading for its charger or charging, else 0
-9 + 4j ...            j-th nearest obstacle: dx, dy (centre relative to the robot), radius, present
+9 + 4j ...            j-th nearest obstacle (by clearance): dx, dy, radius, present (below)
 9 + 4 K_o + 5j ...    j-th nearest other robot: dx, dy, dvx, dvy (relative velocity), present
 ====================  ==========================================================================
 
 Absent neighbours (fewer obstacles or robots than asked for) are all zeros, ``present = 0``.
+Obstacles of every shape are ranked by their true clearance and each is given as the disc that
+touches the robot's nearest part of it (:func:`pfarena.sense.nearest_obstacles`): a circle as its
+centre and radius, a wall as the nearest point of its centreline and half its thickness, a polygon
+as the nearest point of its boundary and radius 0. So ``hypot(dx, dy) - radius`` is the distance
+from the robot's centre to the obstacle's surface, whatever its shape.
 """
 
 from __future__ import annotations
@@ -232,9 +237,10 @@ class Core:
             idx, off, _ = st.nearest_obstacles(k)
             block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
             block[..., 0:2] = off
-            if len(st.obstacle_radii):
+            radii = st.obstacle_disc_radii
+            if len(radii):
                 have = idx >= 0
-                block[..., 2] = st.obstacle_radii[idx] * have
+                block[..., 2] = radii[idx] * have
                 block[..., 3] = have
             col += OBSTACLE_FIELDS * k
         if self.k_rob:
@@ -256,7 +262,8 @@ class Core:
         span = float(max(lv.width, lv.height))
         reach = 2.0 * float(np.hypot(lv.width, lv.height))
         v = VELOCITY_BOUND * self.max_speed
-        r_obs = max([o.radius for o in lv.obstacles], default=0.0)
+        r_obs = max([o.radius if o.shape == "circle" else 0.5 * o.thickness if o.shape == "segment" else 0.0
+                     for o in lv.obstacles], default=0.0)
         low = np.full(self.obs_dim, -reach, dtype=np.float32)
         high = np.full(self.obs_dim, reach, dtype=np.float32)
         low[0:2], high[0:2] = -span, (lv.width + span, lv.height + span)
