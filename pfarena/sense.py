@@ -16,6 +16,9 @@ import numpy as np
 
 #: Up to this many point pairs, neighbours come from a dense distance matrix; above, from a KD-tree.
 DENSE_LIMIT = 1024
+#: The same for robot-obstacle pairs in :func:`nearest_obstacles` (measured: at 100 robots and 40
+#: circles the dense clearance matrix takes 0.25 ms, the KD-tree 0.37 ms; at 200 circles 1.1 ms and 0.6 ms).
+OBSTACLE_DENSE_LIMIT = 8192
 
 
 def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclude_self: bool = False,
@@ -186,7 +189,7 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     parts_c, parts_i, parts_o = [], [], []
     if mc:
         c = obstacles.centres
-        if n * mc <= DENSE_LIMIT or mc <= kk:
+        if n * mc <= OBSTACLE_DENSE_LIMIT or mc <= kk:
             o = c[None, :, :] - p[:, None, :]  # (N, Mc, 2)
             ci = np.broadcast_to(np.arange(mc), (n, mc))
         else:  # a KD-tree over the centres: enough candidates that the kk best by clearance are among them

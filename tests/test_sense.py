@@ -7,7 +7,7 @@ import pytest
 
 from pfarena import shapes
 from pfarena.level import Obstacle
-from pfarena.sense import DENSE_LIMIT, Obstacles, nearest_obstacles
+from pfarena.sense import OBSTACLE_DENSE_LIMIT, Obstacles, nearest_obstacles
 
 
 def poly(oid, pts):
@@ -60,8 +60,8 @@ def test_matches_shapes_clearance_for_a_concave_polygon_walls_and_circles():
 def test_kd_tree_path_equals_the_dense_path_with_unequal_radii():
     rng = np.random.default_rng(2)
     cents, radii = rng.uniform(0, 50, (300, 2)), rng.uniform(0.1, 3.0, 300)
-    pts = rng.uniform(0, 50, (40, 2))
-    assert len(pts) * len(cents) > DENSE_LIMIT  # the tree path
+    pts = rng.uniform(0, 50, (60, 2))
+    assert len(pts) * len(cents) > OBSTACLE_DENSE_LIMIT  # the tree path
     idx, off, clear = nearest_obstacles(pts, 6, Obstacles(cents, radii))
     dense = np.hypot(*(pts[:, None] - cents[None]).transpose(2, 0, 1)) - radii
     assert np.allclose(clear, np.sort(dense, axis=1)[:, :6])
