@@ -209,3 +209,54 @@ def test_a_missing_library_names_the_extra():
             "try:\n    E.parallel_env()\nexcept ImportError as e:\n    print(e)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert "pip install 'pfarena[rl]'" in out.stdout, out.stderr
+
+
+def test_force_actions_pass_the_libraries_checkers():
+    from gymnasium.utils.env_checker import check_env
+    from pettingzoo.test import parallel_api_test
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for scale in ("normalized", "world"):
+            env = gymnasium.make("pfarena/Paper-v0", max_steps=100, action="force", action_scale=scale)
+            check_env(env.unwrapped)
+            env.close()
+        parallel_api_test(E.parallel_env(level=PAPER, max_steps=150, action="force"), num_cycles=200)
+
+
+def test_a_force_action_changes_velocity_by_f_dt_over_m_and_is_bounded(make_level):
+    """A free robot at rest pushed with F for one step moves off at F dt / m; a zero force lets it
+    coast; a force beyond the limit is cut to it; the top speed still bounds the velocity."""
+    lv = make_level({"physics.max_force": 2.0, "physics.robot_mass": 4.0, "controller.safety": "none",
+                     "controller.max_step": 0.2}, chargers=[])
+    env = E.gym_env(level=lv, action="force", action_scale="world", k_obstacles=0, k_robots=0)
+    env.reset(seed=0)
+    assert env.action_space.high.max() == 2.0 == env.core.max_force
+    dt = lv.run.dt
+    env.step(np.array([[1.0, 0.0]]))
+    v = env.team_state().velocities[0]
+    assert v == pytest.approx([1.0 * dt / 4.0, 0.0], abs=1e-12)
+    env.step(np.zeros((1, 2)))  # coasts
+    assert env.team_state().velocities[0] == pytest.approx(v, abs=1e-12)
+    env.step(np.array([[0.0, 30.0]]))  # cut to |F| = 2
+    assert env.team_state().velocities[0] == pytest.approx(v + [0.0, 2.0 * dt / 4.0], abs=1e-12)
+    for _ in range(40):  # pushed on and on: the top speed max_step / dt = 2 units/s holds
+        env.step(np.array([[2.0, 0.0]]))
+    assert np.hypot(*env.team_state().velocities[0]) == pytest.approx(0.2 / dt, rel=1e-9)
+
+
+def test_a_nan_force_is_a_clear_error_before_anything_moves():
+    env = E.gym_env(action="force")
+    env.reset(seed=0)
+    before = env.team_state().positions.copy()
+    a = np.zeros((5, 2))
+    a[1, 0] = np.inf
+    with pytest.raises(CommandError, match="action: robot 'r2' has a non-finite force"):
+        env.step(a)
+    with pytest.raises(CommandError, match=r"expected shape \(5, 2\) \(a force per robot"):
+        env.step(np.zeros((5, 3)))
+    assert (env.team_state().positions == before).all() and env.simulation.step_count == 0
+    from pfarena.errors import InputError
+
+    with pytest.raises(InputError, match="action: must be one of velocity, force, got 'forse' .did you mean 'force'"):
+        E.gym_env(action="forse")

@@ -126,10 +126,13 @@ class Controller(Protocol):
     def command(self, state: TeamState) -> np.ndarray: ...
 
 
-def check_command(command, n: int, max_speed: float, robot_ids=None, who: str = "command") -> np.ndarray:
+def check_command(command, n: int, max_speed: float, robot_ids=None, who: str = "command",
+                  quantity: str = "velocity", unit: str = "units/s") -> np.ndarray:
     """``command`` as a fresh ``(N, 2)`` float64 array of velocities bounded to ``max_speed``
     (a faster row is scaled down to it, its direction kept), or :class:`CommandError`: not an
-    array of real numbers, the wrong shape, or a NaN or infinite entry (naming the first robot)."""
+    array of real numbers, the wrong shape, or a NaN or infinite entry (naming the first robot).
+    ``quantity`` and ``unit`` name what the rows are in the messages (e.g. ``"force"``, ``"N"``,
+    with ``max_speed`` the force bound)."""
     try:
         a = np.asarray(command)
     except (ValueError, TypeError) as e:  # a ragged list, ...
@@ -137,7 +140,7 @@ def check_command(command, n: int, max_speed: float, robot_ids=None, who: str = 
     if a.dtype == bool or a.dtype.kind not in "fiu":
         raise CommandError(f"{who}: expected real numbers (float), got dtype {a.dtype}")
     if a.shape != (n, 2):
-        raise CommandError(f"{who}: expected shape ({n}, 2) (a velocity per robot, units/s), got {a.shape}")
+        raise CommandError(f"{who}: expected shape ({n}, 2) (a {quantity} per robot, {unit}), got {a.shape}")
     cmd = np.array(a, dtype=np.float64)  # a fresh copy: the caller's array is never changed
     finite = np.isfinite(cmd)
     if not finite.all():
@@ -146,7 +149,7 @@ def check_command(command, n: int, max_speed: float, robot_ids=None, who: str = 
         bad = cmd[i, 0] if not finite[i, 0] else cmd[i, 1]
         count = int(np.count_nonzero(~finite.all(axis=1)))
         more = f" (and {count - 1} more robot{'s' if count > 2 else ''})" if count > 1 else ""
-        raise CommandError(f"{who}: {name} has a non-finite velocity ({bad}){more}; commands must be finite")
+        raise CommandError(f"{who}: {name} has a non-finite {quantity} ({bad}){more}; commands must be finite")
     s2 = np.einsum("ij,ij->i", cmd, cmd)
     lim = max_speed * (1.0 + SPEED_SLACK)
     fast = s2 > lim * lim

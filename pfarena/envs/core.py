@@ -44,6 +44,8 @@ OWN = 9
 OBSTACLE_FIELDS = 4
 ROBOT_FIELDS = 5
 ACTION_SCALES = ("normalized", "world")
+#: What an action is: a velocity per robot, or a force per robot (see :meth:`Core.command`).
+ACTIONS = ("velocity", "force")
 #: Velocities in observations are clipped to this many times the top speed ``max_step / dt``.
 VELOCITY_BOUND = 10.0
 REWARD_KEYS = ("trip", "contact", "depleted", "energy", "progress")
@@ -86,9 +88,10 @@ class EnvOptions:
     """The environments' options (keyword arguments of ``parallel_env`` and ``gymnasium.make``).
 
     ``max_steps``: control steps per episode before truncation (default the level's ``run.steps``).
-    ``k_obstacles``, ``k_robots``: neighbours in each observation. ``action_scale``:
-    ``"normalized"`` (actions in [-1, 1]^2, times the top speed ``max_step / dt``) or ``"world"``
-    (units/s). ``brake``: pass actions through the field's safety brake. ``rewards``: weights,
+    ``k_obstacles``, ``k_robots``: neighbours in each observation. ``action``: ``"velocity"`` (the
+    default) or ``"force"`` (:meth:`Core.command`). ``action_scale``: ``"normalized"`` (actions
+    in [-1, 1]^2, times the top speed ``max_step / dt``, or times the force limit) or ``"world"``
+    (units/s, or force units: mass x units/s^2). ``brake``: pass actions through the field's safety brake. ``rewards``: weights,
     merged over :data:`DEFAULT_REWARDS`. ``render_mode``: None or ``"rgb_array"``; ``render_scale``
     pixels per world unit.
     """
@@ -96,6 +99,7 @@ class EnvOptions:
     max_steps: int | None = None
     k_obstacles: int = 4
     k_robots: int = 4
+    action: str = "velocity"
     action_scale: str = "normalized"
     brake: bool = False
     rewards: dict = field(default_factory=dict)
@@ -109,6 +113,12 @@ class EnvOptions:
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < 0:
                 raise InputError(f"{name}: must be a whole number >= 0, got {v!r}")
+        if self.action not in ACTIONS:
+            import difflib
+
+            close = difflib.get_close_matches(str(self.action), ACTIONS, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise InputError(f"action: must be one of {', '.join(ACTIONS)}, got {self.action!r}{hint}")
         if self.action_scale not in ACTION_SCALES:
             raise InputError(f"action_scale: must be one of {', '.join(ACTION_SCALES)}, got {self.action_scale!r}")
         unknown = set(self.rewards) - set(REWARD_KEYS)
@@ -149,6 +159,13 @@ class Core:
         self.n = len(lv.robots)
         self.robot_ids = tuple(r.id for r in lv.robots)
         self.max_speed = lv.controller.max_step / lv.run.dt
+        self.force = options.action == "force"
+        from ..physics import drive_force
+
+        #: The largest force an action may ask for: the drive's limit (``physics.max_force``, or the
+        #: smaller bound :func:`pfarena.physics.drive_force` puts on it).
+        self.max_force = drive_force(lv)
+        self.dv_per_force = lv.run.dt / lv.physics.robot_mass
         self.max_steps = options.max_steps or lv.run.steps
         self.k_obs, self.k_rob = options.k_obstacles, options.k_robots
         self.obs_dim = obs_size(self.k_obs, self.k_rob)
@@ -163,6 +180,9 @@ class Core:
     # -- episodes ----------------------------------------------------------------------------
 
     def reset(self, seed: int) -> np.ndarray:
+        """A new episode: a fresh :class:`~pfarena.sim.Simulation` of the level with ``seed`` (its
+        own pymunk space, contact book and metrics, so an episode is bit-identical to a fresh run;
+        it costs about 2.5 control steps, docs/controllers.md). Returns the observations."""
         from ..sim import Simulation
 
         self.seed = int(seed)
@@ -183,11 +203,27 @@ class Core:
         return self.observe(self.state)
 
     def command(self, action) -> np.ndarray:
-        """Action ``(N, 2)`` -> velocities units/s (the simulation bounds and checks them)."""
-        a = np.asarray(action, dtype=np.float64) if not isinstance(action, np.ndarray) else action
-        if self.options.action_scale == "normalized":
-            a = a * self.max_speed
-        return a
+        """Action ``(N, 2)`` -> the velocities (units/s) the simulation's drive servos toward.
+
+        A velocity action is that velocity (the simulation bounds it to the top speed and refuses a
+        NaN). A force action ``F`` (checked here the same way: a NaN, an infinity or a wrong shape
+        is a :class:`~pfarena.controllers.base.CommandError` naming the robot; a longer ``F`` is
+        scaled down to :attr:`max_force`, its direction kept) asks for the velocity change
+        ``F dt / m``: the command is ``v + F dt / m``, so the drive delivers the impulse ``F dt``
+        within the step (at up to its force limit, so sooner than a constant ``F`` would), a zero
+        force lets the robot coast, and the top speed still bounds the result."""
+        if not self.force:
+            a = np.asarray(action, dtype=np.float64) if not isinstance(action, np.ndarray) else action
+            if self.options.action_scale == "normalized":
+                a = a * self.max_speed
+            return a
+        from ..controllers.base import check_command
+
+        scale = self.max_force if self.options.action_scale == "normalized" else 1.0
+        bound = 1.0 if self.options.action_scale == "normalized" else self.max_force
+        f = check_command(action, self.n, bound, self.robot_ids, "action", quantity="force",
+                          unit="normalized" if scale != 1.0 else "mass x units/s^2")
+        return self.state.velocities + f * (scale * self.dv_per_force)
 
     def step(self, action):
         """Advance one control step; returns ``(obs (N, D), reward (N,), depleted (N,) bool, truncated)``."""
@@ -281,7 +317,9 @@ class Core:
         return low, high
 
     def action_bound(self) -> float:
-        return 1.0 if self.options.action_scale == "normalized" else self.max_speed
+        if self.options.action_scale == "normalized":
+            return 1.0
+        return self.max_force if self.force else self.max_speed
 
     # -- info and rendering -------------------------------------------------------------------
 

@@ -8,7 +8,10 @@
 * action: ``Box((N, 2), float64)``, a velocity per robot: in ``[-1, 1]`` times the top speed
   (``action_scale="normalized"``, the default) or in units/s (``"world"``). The simulation bounds
   each robot's speed to the top speed (a faster action keeps its direction) and refuses a NaN or
-  infinite action with :class:`pfarena.controllers.base.CommandError`.
+  infinite action with :class:`pfarena.controllers.base.CommandError`. With ``action="force"``
+  it is a force per robot instead, in ``[-1, 1]`` times the drive's force limit
+  (``physics.max_force``) or in force units (``"world"``), bounded and checked the same way
+  (:meth:`pfarena.envs.core.Core.command`).
 
 Reward: the team's sum of the per-robot rewards (docs/controllers.md). ``terminated`` once every
 robot is depleted; ``truncated`` after ``max_steps`` control steps. Seeding follows Gymnasium:

@@ -2,10 +2,11 @@
 
 ``pfarena.envs.parallel_env(level=PATH_OR_LEVEL, **options)``. Agents are the robot ids, in
 level order. Per agent: observation ``Box((D,), float32)`` (:mod:`pfarena.envs.core`); action
-``Box((2,), float64)``, the robot's velocity (normalized or in units/s, as in
-:mod:`pfarena.envs.gymnasium`); reward the robot's own (docs/controllers.md). A robot whose battery
-runs flat is terminated and leaves ``agents``; every robot is truncated after ``max_steps``
-steps. A live agent missing from the actions stands still for the step.
+``Box((2,), float64)``, the robot's velocity, or with ``action="force"`` its force (normalized or
+in world units, as in :mod:`pfarena.envs.gymnasium`); reward the robot's own (docs/controllers.md).
+A robot whose battery runs flat is terminated and leaves ``agents``; every robot is truncated
+after ``max_steps`` steps. A live agent missing from the actions gets a zero action for the
+step: it stands still (velocity) or coasts (force).
 """
 
 from __future__ import annotations
