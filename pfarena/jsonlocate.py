@@ -11,7 +11,7 @@ How: the real quotes (those not escaped by an odd run of backslashes) delimit th
 structural characters ``{ } [ ] , :`` outside them, with a running depth, give the chain of open
 containers at the offset; per container, the commas at its own depth give an array index, and
 the first string after its last comma gives an object key. The results equal those of the
-token-by-token reference scanner ``pfarena.level._scan`` (the tests compare both on random texts).
+token-by-token reference scanner ``pfarena.level.reading._scan`` (the tests compare both on random texts).
 
 numpy and the standard library only; imported only when a level is being rejected.
 """

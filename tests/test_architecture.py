@@ -41,7 +41,8 @@ def test_only_physics_imports_pymunk(path):
     assert not uses or allowed, f"{path.name} imports pymunk; only pfarena/physics.py may"
 
 
-@pytest.mark.parametrize("name", ["field.py", "level.py", "contacts.py", "rules.py", "energy.py"])
+@pytest.mark.parametrize("name", ["field.py", *sorted(f"level/{p.name}" for p in (PKG / "level").glob("*.py")),
+                                  "contacts.py", "rules.py", "energy.py"])
 def test_pure_modules_use_numpy_and_stdlib_only(name):
     names = imports(PKG / name)
     third_party = {n.split(".")[0] for n in names} - {"pfarena"}

@@ -175,7 +175,7 @@ def test_a_large_file_with_one_bad_token_at_its_end_is_rejected_without_a_token_
     def no_scan(*a, **kw):
         raise AssertionError("the token-by-token scan ran")
 
-    monkeypatch.setattr(L, "_scan", no_scan)
+    monkeypatch.setattr(L.reading, "_scan", no_scan)
     with pytest.raises(LevelError) as info:
         parse_json_text(text.encode("utf-8"))
     e = info.value

@@ -304,7 +304,7 @@ def test_entity_count_is_checked_before_geometry(monkeypatch):
     def boom(level):
         raise AssertionError("geometry ran")
 
-    monkeypatch.setattr(L, "_check_geometry", boom)
+    monkeypatch.setattr(L.validation, "_check_geometry", boom)
     data = _base()
     data["obstacles"] = [{"id": f"o{i}", "x": 1.0, "y": 1.0, "radius": 0.5} for i in range(L.MAX_ENTITIES + 1)]
     e = _err(data)
@@ -314,7 +314,7 @@ def test_entity_count_is_checked_before_geometry(monkeypatch):
 def test_file_size_is_checked_before_reading(tmp_path, monkeypatch):
     path = tmp_path / "big.json"
     path.write_text(" " * 100 + "{}", encoding="utf-8")
-    monkeypatch.setattr(L, "MAX_FILE_BYTES", 64)
+    monkeypatch.setattr(L.reading, "MAX_FILE_BYTES", 64)
     real_open = open
 
     def no_open(*a, **k):
@@ -363,7 +363,7 @@ def _grid_level(n_side: int, big_obstacle: bool) -> dict:
 @pytest.mark.parametrize("big_obstacle", [False, True])
 def test_overlap_check_is_linear(monkeypatch, big_obstacle):
     counter = _CountingMath()
-    monkeypatch.setattr(L, "math", counter)
+    monkeypatch.setattr(L.validation, "math", counter)
     n = 60 * 60
     parse_level(_grid_level(60, big_obstacle))
     assert counter.calls < 20 * n, counter.calls  # all pairs would be ~n^2/2 = 6.5 million
