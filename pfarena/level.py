@@ -31,7 +31,7 @@ VERSION = 1
 
 #: Hard limits, checked before any work that grows faster than linearly.
 MAX_FILE_BYTES = 16 * 1024 * 1024
-MAX_ENTITIES = 20_000
+MAX_ENTITIES = 100_000
 MAX_NESTING = 32
 MAX_WORLD = 1.0e5
 MIN_WORLD = 1.0e-2

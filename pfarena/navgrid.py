@@ -26,6 +26,8 @@ MIN_CELL = 0.25
 MAX_CELLS = 100_000
 #: Cells looked at around a robot's cell, per side, when choosing its heading.
 LOOKAHEAD = 2
+#: Memory for the distance fields :meth:`NavGrid.distance_to` keeps (beyond it they are recomputed).
+FIELD_CACHE_BYTES = 512 * 1024 * 1024
 
 
 class NavGrid:
@@ -46,6 +48,8 @@ class NavGrid:
         self._graph = None
         self._row: dict[tuple[float, float], int] = {}  # point -> row of the stacked fields
         self._stack = np.empty((0, self.ny, self.nx), dtype=np.float32)
+        #: distance_to's results by point (read-only), up to FIELD_CACHE_BYTES in all.
+        self._fields: dict[tuple[float, float], np.ndarray] = {}
 
     def cell_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row and column ``(K,)`` of the cells holding ``points`` ``(K, 2)`` (clipped to the grid)."""
@@ -83,6 +87,9 @@ class NavGrid:
         """Shortest-path length ``(ny, nx)`` from every cell to ``point`` (``inf`` where blocked or
         cut off). The path starts from the free cell nearest to ``point``."""
         key = (float(point[0]), float(point[1]))
+        kept = self._fields.get(key)
+        if kept is not None:  # the places never move: a field is computed once while the budget lasts
+            return kept
         from scipy.sparse.csgraph import dijkstra
 
         if self._graph is None:
@@ -94,7 +101,11 @@ class NavGrid:
             src = int(self.free[int(np.argmin(d2))])
             dist = dijkstra(self._graph, directed=False, indices=src)
             dist[self.blocked.ravel()] = np.inf
-        return dist.reshape(self.ny, self.nx)
+        dist = dist.reshape(self.ny, self.nx)
+        if (len(self._fields) + 1) * dist.nbytes <= FIELD_CACHE_BYTES:
+            dist.flags.writeable = False
+            self._fields[key] = dist
+        return dist
 
     def _rows_for(self, targets: np.ndarray) -> np.ndarray:
         """Row of each target's distance field in the stacked array, computing new ones."""

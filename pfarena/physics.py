@@ -298,6 +298,9 @@ class World:
         self._new.clear()
         order = np.argsort(obs_codes)
         sc = obs_codes[order]
+        if not len(sc):  # every listed arbiter had lost its contact points: no solved speed to read
+            o = np.argsort(codes)
+            return codes[o], np.full(len(codes), np.nan)
         at = np.minimum(np.searchsorted(sc, codes), len(sc) - 1)
         j = np.where(sc[at] == codes, order[at], -1)
         c0, c1, nx, ny, inv_m = rec[:, 1], rec[:, 2], rec[:, 3], rec[:, 4], rec[:, 5]
