@@ -32,6 +32,7 @@ import numpy as np
 from .controller import Controller
 from .controllers.base import ControllerError, TeamState, check_command
 from .energy import Batteries, Chargers, Diversion
+from .errors import InputError
 from .level import Level
 from .modes import CHARGING, DEPLETED, MODES, QUEUED, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
 from .physics import World, drive_force
@@ -85,6 +86,45 @@ _NO_NEW = np.zeros(0, dtype=bool)
 _NO_NEW.flags.writeable = False
 
 
+#: Bytes a run needs per robot and per obstacle, measured (pymunk bodies, shapes and joints, the
+#: controller's neighbour lists, the step's arrays, the metrics), with a margin; plus a fixed part
+#: (the free-space grid and the distance fields it keeps).
+BYTES_PER_ROBOT = 16_000
+BYTES_PER_OBSTACLE = 4_000
+BYTES_FIXED = 64 * 1024 * 1024
+
+
+class LevelTooLarge(InputError):
+    """A level whose run would not fit in the memory available; raised before anything is built."""
+
+
+def memory_needed(level: Level) -> int:
+    """Estimated bytes a :class:`Simulation` of ``level`` needs (see BYTES_PER_ROBOT)."""
+    return BYTES_FIXED + BYTES_PER_ROBOT * len(level.robots) + BYTES_PER_OBSTACLE * len(level.obstacles)
+
+
+def memory_available() -> int | None:
+    """Bytes of memory available now (Linux ``MemAvailable``), or None where it cannot be told."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(level: Level) -> None:
+    """Raise :class:`LevelTooLarge` (one line) when ``level`` would not fit in the memory available."""
+    need, have = memory_needed(level), memory_available()
+    if have is not None and need > have:
+        gib = 1024**3
+        raise LevelTooLarge(f"level: {len(level.robots)} robots and {len(level.obstacles)} obstacles need about "
+                            f"{need / gib:.1f} GiB of memory, more than the {have / gib:.1f} GiB available; "
+                            "use fewer robots")
+
+
 class Simulation:
     """One run of a level. ``seed=None`` uses ``level.run.seed``.
 
@@ -93,7 +133,8 @@ class Simulation:
     >>> for snap in sim.run(100): pass  # doctest: +SKIP
     """
 
-    def __init__(self, level: Level, seed: int | None = None, controller=None, brake: bool = False):
+    def __init__(self, level: Level, seed: int | None = None, controller=None, brake: bool = False, grid=None):
+        check_memory(level)
         self.level = level
         self.seed = level.run.seed if seed is None else int(seed)
         self.rng = np.random.default_rng(self.seed)
@@ -101,6 +142,10 @@ class Simulation:
         self.world = World(level)
         self._wire_controller(level, controller, brake)
         self._grid = None
+        if grid is not None:  # a grid of the same geometry, shared with other runs (pfarena.batch)
+            self._grid = grid
+            if self.escape is not None and getattr(self.escape, "_grid", None) is None:
+                self.escape._grid = grid
         self.dt = level.run.dt
         n = self.n = len(level.robots)
         self.robot_ids = tuple(r.id for r in level.robots)

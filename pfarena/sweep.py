@@ -22,6 +22,7 @@ This module never prints; the CLI (:mod:`pfarena.cli.sweep`) reports.
 from __future__ import annotations
 
 import csv
+import functools
 import glob as _glob
 import hashlib
 import io
@@ -370,23 +371,30 @@ def _one_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {msg}"[:500]
 
 
-def run_task(task: Task) -> dict:
+def run_task(task: Task, levels: dict | None = None, grids=None) -> dict:
     """Run one task headless and return ``{"key", "status", "error", <METRICS>, "wall_s"}``.
 
     Never raises for a failing run: the exception becomes ``status="error"`` and a one-line
-    ``error`` (the metrics are then None). KeyboardInterrupt is not caught.
+    ``error`` (the metrics are then None). KeyboardInterrupt is not caught. ``levels`` (level JSON
+    -> parsed level) and ``grids`` (a :class:`pfarena.batch.GridPool`) let runs of a batch share
+    what they can (:func:`run_chunk`); the row is the same either way.
     """
     t0 = time.perf_counter()
     try:
         from .sim import Simulation
 
-        level = parse_level(json.loads(task.level_json))
+        level = levels.get(task.level_json) if levels is not None else None
+        if level is None:
+            level = parse_level(json.loads(task.level_json))
+            if levels is not None:
+                levels[task.level_json] = level
         controller = None
         if task.controller:
             from .controllers.loader import make_controller
 
             controller = make_controller(task.controller, level)
-        sim = Simulation(level, seed=task.seed, controller=controller)
+        sim = Simulation(level, seed=task.seed, controller=controller,
+                         grid=grids(level) if grids is not None else None)
         step = sim.step
         for _ in range(task.steps):
             step()
@@ -404,6 +412,60 @@ def run_task(task: Task) -> dict:
         row = {"key": task.key, "status": "error", "error": _one_line(e), **{k: None for k in METRICS}}
     row["wall_s"] = round(time.perf_counter() - t0, 4)
     return row
+
+
+_WORKER_GRIDS = None  # a worker process's grids, kept across the chunks it runs
+
+
+def run_chunk(chunk: "Chunk", runner: Runner | None = None) -> list[dict]:
+    """Run a chunk of tasks one after another in this process and return their rows in order.
+
+    With the default runner the runs share each distinct level's parsing and each geometry's
+    free-space grid (:mod:`pfarena.batch`), also across the chunks one worker process runs; a
+    custom ``runner`` is called per task. Rows are the same as :func:`run_task` gives one by one."""
+    global _WORKER_GRIDS
+    if runner is not None and runner is not run_task:
+        return [runner(t) for t in chunk.tasks]
+    from .batch import GridPool
+
+    if _WORKER_GRIDS is None:
+        _WORKER_GRIDS = GridPool()
+    levels: dict = {}
+    return [run_task(t, levels, _WORKER_GRIDS) for t in chunk.tasks]
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Tasks that go to one worker together (``--batch``); ``key`` names the chunk for Dask."""
+
+    tasks: tuple[Task, ...]
+
+    @property
+    def key(self) -> str:
+        return _sha("".join(t.key for t in self.tasks))
+
+
+def chunk_size(n_tasks: int, workers: int) -> int:
+    """The default ``--batch``: about four chunks per worker (so the workers stay evenly busy and a
+    Ctrl-C keeps most finished runs), at most 16 runs each."""
+    return max(1, min(16, -(-n_tasks // (4 * max(1, workers)))))
+
+
+def make_chunks(tasks: Sequence[Task], size: int) -> list[Chunk]:
+    """``tasks`` in plan order, cut into chunks of ``size`` (the last may be shorter)."""
+    size = max(1, int(size))
+    return [Chunk(tuple(tasks[i:i + size])) for i in range(0, len(tasks), size)]
+
+
+def _chunked(stream: Iterable) -> Iterator[tuple[Task, dict]]:
+    """(chunk, rows) from an executor -> (task, row) per run. An executor's error row for a whole
+    chunk (a worker died, the chunk did not pickle) becomes an error row for each of its runs."""
+    for chunk, rows in stream:
+        if isinstance(rows, dict):  # _error_row of the chunk
+            for t in chunk.tasks:
+                yield t, {**rows, "key": t.key}
+        else:
+            yield from zip(chunk.tasks, rows)
 
 
 def _error_row(task: Task, e: BaseException) -> dict:
@@ -539,6 +601,26 @@ def run_process_pool(tasks: Sequence[Task], workers: int, runner: Runner = run_t
                     pass
             for p in list(procs.values()):
                 p.join(timeout=5)
+
+
+class _Closing:
+    """An iterator that also closes the executor stream it reads (``run_sweep`` closes it at once on
+    Ctrl-C, so queued runs are cancelled and workers stopped)."""
+
+    def __init__(self, it: Iterator, inner: Iterable):
+        self._it, self._inner = it, inner
+
+    def __iter__(self):
+        return self
+
+    def __next__(self):
+        return next(self._it)
+
+    def close(self) -> None:
+        for s in (self._it, self._inner):
+            close = getattr(s, "close", None)
+            if close:
+                close()
 
 
 class _sigint_ignored:
@@ -889,11 +971,13 @@ def pending_tasks(tasks: Sequence[Task], journal: Journal, retry_errors: bool = 
 def run_sweep(tasks: Sequence[Task], out_dir: str | os.PathLike, *, workers: int | None = None,
               dask: str | None = None, retry_errors: bool = False, runner: Runner = run_task,
               on_start: Callable[[int, int], None] | None = None,
-              on_row: Callable[[Task, dict], None] | None = None) -> SweepResult:
+              on_row: Callable[[Task, dict], None] | None = None, batch: int | None = None) -> SweepResult:
     """Run the tasks not yet in ``out_dir``'s journal and write the tables.
 
     ``workers``: 1 runs in this process, N > 1 on a local process pool (default ``os.cpu_count()``);
     ``dask``: ``"local"`` or a scheduler address (then ``workers`` sizes a LocalCluster).
+    ``batch``: runs per chunk sent to a worker (:func:`run_chunk`; default :func:`chunk_size`);
+    ``1`` sends every run alone. The table is the same for every ``batch``.
     ``on_start(total, to_run)`` is called once before the first run, ``on_row(task, row)`` after
     each. On KeyboardInterrupt the finished rows are kept, the tables rebuilt, and the result
     returned with ``interrupted=True``.
@@ -909,17 +993,27 @@ def run_sweep(tasks: Sequence[Task], out_dir: str | os.PathLike, *, workers: int
             on_start(len(tasks), len(todo))
         workers = workers or os.cpu_count() or 1
         info: dict = {"executor": "none (nothing to run)"}
+        size = chunk_size(len(todo), 1 if workers == 1 and not dask else workers) if batch is None else int(batch)
+        units: Sequence = todo
+        unit_runner: Runner = runner
+        if size > 1:
+            units = make_chunks(todo, size)
+            unit_runner = run_chunk if runner is run_task else functools.partial(run_chunk, runner=runner)
         if not todo:
             stream: Iterable = ()
         elif dask:
-            stream = run_dask(todo, dask, workers if dask == "local" else None, runner, info)
-        elif workers == 1 or len(todo) == 1:
-            stream = run_inline(todo, runner)
+            stream = run_dask(units, dask, workers if dask == "local" else None, unit_runner, info)
+        elif workers == 1 or len(units) == 1:
+            stream = run_inline(units, unit_runner)
             info["executor"] = "this process"
         else:
-            n = min(workers, len(todo))
-            stream = run_process_pool(todo, n, runner)
+            n = min(workers, len(units))
+            stream = run_process_pool(units, n, unit_runner)
             info["executor"] = f"process pool ({n} workers)"
+        note = ""
+        if size > 1:
+            note = f", batches of up to {size} runs"  # after the executor's name, which Dask sets once started
+            stream = _Closing(_chunked(stream), stream)
         ran = 0
         interrupted = False
         try:
@@ -939,7 +1033,7 @@ def run_sweep(tasks: Sequence[Task], out_dir: str | os.PathLike, *, workers: int
             tables = write_tables(rows, param_keys, out)
     errors = sum(1 for r in rows if r["status"] != "ok")
     return SweepResult(len(tasks), skipped, ran, errors, rows, tables, interrupted, time.perf_counter() - t0,
-                       info["executor"])
+                       info["executor"] + note)
 
 
 def write_spec(out_dir: str | os.PathLike, spec: dict) -> Path:

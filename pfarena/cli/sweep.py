@@ -47,6 +47,10 @@ def register(sub) -> None:
     p.add_argument("--dask", metavar="ADDRESS",
                    help="run on Dask instead: 'local' starts a LocalCluster on 127.0.0.1, or a scheduler "
                         "address like tcp://host:8786 (needs pip install 'pfarena[dask]')")
+    p.add_argument("--batch", metavar="K", type=positive_int,
+                   help="runs sent to a worker together, sharing its start-up, level parsing and free-space "
+                        "grid (default: about 4 batches per worker, at most 16 runs each); 1 sends each run "
+                        "alone. The table is the same either way")
     add_controller_args(p, brake=False)
     p.add_argument("--metric", default="trips", choices=(*METRICS, "path_length"), metavar="NAME",
                    help=f"metric of the plots and the summary line (default trips; one of {', '.join(METRICS)})")
@@ -180,7 +184,7 @@ def run(args) -> int:
 
     try:
         res = sw.run_sweep(tasks, out, workers=args.workers, dask=args.dask, retry_errors=args.retry_errors,
-                           on_start=on_start, on_row=on_row)
+                           on_start=on_start, on_row=on_row, batch=args.batch)
     except sw.DaskMissing as e:  # a RuntimeError: exit 1, like play --mp4 without imageio-ffmpeg
         raise RuntimeError(str(e)) from None
     except KeyboardInterrupt:  # outside the run loop (e.g. while writing the tables)
