@@ -340,28 +340,33 @@ class FrameRenderer:
         px = self.to_px(snap.positions)
         ncol = len(self.robot_idx)
         if len(self.trail) > 1:
-            tr = np.stack(self.trail, axis=1)  # (N, T, 2)
-            for i in range(self.n):  # a light halo first, so a trail stays visible over any heatmap
-                d.line([tuple(p) for p in tr[i]], fill=c["PAPER"], width=4)
-            for i in range(self.n):
-                d.line([tuple(p) for p in tr[i]], fill=self.robot_idx[i % ncol], width=2)
+            # each robot's trail as one flat [x0, y0, x1, y1, ...] list, all built by one tolist()
+            lines = np.stack(self.trail, axis=1).reshape(self.n, -1).tolist()
+            paper = c["PAPER"]
+            for xy in lines:  # a light halo first, so a trail stays visible over any heatmap
+                d.line(xy, fill=paper, width=4)
+            idx = self.robot_idx
+            for i, xy in enumerate(lines):
+                d.line(xy, fill=idx[i % ncol], width=2)
         bat = snap.batteries
         bw = max(8.0, 1.6 * float(self.radii.max(initial=0.2 * self.scale)))
-        for i in range(self.n):
-            x, y = px[i]
-            r = self.radii[i]
-            mode = int(snap.modes[i])
-            fill = c["DEPLETED"] if mode == DEPLETED else self.robot_idx[i % ncol]
-            ring = {CHARGING: c["CHARGING_RING"], STALLED: c["STALLED_RING"]}.get(mode, c["INK"])
-            d.ellipse([x - r, y - r, x + r, y + r], fill=fill, outline=ring,
+        ring_of = {CHARGING: c["CHARGING_RING"], STALLED: c["STALLED_RING"]}
+        ink, paper, depleted, thr = c["INK"], c["PAPER"], c["DEPLETED"], self.threshold
+        ok, low, flat = c["BATTERY_OK"], c["BATTERY_LOW"], c["BATTERY_BAD"]
+        half = bw / 2
+        # Python floats and ints, one conversion per array: the same values, no numpy scalar per robot
+        for i, ((x, y), r, mode, b) in enumerate(zip(px.tolist(), self.radii.tolist(), snap.modes.tolist(),
+                                                     bat.tolist())):
+            fill = depleted if mode == DEPLETED else self.robot_idx[i % ncol]
+            d.ellipse([x - r, y - r, x + r, y + r], fill=fill, outline=ring_of.get(mode, ink),
                       width=2 if mode in (CHARGING, STALLED) else 1)
             # battery bar above the robot
             top = y - r - 6
-            d.rectangle([x - bw / 2, top, x + bw / 2, top + 3], fill=c["PAPER"], outline=c["INK"])
-            frac = max(0.0, min(1.0, bat[i] / 100.0))
-            col = c["BATTERY_OK"] if bat[i] >= self.threshold else (c["BATTERY_LOW"] if bat[i] > 10 else c["BATTERY_BAD"])
+            d.rectangle([x - half, top, x + half, top + 3], fill=paper, outline=ink)
+            frac = max(0.0, min(1.0, b / 100.0))
+            col = ok if b >= thr else (low if b > 10 else flat)
             if frac > 0:
-                d.rectangle([x - bw / 2, top, x - bw / 2 + bw * frac, top + 3], fill=col)
+                d.rectangle([x - half, top, x - half + bw * frac, top + 3], fill=col)
         self._draw_contacts(d, snap)
         if self.labels:
             for i in range(self.n):
