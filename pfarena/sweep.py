@@ -425,7 +425,13 @@ def run_chunk(chunk: "Chunk", runner: Runner | None = None) -> list[dict]:
     custom ``runner`` is called per task. Rows are the same as :func:`run_task` gives one by one."""
     global _WORKER_GRIDS
     if runner is not None and runner is not run_task:
-        return [runner(t) for t in chunk.tasks]
+        rows = []
+        for t in chunk.tasks:
+            try:
+                rows.append(runner(t))
+            except Exception as e:  # a runner other than run_task may raise: that run's error row only
+                rows.append(_error_row(t, e))
+        return rows
     from .batch import GridPool
 
     if _WORKER_GRIDS is None:
