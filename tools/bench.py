@@ -99,6 +99,40 @@ def time_steps(level, steps: int, warmup: int = 20, repeat: int = 3) -> dict:
             "ratio": t_pf / t_bare}
 
 
+def time_steps_big(level, steps: int, warmup: int = 3, repeat: int = 3) -> dict:
+    """:func:`time_steps` for a big team: one simulation (building one is seconds of work), then
+    ``repeat`` blocks of ``steps`` control steps, each followed by bare pymunk for as many substeps on
+    the same space; the fastest block of each is kept. Also the peak resident memory of this process."""
+    import resource
+
+    sim = Simulation(level)
+    for _ in range(warmup):  # the first steps compute the distance fields the energy rule needs
+        sim.step()
+    t_pf = t_bare = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        t_pf = min(t_pf, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        sim.world.bare_steps(steps)
+        t_bare = min(t_bare, time.perf_counter() - t0)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return {"robots": len(level.robots), "obstacles": len(level.obstacles), "substeps": sim.world.substeps,
+            "steps": steps, "pfarena_steps_per_s": steps / t_pf, "bare_steps_per_s": steps / t_bare,
+            "ratio": t_pf / t_bare, "peak_rss": rss}
+
+
+def big_level(n_robots: int):
+    """A generated big team (``random_level``, n/5 obstacles) with one home, goal and charger per
+    500 robots: the default (one per 20 robots) makes the energy rule's per-target path fields, not
+    the team, the cost of a step."""
+    from pfarena.generate import random_level
+
+    k = max(1, n_robots // 500)
+    return random_level(n_robots, n_robots // 5, 0, n_homes=k, n_goals=k, n_chargers=k)
+
+
 def time_frames(level, frames: int, scale: float = 40.0, repeat: int = 3) -> dict:
     """PNG frames/s at the given scale: a sim step, render, encode and write per frame, with play's
     writer pool. Fastest of ``repeat`` runs."""
@@ -208,6 +242,9 @@ def main(argv=None) -> int:
     ap.add_argument("--env", action="store_true", help="only the environments' overhead over Simulation.step "
                     "(needs pfarena[rl])")
     ap.add_argument("--contacts-only", action="store_true", help="only the --contacts overhead at 1,000 robots")
+    ap.add_argument("--only-core", action="store_true", help="only the step ratios, frames and batched sweeps "
+                    "(no environments, contacts or process-pool sweep)")
+    ap.add_argument("--big", action="store_true", help="also 30,000 robots")
     args = ap.parse_args(argv)
     q = 0.25 if args.quick else 1.0
     if args.env:
@@ -220,12 +257,22 @@ def main(argv=None) -> int:
     rows = [("paper.json", time_steps(paper, int(3000 * q)))]
     rows.append(("100 robots", time_steps(lattice_level(100, 40), int(1000 * q))))
     rows.append(("1,000 robots", time_steps(lattice_level(1000, 200), int(200 * q))))
+    big = [10_000] + ([30_000] if args.big else [])
+    for n in big:
+        rows.append((f"{n:,} robots", time_steps_big(big_level(n), max(3, int(12 * q)))))
     print(f"{'scene':<14}{'robots':>7}{'obst':>6}{'sub':>5}{'pfarena steps/s':>17}{'bare pymunk':>13}{'ratio':>8}")
     for name, r in rows:
-        print(f"{name:<14}{r['robots']:>7}{r['obstacles']:>6}{r['substeps']:>5}{r['pfarena_steps_per_s']:>17,.0f}"
-              f"{r['bare_steps_per_s']:>13,.0f}{r['ratio']:>7.1f}x")
-    f = time_frames(paper, int(300 * q))
-    print(f"frames: {f['frames_per_s']:.0f} PNG frames/s at {f['size']} (paper.json, render + encode + write)")
+        print(f"{name:<14}{r['robots']:>7}{r['obstacles']:>6}{r['substeps']:>5}{r['pfarena_steps_per_s']:>17,.1f}"
+              f"{r['bare_steps_per_s']:>13,.1f}{r['ratio']:>7.2f}x")
+    for name, r in rows:
+        if "peak_rss" in r:
+            print(f"memory: peak resident {r['peak_rss'] / 2**20:,.0f} MiB after {name}")
+    for name, lv, scale in (("paper.json, 5 robots", paper, 40.0), ("1,000 robots", lattice_level(1000, 200), 10.0)):
+        f = time_frames(lv, max(10, int((300 if lv is paper else 40) * q)), scale=scale)
+        print(f"frames: {f['frames_per_s']:.1f} PNG frames/s at {f['size']} ({name}, render + encode + write)")
+    _print_sweep_batch(q)
+    if args.only_core:
+        return 0
     try:
         _print_env(q)
     except ImportError as e:
@@ -242,6 +289,17 @@ def main(argv=None) -> int:
         except ImportError as e:
             print(f"sweep benchmark unavailable: {e}")
     return 0
+
+
+def _print_sweep_batch(q: float) -> None:
+    """Sweep runs/s with 1 worker, batched (the default) against ``--batch 1``."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from bench_sweep import bench_batch
+
+    for name, level_name in (("paper.json", "paper"), ("generated 50 robots, energy rule", "random")):
+        r = bench_batch(runs=max(4, int(16 * q)), steps=max(50, int(300 * q)), level=level_name)
+        print(f"sweep ({name}, {r['runs']} runs x {r['steps']} steps, 1 worker): batched {r['runs_per_s_batched']:.2f} "
+              f"runs/s, unbatched {r['runs_per_s_unbatched']:.2f} runs/s, ratio {r['ratio']:.2f}x")
 
 
 def _print_env(q: float) -> None:

@@ -57,6 +57,38 @@ def bench_sweep(runs: int = 64, steps: int = 1000) -> dict:
     return out
 
 
+def bench_batch(runs: int = 16, steps: int = 300, level: str = "paper", repeat: int = 3) -> dict:
+    """Runs/s of the same sweep with 1 worker, batched (all runs in one batch) and with ``batch=1``.
+    ``level``: ``"paper"`` (levels/paper.json, seeds and beta vary) or ``"random"`` (a generated
+    50-robot level under the default energy rule, whose path fields a batch shares). Fastest of
+    ``repeat``, the two interleaved. The tables must be identical (checked)."""
+    if level == "paper":
+        tasks = _tasks(runs, steps)
+    else:
+        from pfarena.generate import random_level
+
+        lv = random_level(50, 10, 0)
+        grid = [("field.beta", sw.parse_values("field.beta", "1:2:4")), ("controller.noise", [0.02])]
+        tasks = sw.plan([sw.LevelSource(lv, "")], grid, list(range(math.ceil(runs / 4))), steps)[:runs]
+    best = {1: math.inf, len(tasks): math.inf}
+    tables = {}
+    for _ in range(repeat):
+        for b in best:
+            sw._WORKER_GRIDS = None  # every measurement starts without the grids of the one before
+            with tempfile.TemporaryDirectory(prefix="pfarena-bench-batch-") as d:
+                t0 = time.perf_counter()
+                res = sw.run_sweep(tasks, d, workers=1, batch=b)
+                best[b] = min(best[b], time.perf_counter() - t0)
+                tables[b] = (Path(d) / sw.RUNS_CSV).read_bytes()
+            if res.errors:
+                raise RuntimeError(f"{res.errors} runs failed")
+    if tables[1] != tables[len(tasks)]:
+        raise RuntimeError("batched and unbatched sweeps gave different tables")
+    n = len(tasks)
+    return {"runs": n, "steps": steps, "runs_per_s_batched": n / best[n], "runs_per_s_unbatched": n / best[1],
+            "ratio": best[1] / best[n]}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=64)
