@@ -16,7 +16,7 @@ What a batch shares, and what it does not:
   sweep over parameters of one level builds the grid and its fields once per chunk instead of
   once per run.
 * **Not shared:** the control step itself. Each run keeps its own pymunk space, controller and
-  bookkeeping and is stepped by its own :meth:`Simulation.step`. Concatenating every run's robots
+  bookkeeping and is stepped by its own :meth:`pfarena.sim.Simulation.step`. Concatenating every run's robots
   into one array set would change the length of numpy's reductions (pairwise summation, and the
   neighbour searches' orders), so a run would no longer be bit-identical to its standalone
   counterpart; pfarena keeps bit-identity. How much a batch saves therefore depends on how much of
@@ -71,7 +71,7 @@ class GridPool:
 
 class Batch:
     """K runs stepped together in this process. ``runs``: ``(level, seed)`` pairs (``seed=None``
-    takes the level's ``run.seed``) or ready :class:`Simulation` objects. Runs that share a
+    takes the level's ``run.seed``) or ready :class:`~pfarena.sim.Simulation` objects. Runs that share a
     geometry share its grid (``grids``: a :class:`GridPool`, e.g. one kept across batches)."""
 
     def __init__(self, runs: Sequence, grids: GridPool | None = None):
@@ -101,5 +101,5 @@ class Batch:
             yield [s.step() if k < c else None for s, c in zip(self.sims, counts)]
 
     def metrics(self) -> list[dict]:
-        """Each run's :meth:`Simulation.metrics`."""
+        """Each run's :meth:`pfarena.sim.Simulation.metrics`."""
         return [s.metrics() for s in self.sims]
