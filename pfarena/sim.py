@@ -126,7 +126,10 @@ def check_memory(level: Level) -> None:
 
 
 class Simulation:
-    """One run of a level. ``seed=None`` uses ``level.run.seed``.
+    """One run of a level. ``seed=None`` uses ``level.run.seed``. ``grid``: a
+    :class:`~pfarena.navgrid.NavGrid` of the same geometry to use instead of building one (runs of
+    a :class:`~pfarena.batch.Batch` share it; the run is the same either way). A level whose run
+    would not fit in the memory available raises :class:`LevelTooLarge` before anything is built.
 
     >>> from pfarena.level import load_level  # doctest: +SKIP
     >>> sim = Simulation(load_level("levels/paper.json"))  # doctest: +SKIP
