@@ -308,13 +308,9 @@ class Diversion:
             self._grid = self._grid_fn()
         return self._grid
 
-    def _fields(self) -> list[np.ndarray]:
-        return [self.grid.distance_to(p) for p in self.ch.pos]
-
     def to_chargers(self, points: np.ndarray) -> np.ndarray:
         """Predicted travel ``(K, C)`` (path_factor x path length) from ``points`` to each charger."""
-        g = self.grid
-        return self.factor * np.column_stack([path_lengths(g, d, points) for d in self._fields()])
+        return self.factor * self.grid.path_lengths_to_each(points, self.ch.pos).reshape(-1, self.ch.n_chargers)
 
     def place_to_chargers(self) -> np.ndarray:
         """Predicted travel ``(P, C)`` from each place (homes, goals, chargers) to each charger."""
@@ -338,12 +334,8 @@ class Diversion:
         rows = np.flatnonzero(candidates)
         if not len(rows):
             return out
-        leg = np.empty(len(rows))
         tgt = task_idx[rows]
-        g = self.grid
-        for t in np.unique(tgt):  # one distance field per distinct task target, not per robot
-            m = tgt == t
-            leg[m] = path_lengths(g, g.distance_to(self.place_pos[t]), positions[rows[m]])
+        leg = self.grid.path_lengths(positions[rows], self.place_pos[tgt])  # one gather, fields kept
         direct = np.hypot(*(positions[rows] - self.place_pos[tgt]).T)
         leg = self.factor * np.where(np.isfinite(leg), leg, direct)
         onward = self.place_to_chargers()[tgt]  # (R, C)

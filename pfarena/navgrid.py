@@ -46,6 +46,9 @@ class NavGrid:
         self._graph = None
         self._row: dict[tuple[float, float], int] = {}  # point -> row of the stacked fields
         self._stack = np.empty((0, self.ny, self.nx), dtype=np.float32)
+        self._exact: dict[tuple[float, float], np.ndarray] = {}  # point -> float64 field (distance_to)
+        self._row64: dict[tuple[float, float], int] = {}  # point -> row of the float64 stack
+        self._stack64 = np.empty((0, self.ny, self.nx), dtype=np.float64)
 
     def cell_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row and column ``(K,)`` of the cells holding ``points`` ``(K, 2)`` (clipped to the grid)."""
@@ -81,8 +84,17 @@ class NavGrid:
 
     def distance_to(self, point) -> np.ndarray:
         """Shortest-path length ``(ny, nx)`` from every cell to ``point`` (``inf`` where blocked or
-        cut off). The path starts from the free cell nearest to ``point``."""
+        cut off). The path starts from the free cell nearest to ``point``. Computed once per point
+        and kept: the array returned is read-only and shared."""
         key = (float(point[0]), float(point[1]))
+        field = self._exact.get(key)
+        if field is None:
+            field = self._dijkstra(key)
+            field.flags.writeable = False
+            self._exact[key] = field
+        return field
+
+    def _dijkstra(self, key: tuple[float, float]) -> np.ndarray:
         from scipy.sparse.csgraph import dijkstra
 
         if self._graph is None:
@@ -112,6 +124,60 @@ class NavGrid:
         if new:
             self._stack = np.concatenate([self._stack, np.stack(new)])
         return rows[inv.ravel()]
+
+    def _rows64_for(self, targets: np.ndarray) -> np.ndarray:
+        """Row of each target's float64 distance field in :attr:`_stack64`, adding new ones."""
+        uniq, inv = np.unique(np.asarray(targets, dtype=np.float64).reshape(-1, 2), axis=0, return_inverse=True)
+        rows = np.empty(len(uniq), dtype=np.intp)
+        new = []
+        for k, tp in enumerate(uniq.tolist()):  # one look-up per distinct target, not per robot
+            key = (float(tp[0]), float(tp[1]))
+            row = self._row64.get(key)
+            if row is None:
+                row = len(self._stack64) + len(new)
+                new.append(self.distance_to(key))
+                self._row64[key] = row
+            rows[k] = row
+        if new:
+            self._stack64 = np.concatenate([self._stack64, np.stack(new)])
+        return rows[inv.ravel()]
+
+    def path_lengths(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Shortest-path length ``(K,)`` from each of ``points`` ``(K, 2)`` to its own target
+        (``targets`` ``(K, 2)``): the best of the free cells within two cells of the point, plus
+        the straight line to that cell's centre (a robot next to an obstacle may sit in a blocked
+        cell); ``inf`` where no nearby cell leads to the target. One gather for all points; each
+        target's field is computed once per grid (:meth:`path_lengths_to_each`: every point to
+        every target)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if not len(p):
+            return np.zeros(0)
+        rows = self._rows64_for(targets)
+        jj, ii, step = self._near_cells(p)
+        return (self._stack64[rows[:, None], jj, ii] + step).min(axis=1)
+
+    def path_lengths_to_each(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Shortest-path length ``(K, T)`` from every one of ``points`` ``(K, 2)`` to every one of
+        ``targets`` ``(T, 2)`` (as :meth:`path_lengths`)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+        if not len(p) or not len(t):
+            return np.zeros((len(p), len(t)))
+        rows = self._rows64_for(t)
+        jj, ii, step = self._near_cells(p)
+        d = self._stack64[rows[None, :, None], jj[:, None, :], ii[:, None, :]]  # (K, T, 25)
+        return (d + step[:, None, :]).min(axis=2)
+
+    def _near_cells(self, p: np.ndarray):
+        """The cells within two of each point's cell ``(K, 25)`` (rows, columns) and the straight
+        line from the point to each cell's centre."""
+        j, i = self.cell_of(p)
+        offs = np.arange(-2, 3)
+        dj, di = (a.ravel() for a in np.meshgrid(offs, offs, indexing="ij"))
+        jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
+        ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
+        cx, cy = (ii + 0.5) * self.h, (jj + 0.5) * self.h
+        return jj, ii, np.hypot(cx - p[:, 0:1], cy - p[:, 1:2])
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Unit headings ``(K, 2)`` along the shortest paths from ``positions`` to ``targets``
