@@ -252,12 +252,16 @@ class Controller:
 
     # -- field of the whole team, at the robots ----------------------------------------------
 
-    def gradients(self, positions: np.ndarray, att_pos, att_k, att_w):
+    def gradients(self, positions: np.ndarray, att_pos, att_k, att_w, fade_to: np.ndarray | None = None):
         """``(grad, repulsion)``: grad U_i at p_i for every robot ``(N, 2)`` (the robot-robot part
         turned by ``keep_right``), and its repulsive part alone (obstacles, walls, robots), which the
-        escape and the brake use. Also keeps this step's neighbours for :meth:`safe_velocity`."""
+        escape and the brake use. Also keeps this step's neighbours for :meth:`safe_velocity`.
+        ``fade_to`` ``(N, 2)``: the active targets the obstacle fade refers to, when the first
+        attractor term is not the target itself (the path escape's guide); default ``att_pos[:, 0]``."""
+        if fade_to is None:
+            fade_to = att_pos[:, 0]
         if self.matrix:
-            return self._gradients_matrix(positions, att_pos, att_k, att_w)
+            return self._gradients_matrix(positions, att_pos, att_k, att_w, fade_to)
         n = len(positions)
         stat = np.zeros((n, 2))  # obstacles and walls: gradient ...
         stat_u = np.zeros(n)  # ... and potential (for the fade near the target)
@@ -300,7 +304,7 @@ class Controller:
             stat += slope @ F.WALL_NORMALS
             stat_u += u.sum(1)
         if self.zone > 0:
-            fade, dfade = F.target_fade(positions, att_pos[:, 0], self.zone)
+            fade, dfade = F.target_fade(positions, fade_to, self.zone)
             rep = stat * fade[:, None] + stat_u[:, None] * dfade
         else:
             rep = stat
@@ -334,7 +338,7 @@ class Controller:
         self._radii = np.concatenate([self.obs_r, self.robot_r])
         self._diag = (np.arange(n), rb + np.arange(n))
 
-    def _gradients_matrix(self, positions: np.ndarray, att_pos, att_k, att_w):
+    def _gradients_matrix(self, positions: np.ndarray, att_pos, att_k, att_w, fade_to):
         """:meth:`gradients` for small teams: every robot against every obstacle, wall and robot."""
         n = len(positions)
         if getattr(self, "_mx_n", None) != n:
@@ -394,7 +398,7 @@ class Controller:
             stat += np.einsum("nm,nmj->nj", uo * (-2.0 / self.obs_denom), diff[:, :m])
             stat_u += uo.sum(1)
         if self.zone > 0:
-            fade, dfade = F.target_fade(positions, att_pos[:, 0], self.zone)
+            fade, dfade = F.target_fade(positions, fade_to, self.zone)
             rep = stat * fade[:, None] + stat_u[:, None] * dfade
         else:
             rep = stat

@@ -15,7 +15,10 @@ steps, and again if the robot is still stalled when it ends:
 * ``path``: the robot follows the shortest path on the level's free-space grid toward its active
   target (:class:`pfarena.navgrid.NavGrid`), which has no local minimum to be caught in; every
   second escape of the same robot backs off in a seeded random direction instead, which breaks
-  the deadlock of two robots whose paths run into each other;
+  the deadlock of two robots whose paths run into each other. And before any stall, a robot whose
+  straight line to its target crosses an obstacle is pulled along the shortest path's heading
+  instead of straight at the target (:meth:`Escape.guide`), so it does not drive into the pocket
+  in front of the obstacle in the first place;
 * ``none``: nothing (the paper).
 
 The safety brake (:meth:`pfarena.controller.Controller.safe_velocity`) still applies to an escaping
@@ -96,6 +99,34 @@ class Escape:
 
             self._grid = NavGrid(self._level)
         return self._grid
+
+    def guide(self, positions: np.ndarray, targets: np.ndarray, moving: np.ndarray | None = None) -> np.ndarray | None:
+        """``path`` only: attractor positions ``(N, 2)`` for the robots whose straight line to their
+        active target crosses an obstacle (or a wall's margin) on the free-space grid: the point as
+        far away as the target, along the shortest path's heading (:meth:`NavGrid.downhill`). The
+        pull keeps its strength and only turns, so the field no longer leads such a robot into the
+        pocket in front of an obstacle: a potential field's local minima lie where the straight
+        line is blocked. ``moving`` (bool ``(N,)``) limits it to some robots. None when no robot
+        needs it (or for the other strategies)."""
+        if self.kind != "path" or not len(positions):
+            return None
+        rows = np.arange(len(positions)) if moving is None else np.flatnonzero(moving)
+        if not len(rows):
+            return None
+        g = self.grid
+        p, t = positions[rows], targets[rows]
+        blocked = g.line_blocked(p, t)
+        if not np.count_nonzero(blocked):
+            return None
+        rows, p, t = rows[blocked], p[blocked], t[blocked]
+        heading = g.downhill(p, t)
+        ok = np.any(heading != 0.0, axis=1)
+        if not np.count_nonzero(ok):
+            return None
+        rows, p, t, heading = rows[ok], p[ok], t[ok], heading[ok]
+        out = np.array(targets, dtype=np.float64, copy=True)
+        out[rows] = p + np.hypot(*(t - p).T)[:, None] * heading
+        return out
 
     def steer(self, step: np.ndarray, repulsion: np.ndarray, positions: np.ndarray | None = None,
               targets: np.ndarray | None = None) -> np.ndarray:

@@ -18,7 +18,9 @@ independent breadth-first search.
 
 **No overlap.** Spawns and places are drawn from a jittered lattice of pitch
 ``P = 2 r_robot + gap``; each lattice point moves by at most ``(P - 2 r_robot) / 2`` per axis, so any
-two chosen points are at least ``2 r_robot`` apart. Obstacles keep a clearance of ``2 r_robot + 0.2``
+two chosen points are at least ``2 r_robot`` apart. **Places apart**: homes, goals and chargers are
+also kept :func:`place_spacing` apart (half the side of the square each would have to itself, at
+least 3 units), so no goal sits next to a home or a charger. Obstacles keep a clearance of ``2 r_robot + 0.2``
 between each other (found with a uniform-grid hash) so that corridors exist.
 
 Cost: numpy over cells and lattice points; one Python iteration per obstacle (with O(1)
@@ -36,6 +38,8 @@ from .level import FORMAT, VERSION, Level, parse_level
 ROBOT_RADIUS = 0.2
 OBSTACLE_RADIUS = (0.6, 1.4)
 BATTERY = (50.0, 100.0)
+#: The least spacing between two places of a random level (world units), however crowded.
+PLACE_SPACING_MIN = 3.0
 #: Most grid cells the reachability map may use (the cell side grows to respect it).
 MAX_CELLS = 4_000_000
 
@@ -185,6 +189,34 @@ def _place_obstacles(rng: np.random.Generator, n: int, width: float, height: flo
     return np.array(out)
 
 
+def place_spacing(width: float, height: float, n_places: int) -> float:
+    """Least distance :func:`random_level` keeps between two places (homes, goals, chargers): half
+    the side of the square each place would have to itself, at least :data:`PLACE_SPACING_MIN`.
+    A goal next to a home (or a charger) makes trips of a step or two and a crowd that every other
+    robot on its way there has to get through."""
+    return max(PLACE_SPACING_MIN, 0.5 * math.sqrt(width * height / max(1, n_places)))
+
+
+def _spread(points: np.ndarray, k: int, spacing: float) -> np.ndarray:
+    """Indices of ``k`` of ``points`` (already in random order), taken greedily in that order, each
+    at least ``spacing`` from the ones taken before; the spacing shrinks (x 0.8) while ``k`` do not
+    fit. Numpy over the points, one pass per place."""
+    while True:
+        taken: list[int] = []
+        free = np.ones(len(points), dtype=bool)
+        for _ in range(k):
+            idx = np.flatnonzero(free)
+            if not len(idx):
+                break
+            c = int(idx[0])
+            taken.append(c)
+            d = points - points[c]
+            free &= (d * d).sum(1) >= spacing * spacing
+        if len(taken) == k or spacing < 1e-6:
+            return np.array(taken, dtype=np.intp)
+        spacing *= 0.8
+
+
 def _lattice(rng: np.random.Generator, width: float, height: float, robot_r: float) -> np.ndarray:
     """Jittered lattice points ``(K, 2)``, pairwise at least ``2 robot_r`` apart (module docstring)."""
     pitch = 2.0 * robot_r + max(0.3, 1.5 * robot_r)
@@ -241,8 +273,13 @@ def random_level(n_robots: int, n_obstacles: int, seed: int, size: float | tuple
     if len(pts) < need:
         raise GenerateError(f"only {len(pts)} free spots for {n_robots} robots and {n_h + n_g + n_c} places in a "
                             f"{width:g} x {height:g} world with {n_obstacles} obstacles; use a larger --size")
-    chosen = pts[rng.permutation(len(pts))[:need]]
-    places, spawns = chosen[: n_h + n_g + n_c], chosen[n_h + n_g + n_c:]
+    order = pts[rng.permutation(len(pts))]
+    n_places = n_h + n_g + n_c
+    pick = _spread(order, n_places, place_spacing(width, height, n_places))
+    places = order[pick]
+    rest = np.ones(len(order), dtype=bool)
+    rest[pick] = False
+    spawns = order[rest][:n_robots]
     batteries = np.round(rng.uniform(*BATTERY, n_robots), 1)
     goal_of = rng.integers(0, n_g, n_robots)
     home_of = rng.integers(0, n_h, n_robots)

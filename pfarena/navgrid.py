@@ -179,6 +179,33 @@ class NavGrid:
         cx, cy = (ii + 0.5) * self.h, (jj + 0.5) * self.h
         return jj, ii, np.hypot(cx - p[:, 0:1], cy - p[:, 1:2])
 
+    def line_blocked(self, a: np.ndarray, b: np.ndarray, skip: float = 0.5) -> np.ndarray:
+        """Whether the straight segment from each of ``a`` to each of ``b`` (both ``(K, 2)``) crosses
+        a blocked cell, ``(K,)`` bool. The segment is sampled every half cell; its first and last
+        ``skip`` world units are not looked at (a robot, or a target, right next to an obstacle may
+        sit in a blocked cell). One gather for every segment."""
+        a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+        b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(len(a), dtype=bool)
+        if not len(a):
+            return out
+        d = b - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        span = length - 2.0 * skip
+        rows = np.flatnonzero(span > 0)
+        if not len(rows):
+            return out
+        ds = 0.5 * self.h
+        m = int(np.ceil(span[rows].max() / ds)) + 1
+        t = np.arange(m) * ds  # distance along the segment past `skip`
+        valid = t[None, :] <= span[rows, None]
+        u = (skip + np.minimum(t[None, :], span[rows, None])) / length[rows, None]
+        pts = a[rows, None, :] + u[..., None] * d[rows, None, :]  # (R, m, 2)
+        j, i = self.cell_of(pts.reshape(-1, 2))
+        hit = self.blocked[j, i].reshape(len(rows), m) & valid
+        out[rows] = hit.any(axis=1)
+        return out
+
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Unit headings ``(K, 2)`` along the shortest paths from ``positions`` to ``targets``
         (both ``(K, 2)``); zero where no free cell nearby leads anywhere shorter."""

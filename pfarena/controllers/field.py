@@ -57,13 +57,18 @@ class FieldController:
             esc.start(state.stalled & ~esc.active, p)
         pos, k, w = ctrl.attractors(state.task_positions, state.charger_positions, state.batteries,
                                     state.to_charger)
-        grad, rep = ctrl.gradients(p, pos, k, w)
+        target = pos[:, 0]
+        guided = esc.guide(p, target, ~state.busy)
+        if guided is not None:
+            pos = pos.copy()
+            pos[:, 0] = guided
+        grad, rep = ctrl.gradients(p, pos, k, w, target)
         virtual = esc.gradient(p)
         if virtual is not None:
             grad += virtual
             rep += virtual
-        cmd = ctrl.step(grad, self.rng, p, pos[:, 0])
-        cmd = esc.steer(cmd, rep, p, pos[:, 0])
+        cmd = ctrl.step(grad, self.rng, p, target)
+        cmd = esc.steer(cmd, rep, p, target)
         if np.count_nonzero(state.busy):
             cmd[state.busy] = 0.0
         cmd *= self.inv_dt
