@@ -129,9 +129,11 @@ class Escape:
         return out
 
     def steer(self, step: np.ndarray, repulsion: np.ndarray, positions: np.ndarray | None = None,
-              targets: np.ndarray | None = None) -> np.ndarray:
+              targets: np.ndarray | None = None, priority: np.ndarray | None = None) -> np.ndarray:
         """The step ``(N, 2)`` (world units) with the escaping robots' steps replaced or bent.
-        ``positions`` and active ``targets`` ``(N, 2)`` are needed by ``path``."""
+        ``positions`` and active ``targets`` ``(N, 2)`` are needed by ``path``; under ``path``, robots
+        with ``priority`` (bool ``(N,)``: on their way to a charger) never back off, so in a
+        deadlock the others make way for them."""
         act = self.active
         if self.kind in ("none", "virtual") or not np.count_nonzero(act):
             return step
@@ -140,7 +142,10 @@ class Escape:
             heading = self.grid.downhill(positions[act], targets[act])
             # Every other escape of a robot backs off at random instead: two robots whose shortest
             # paths run into each other (a head-on pair in a corridor) would otherwise push forever.
-            back = (self.count[act] % 2 == 0) | ~np.any(heading != 0.0, axis=1)
+            back = self.count[act] % 2 == 0
+            if priority is not None:
+                back &= ~priority[act]
+            back |= ~np.any(heading != 0.0, axis=1)
             heading[back] = self.heading[act][back]
             step[act] = self.max_step * heading
             return step

@@ -68,7 +68,7 @@ class FieldController:
             grad += virtual
             rep += virtual
         cmd = ctrl.step(grad, self.rng, p, target)
-        cmd = esc.steer(cmd, rep, p, target)
+        cmd = esc.steer(cmd, rep, p, target, state.to_charger)
         if np.count_nonzero(state.busy):
             cmd[state.busy] = 0.0
         cmd *= self.inv_dt
