@@ -132,7 +132,7 @@ class Escape:
               targets: np.ndarray | None = None, priority: np.ndarray | None = None) -> np.ndarray:
         """The step ``(N, 2)`` (world units) with the escaping robots' steps replaced or bent.
         ``positions`` and active ``targets`` ``(N, 2)`` are needed by ``path``; under ``path``, robots
-        with ``priority`` (bool ``(N,)``: on their way to a charger) never back off, so in a
+        with ``priority`` (bool ``(N,)``: on their way to a charger, battery low) never back off, so in a
         deadlock the others make way for them."""
         act = self.active
         if self.kind in ("none", "virtual") or not np.count_nonzero(act):

@@ -19,6 +19,10 @@ from ..escape import Escape
 from ..level import Level
 from .base import TeamState
 
+#: A robot heading for a charger with less than this share of beta/alpha left never backs off in
+#: the path escape (:meth:`pfarena.escape.Escape.steer`).
+URGENT_SHARE = 0.5
+
 
 class FieldController:
     """The potential-field controller of :mod:`pfarena.controller`, with its escape.
@@ -43,6 +47,9 @@ class FieldController:
         self.escape = Escape(level, rng)
         self.rng = rng
         self.inv_dt = 1.0 / level.run.dt
+        #: Battery (percent) below which a robot on its way to a charger has right of way in the
+        #: path escape (:data:`URGENT_SHARE` of the level's beta/alpha).
+        self.urgent = URGENT_SHARE * level.switch_threshold
 
     def command(self, state: TeamState) -> np.ndarray:
         """Velocities ``(N, 2)`` units/s for every robot (module docstring)."""
@@ -68,7 +75,8 @@ class FieldController:
             grad += virtual
             rep += virtual
         cmd = ctrl.step(grad, self.rng, p, target)
-        cmd = esc.steer(cmd, rep, p, target, state.to_charger)
+        urgent = state.to_charger & (state.batteries < self.urgent)  # in a deadlock, the others make way
+        cmd = esc.steer(cmd, rep, p, target, urgent)
         if np.count_nonzero(state.busy):
             cmd[state.busy] = 0.0
         cmd *= self.inv_dt
