@@ -8,7 +8,14 @@ from collections import deque
 import numpy as np
 import pytest
 
-from pfarena.generate import GenerateError, default_size, occupancy, random_level, reachable_ids
+from pfarena.generate import (
+    GenerateError,
+    default_size,
+    occupancy,
+    place_spacing,
+    random_level,
+    reachable_ids,
+)
 from pfarena.level import dumps_level, parse_level
 
 
@@ -111,3 +118,15 @@ def test_bad_counts():
         random_level(0, 3, 0)
     with pytest.raises(GenerateError):
         random_level(3, -1, 0)
+
+
+@pytest.mark.parametrize("n, m, seed", [(20, 10, 0), (50, 40, 3), (200, 40, 11), (120, 0, 5)])
+def test_places_are_kept_apart(n, m, seed):
+    """No home, goal or charger lies within place_spacing of another (a goal next to a home makes
+    one-step trips and a standing crowd)."""
+    lv = random_level(n, m, seed)
+    places = [*lv.homes, *lv.goals, *lv.chargers]
+    p = np.array([[q.x, q.y] for q in places])
+    d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= place_spacing(lv.width, lv.height, len(places))
