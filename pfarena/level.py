@@ -138,7 +138,7 @@ PARAMS: tuple[Param, ...] = (
           choices=("brake", "none")),
     Param("controller", "keep_right", "float", 30.0, "The robot-robot repulsion is turned this far counter-clockwise, so two robots meeting head-on both pass on the right (0: straight repulsion, the paper).",
           "degrees", 0.0, False, 90.0),
-    Param("controller", "escape", "choice", "path", "What a stalled robot does: path (follow the shortest path on the free-space grid toward its target), vortex (circle the strongest repulsor, alternating sides), random (a seeded random heading), virtual (a repulsor left at the trap), none (nothing, the paper).",
+    Param("controller", "escape", "choice", "path", "What a stalled robot does: path (follow the shortest path on the free-space grid toward its target; before any stall, a robot whose straight line to its target crosses an obstacle is pulled along that path), vortex (circle the strongest repulsor, alternating sides), random (a seeded random heading), virtual (a repulsor left at the trap), none (nothing, the paper).",
           choices=("path", "vortex", "random", "virtual", "none")),
     Param("controller", "escape_steps", "int", 20, "Control steps an escape lasts once the stall detector fires (virtual repulsors last 10x as long).",
           "steps", 1, False, 100_000),
