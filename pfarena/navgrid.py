@@ -26,8 +26,6 @@ MIN_CELL = 0.25
 MAX_CELLS = 100_000
 #: Cells looked at around a robot's cell, per side, when choosing its heading.
 LOOKAHEAD = 2
-#: Memory for the distance fields :meth:`NavGrid.distance_to` keeps (beyond it they are recomputed).
-FIELD_CACHE_BYTES = 512 * 1024 * 1024
 
 
 class NavGrid:
@@ -48,8 +46,9 @@ class NavGrid:
         self._graph = None
         self._row: dict[tuple[float, float], int] = {}  # point -> row of the stacked fields
         self._stack = np.empty((0, self.ny, self.nx), dtype=np.float32)
-        #: distance_to's results by point (read-only), up to FIELD_CACHE_BYTES in all.
-        self._fields: dict[tuple[float, float], np.ndarray] = {}
+        self._exact: dict[tuple[float, float], np.ndarray] = {}  # point -> float64 field (distance_to)
+        self._row64: dict[tuple[float, float], int] = {}  # point -> row of the float64 stack
+        self._stack64 = np.empty((0, self.ny, self.nx), dtype=np.float64)
 
     def cell_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row and column ``(K,)`` of the cells holding ``points`` ``(K, 2)`` (clipped to the grid)."""
@@ -85,11 +84,17 @@ class NavGrid:
 
     def distance_to(self, point) -> np.ndarray:
         """Shortest-path length ``(ny, nx)`` from every cell to ``point`` (``inf`` where blocked or
-        cut off). The path starts from the free cell nearest to ``point``."""
+        cut off). The path starts from the free cell nearest to ``point``. Computed once per point
+        and kept: the array returned is read-only and shared."""
         key = (float(point[0]), float(point[1]))
-        kept = self._fields.get(key)
-        if kept is not None:  # the places never move: a field is computed once while the budget lasts
-            return kept
+        field = self._exact.get(key)
+        if field is None:
+            field = self._dijkstra(key)
+            field.flags.writeable = False
+            self._exact[key] = field
+        return field
+
+    def _dijkstra(self, key: tuple[float, float]) -> np.ndarray:
         from scipy.sparse.csgraph import dijkstra
 
         if self._graph is None:
@@ -101,11 +106,7 @@ class NavGrid:
             src = int(self.free[int(np.argmin(d2))])
             dist = dijkstra(self._graph, directed=False, indices=src)
             dist[self.blocked.ravel()] = np.inf
-        dist = dist.reshape(self.ny, self.nx)
-        if (len(self._fields) + 1) * dist.nbytes <= FIELD_CACHE_BYTES:
-            dist.flags.writeable = False
-            self._fields[key] = dist
-        return dist
+        return dist.reshape(self.ny, self.nx)
 
     def _rows_for(self, targets: np.ndarray) -> np.ndarray:
         """Row of each target's distance field in the stacked array, computing new ones."""
@@ -123,6 +124,87 @@ class NavGrid:
         if new:
             self._stack = np.concatenate([self._stack, np.stack(new)])
         return rows[inv.ravel()]
+
+    def _rows64_for(self, targets: np.ndarray) -> np.ndarray:
+        """Row of each target's float64 distance field in :attr:`_stack64`, adding new ones."""
+        uniq, inv = np.unique(np.asarray(targets, dtype=np.float64).reshape(-1, 2), axis=0, return_inverse=True)
+        rows = np.empty(len(uniq), dtype=np.intp)
+        new = []
+        for k, tp in enumerate(uniq.tolist()):  # one look-up per distinct target, not per robot
+            key = (float(tp[0]), float(tp[1]))
+            row = self._row64.get(key)
+            if row is None:
+                row = len(self._stack64) + len(new)
+                new.append(self.distance_to(key))
+                self._row64[key] = row
+            rows[k] = row
+        if new:
+            self._stack64 = np.concatenate([self._stack64, np.stack(new)])
+        return rows[inv.ravel()]
+
+    def path_lengths(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Shortest-path length ``(K,)`` from each of ``points`` ``(K, 2)`` to its own target
+        (``targets`` ``(K, 2)``): the best of the free cells within two cells of the point, plus
+        the straight line to that cell's centre (a robot next to an obstacle may sit in a blocked
+        cell); ``inf`` where no nearby cell leads to the target. One gather for all points; each
+        target's field is computed once per grid (:meth:`path_lengths_to_each`: every point to
+        every target)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if not len(p):
+            return np.zeros(0)
+        rows = self._rows64_for(targets)
+        jj, ii, step = self._near_cells(p)
+        return (self._stack64[rows[:, None], jj, ii] + step).min(axis=1)
+
+    def path_lengths_to_each(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Shortest-path length ``(K, T)`` from every one of ``points`` ``(K, 2)`` to every one of
+        ``targets`` ``(T, 2)`` (as :meth:`path_lengths`)."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+        if not len(p) or not len(t):
+            return np.zeros((len(p), len(t)))
+        rows = self._rows64_for(t)
+        jj, ii, step = self._near_cells(p)
+        d = self._stack64[rows[None, :, None], jj[:, None, :], ii[:, None, :]]  # (K, T, 25)
+        return (d + step[:, None, :]).min(axis=2)
+
+    def _near_cells(self, p: np.ndarray):
+        """The cells within two of each point's cell ``(K, 25)`` (rows, columns) and the straight
+        line from the point to each cell's centre."""
+        j, i = self.cell_of(p)
+        offs = np.arange(-2, 3)
+        dj, di = (a.ravel() for a in np.meshgrid(offs, offs, indexing="ij"))
+        jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
+        ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
+        cx, cy = (ii + 0.5) * self.h, (jj + 0.5) * self.h
+        return jj, ii, np.hypot(cx - p[:, 0:1], cy - p[:, 1:2])
+
+    def line_blocked(self, a: np.ndarray, b: np.ndarray, skip: float = 0.5) -> np.ndarray:
+        """Whether the straight segment from each of ``a`` to each of ``b`` (both ``(K, 2)``) crosses
+        a blocked cell, ``(K,)`` bool. The segment is sampled every half cell; its first and last
+        ``skip`` world units are not looked at (a robot, or a target, right next to an obstacle may
+        sit in a blocked cell). One gather for every segment."""
+        a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+        b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(len(a), dtype=bool)
+        if not len(a):
+            return out
+        d = b - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        span = length - 2.0 * skip
+        rows = np.flatnonzero(span > 0)
+        if not len(rows):
+            return out
+        ds = 0.5 * self.h
+        m = int(np.ceil(span[rows].max() / ds)) + 1
+        t = np.arange(m) * ds  # distance along the segment past `skip`
+        valid = t[None, :] <= span[rows, None]
+        u = (skip + np.minimum(t[None, :], span[rows, None])) / length[rows, None]
+        pts = a[rows, None, :] + u[..., None] * d[rows, None, :]  # (R, m, 2)
+        j, i = self.cell_of(pts.reshape(-1, 2))
+        hit = self.blocked[j, i].reshape(len(rows), m) & valid
+        out[rows] = hit.any(axis=1)
+        return out
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Unit headings ``(K, 2)`` along the shortest paths from ``positions`` to ``targets``
