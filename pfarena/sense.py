@@ -48,13 +48,14 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
         d2 -= 2.0 * (points @ others.T)
         if exclude_self:
             np.fill_diagonal(d2, np.inf)
-        if kk < m:
+        if kk < m and m > SMALL_SORT:
             part = np.argpartition(d2, kk - 1, axis=1)[:, :kk]
-            dp = np.take_along_axis(d2, part, axis=1)
-            sel = np.take_along_axis(part, np.argsort(dp, axis=1, kind="stable"), axis=1)
-        else:
+            sel = part[_rows(n), np.argsort(d2[_rows(n), part], axis=1, kind="stable")]
+        else:  # few candidates: one stable sort is cheaper than a partition and a sort
             sel = np.argsort(d2, axis=1, kind="stable")[:, :kk]
         o = others[sel] - points[:, None, :]
+        if kk == k:
+            return sel, o, np.sqrt(np.einsum("nkj,nkj->nk", o, o))
         idx[:, :kk] = sel
         off[:, :kk] = o
         dist[:, :kk] = np.sqrt(np.einsum("nkj,nkj->nk", o, o))
@@ -80,6 +81,17 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     dist[:, :kk] = d
     off[:, :kk] = o
     return idx, off, dist
+
+
+#: Up to this many candidate obstacles per point, one stable sort ranks them (no partition first).
+SMALL_SORT = 32
+#: Marks candidate columns that are the circles themselves, in order (no index array needed).
+_IDENTITY = None
+
+
+def _rows(n: int) -> np.ndarray:
+    """Row indices ``(n, 1)`` for picking one column per row."""
+    return np.arange(n)[:, None]
 
 
 class Obstacles:
@@ -187,11 +199,11 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     if kk <= 0 or n == 0:
         return idx, off, clear
     parts_c, parts_i, parts_o = [], [], []
-    if mc:
+    if mc:  # candidate circles: clearance, index (_IDENTITY: column j is circle j) and offset
         c = obstacles.centres
         if n * mc <= OBSTACLE_DENSE_LIMIT or mc <= kk:
             o = c[None, :, :] - p[:, None, :]  # (N, Mc, 2)
-            ci = np.broadcast_to(np.arange(mc), (n, mc))
+            ci = _IDENTITY if not ms else np.broadcast_to(np.arange(mc), (n, mc))
         else:  # a KD-tree over the centres: enough candidates that the kk best by clearance are among them
             if obstacles.tree is None:
                 from scipy.spatial import cKDTree
@@ -210,7 +222,8 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
             o = c[ci] - p[:, None, :]
         parts_o.append(o)
         parts_i.append(ci)
-        parts_c.append(np.sqrt(np.einsum("nmj,nmj->nm", o, o)) - obstacles.radii[ci])
+        parts_c.append(np.sqrt(np.einsum("nmj,nmj->nm", o, o)) - (obstacles.radii if ci is _IDENTITY
+                                                                   else obstacles.radii[ci]))
     if ms:
         sc, so = obstacles.shaped_clearance(p)
         parts_c.append(sc)
@@ -220,13 +233,16 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     ci = np.concatenate(parts_i, axis=1) if len(parts_i) > 1 else parts_i[0]
     oo = np.concatenate(parts_o, axis=1) if len(parts_o) > 1 else parts_o[0]
     w = cl.shape[1]
-    if kk < w:
+    if kk < w and w > SMALL_SORT:
         part = np.argpartition(cl, kk - 1, axis=1)[:, :kk]
-        sel = np.take_along_axis(part, np.argsort(np.take_along_axis(cl, part, axis=1), axis=1, kind="stable"),
-                                 axis=1)
-    else:
-        sel = np.argsort(cl, axis=1, kind="stable")
-    idx[:, :kk] = np.take_along_axis(ci, sel, axis=1)
-    clear[:, :kk] = np.take_along_axis(cl, sel, axis=1)
-    off[:, :kk] = np.take_along_axis(oo, sel[..., None], axis=1)
+        sel = part[_rows(n), np.argsort(cl[_rows(n), part], axis=1, kind="stable")]
+    else:  # few candidates: one stable sort is cheaper than a partition and a sort
+        sel = np.argsort(cl, axis=1, kind="stable")[:, :kk]
+    rows = _rows(n)
+    ids = sel if ci is _IDENTITY else ci[rows, sel]
+    if kk == k:
+        return ids, oo[rows, sel], cl[rows, sel]
+    idx[:, :kk] = ids
+    clear[:, :kk] = cl[rows, sel]
+    off[:, :kk] = oo[rows, sel]
     return idx, off, clear

@@ -325,10 +325,10 @@ class Core:
 
     def infos(self) -> list[dict]:
         """Each robot's info: its mode's name, battery (percent), trips and contacts so far."""
-        m = self.sim._metrics
         names = [MODES[k] for k in self.state.modes.tolist()]
+        # trips and contacts as counted by the last reset or step (the metrics' own numbers)
         return [{"mode": a, "battery": b, "trips": t, "contacts": c} for a, b, t, c in
-                zip(names, self.sim.battery.tolist(), m.trips.tolist(), m.book.per_robot()[0].sum(axis=1).tolist())]
+                zip(names, self.sim.battery.tolist(), self._trips.tolist(), self._contacts.tolist())]
 
     def team_info(self) -> dict:
         t = self.sim._metrics
