@@ -1,8 +1,15 @@
 """pfarena benchmark: control steps/s against bare pymunk in the same run, as ratios.
 
-    python tools/bench.py            # paper.json, 100 and 1,000 robots, frame output
+    python tools/bench.py            # paper.json, 100, 1,000 and 10,000 robots, frames, batched sweeps, ...
     python tools/bench.py --quick    # shorter runs
+    python tools/bench.py --only-core --big   # only the lines of docs/speed.md, with 30,000 robots too
     python tools/bench.py --contacts-only   # just the --contacts lines (1,000 robots)
+
+The big teams (10,000 and 30,000 robots) are generated with one home, goal and charger per 500
+robots (:func:`big_level`) and timed on one simulation (:func:`time_steps_big`), with the peak
+resident memory of the process. ``frames:`` lines are PNG frames/s at 5 and at 1,000 robots.
+``sweep (...)`` lines are runs/s of one sweep with 1 worker, batched against ``--batch 1``
+(``bench_sweep.bench_batch``; the two tables are checked to be identical).
 
 For each scene it times ``Simulation.step()`` (field, controller, physics with substeps, battery,
 tasks, events, snapshot) and then bare ``pymunk.Space.step`` on the *same* space, with the same
