@@ -28,7 +28,6 @@ compares traces with ``np.array_equal`` and metrics dicts exactly).
 
 from __future__ import annotations
 
-import json
 from typing import Iterator, Sequence
 
 from .level import Level
@@ -37,11 +36,10 @@ from .sim import Simulation, Snapshot
 
 def geometry_key(level: Level) -> str:
     """What a level's free-space grid depends on: the world's size, the obstacles and the largest
-    robot radius (:class:`pfarena.navgrid.NavGrid`)."""
-    d = level.to_dict()
-    return json.dumps({"world": d.get("world"), "obstacles": d.get("obstacles", []),
-                       "robot_r": max((r.radius for r in level.robots), default=0.0)},
-                      sort_keys=True, separators=(",", ":"))
+    robot radius (:class:`pfarena.navgrid.NavGrid`), as text (the level's obstacles are frozen
+    dataclasses, whose repr lists every field)."""
+    return repr((float(level.width), float(level.height), tuple(level.obstacles),
+                 max((r.radius for r in level.robots), default=0.0)))
 
 
 class GridPool:
