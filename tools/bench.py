@@ -106,14 +106,17 @@ def time_steps(level, steps: int, warmup: int = 20, repeat: int = 3) -> dict:
             "ratio": t_pf / t_bare}
 
 
-def time_steps_big(level, steps: int, warmup: int = 3, repeat: int = 3) -> dict:
-    """:func:`time_steps` for a big team: one simulation (building one is seconds of work), then
-    ``repeat`` blocks of ``steps`` control steps, each followed by bare pymunk for as many substeps on
-    the same space; the fastest block of each is kept. Also the peak resident memory of this process."""
+def time_steps_big(level, steps: int, warmup: int = 30, repeat: int = 3) -> dict:
+    """:func:`time_steps` for a big team: one simulation (building one is seconds of work), ``warmup``
+    steps untimed, then ``repeat`` blocks of ``steps`` control steps, each followed by bare pymunk for
+    as many substeps on the same space; the fastest block of each is kept. Also the peak resident
+    memory of this process. The warm-up matters more than for small teams: in its first steps a
+    big team's energy rule computes a shortest-path field to each place a robot heads for (each
+    once, kept by the grid), which would otherwise be timed as if every step paid for it."""
     import resource
 
     sim = Simulation(level)
-    for _ in range(warmup):  # the first steps compute the distance fields the energy rule needs
+    for _ in range(warmup):
         sim.step()
     t_pf = t_bare = math.inf
     for _ in range(repeat):
