@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import InputError
+from ..level.limits import MAX_ENTITIES
 
 FORMATS = ("irsim", "tiled")
 #: Coordinates are rounded to this many decimals (1e-9 world units), so that a level exported to
@@ -18,7 +19,7 @@ DECIMALS = 9
 #: Wall thickness (world units) for lines that have none (IR-SIM linestrings, Tiled polylines).
 DEFAULT_THICKNESS = 0.1
 #: Most objects one import may create (the level format's entity limit).
-MAX_OBJECTS = 20_000
+MAX_OBJECTS = MAX_ENTITIES
 
 
 class FormatError(InputError):

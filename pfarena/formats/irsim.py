@@ -46,6 +46,7 @@ import numpy as np
 
 from .common import (
     DEFAULT_THICKNESS,
+    MAX_OBJECTS,
     FormatError,
     ImportResult,
     LevelBuilder,
@@ -360,8 +361,8 @@ class _Reader:
             number = g.get("number", 1)
             if isinstance(number, bool) or not isinstance(number, int) or number < 0:
                 raise FormatError(f"{path}.number", f"must be a whole number >= 0, got {short(number)}")
-            if number > 20_000:
-                raise FormatError(f"{path}.number", f"{number} objects, over the level format's limit of 20000")
+            if number > MAX_OBJECTS:
+                raise FormatError(f"{path}.number", f"{number} objects, over the level format's limit of {MAX_OBJECTS}")
             dist, dparams = _named(g.get("distribution"), f"{path}.distribution", "manual")
             if dist not in DISTRIBUTIONS:
                 close = difflib.get_close_matches(str(dist), DISTRIBUTIONS, n=1)
