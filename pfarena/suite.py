@@ -246,6 +246,11 @@ def plot(trows: Sequence[dict], path, title: str = "navigation suite", baseline:
             ax.bar(x, cur, w, color="#3b6fb6")
         if target is not None:
             ax.axhline(target, color="#c0392b", lw=1, ls="--", label=f"target < {target:g}")
+        shown = cur + ([base.get(s, math.nan) for s in sizes] if baseline else [])
+        if all(v == 0 for v in shown):  # nothing to draw: say so instead of an empty axis
+            ax.set_ylim(0.0, 1.0)
+            ax.text(0.5, 0.5, "0 in every row", transform=ax.transAxes, ha="center", va="center", fontsize=11,
+                    color="#3b6fb6")
         ax.set_title(label, fontsize=10)
         ax.set_xticks(x, sizes, rotation=30, fontsize=8)
         ax.set_xlabel("robots x obstacles", fontsize=8)
