@@ -102,8 +102,7 @@ class Escape:
 
     def guide(self, positions: np.ndarray, targets: np.ndarray, moving: np.ndarray | None = None) -> np.ndarray | None:
         """``path`` only: attractor positions ``(N, 2)`` for the robots whose straight line to their
-        active target (from the centre of the robot's grid cell, :meth:`NavGrid.sight_blocked`)
-        crosses an obstacle (or a wall's margin) on the free-space grid: the point as
+        active target crosses an obstacle (or a wall's margin) on the free-space grid: the point as
         far away as the target, along the shortest path's heading (:meth:`NavGrid.downhill`). The
         pull keeps its strength and only turns, so the field no longer leads such a robot into the
         pocket in front of an obstacle: a potential field's local minima lie where the straight
@@ -116,7 +115,7 @@ class Escape:
             return None
         g = self.grid
         p, t = positions[rows], targets[rows]
-        blocked = g.sight_blocked(p, t)
+        blocked = g.line_blocked(p, t)
         if not np.count_nonzero(blocked):
             return None
         rows, p, t = rows[blocked], p[blocked], t[blocked]

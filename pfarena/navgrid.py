@@ -47,9 +47,6 @@ class NavGrid:
         self._row: dict[tuple[float, float], int] = {}  # point -> row of the stacked fields
         self._stack = np.empty((0, self.ny, self.nx), dtype=np.float32)
         self._exact: dict[tuple[float, float], np.ndarray] = {}  # point -> float64 field (distance_to)
-        #: Per row of the stacked fields: is the line from each cell's centre to that target blocked?
-        #: -1 not yet known, 0 clear, 1 blocked (filled as robots ask, :meth:`sight_blocked`).
-        self._sight = np.empty((0, self.ny, self.nx), dtype=np.int8)
         self._row64: dict[tuple[float, float], int] = {}  # point -> row of the float64 stack
         self._stack64 = np.empty((0, self.ny, self.nx), dtype=np.float64)
 
@@ -126,27 +123,7 @@ class NavGrid:
             rows[k] = row
         if new:
             self._stack = np.concatenate([self._stack, np.stack(new)])
-            self._sight = np.concatenate([self._sight, np.full((len(new), self.ny, self.nx), -1, dtype=np.int8)])
         return rows[inv.ravel()]
-
-    def sight_blocked(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        """:meth:`line_blocked` from the centre of each point's cell to its target, ``(K,)`` bool.
-        A pure function of the cell and the target, so each answer is computed once per grid and
-        kept: a step asks anew only for the cells robots have not been in before."""
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
-        if not len(p):
-            return np.zeros(0, dtype=bool)
-        rows = self._rows_for(t)
-        j, i = self.cell_of(p)
-        known = self._sight[rows, j, i]
-        ask = np.flatnonzero(known < 0)
-        if len(ask):
-            centre = np.column_stack([(i[ask] + 0.5) * self.h, (j[ask] + 0.5) * self.h])
-            hit = self.line_blocked(centre, t[ask]).astype(np.int8)
-            self._sight[rows[ask], j[ask], i[ask]] = hit
-            known[ask] = hit
-        return known > 0
 
     def _rows64_for(self, targets: np.ndarray) -> np.ndarray:
         """Row of each target's float64 distance field in :attr:`_stack64`, adding new ones."""

@@ -98,16 +98,3 @@ def test_a_robot_that_must_charge_never_backs_off(make_level):
     ahead = esc.steer(step, np.zeros((1, 2)), pos, tgt, priority=np.array([True]))
     np.testing.assert_allclose(ahead, lv.controller.max_step * heading)
 
-
-def test_sight_is_the_line_from_the_cell_centre_and_is_kept(make_level):
-    g = NavGrid(_behind(make_level))
-    rng = np.random.default_rng(3)
-    pts = rng.uniform(0.5, 19.5, (300, 2))
-    tgt = np.tile([15.0, 10.0], (300, 1))
-    j, i = g.cell_of(pts)
-    centres = np.column_stack([(i + 0.5) * g.h, (j + 0.5) * g.h])
-    first = g.sight_blocked(pts, tgt)
-    np.testing.assert_array_equal(first, g.line_blocked(centres, tgt))
-    assert first.any() and not first.all()
-    g.line_blocked = None  # a second ask is answered from what the grid kept
-    np.testing.assert_array_equal(g.sight_blocked(pts, tgt), first)
