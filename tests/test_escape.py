@@ -97,3 +97,4 @@ def test_a_robot_that_must_charge_never_backs_off(make_level):
     np.testing.assert_allclose(back, lv.controller.max_step * esc.heading)
     ahead = esc.steer(step, np.zeros((1, 2)), pos, tgt, priority=np.array([True]))
     np.testing.assert_allclose(ahead, lv.controller.max_step * heading)
+
