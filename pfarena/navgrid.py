@@ -26,6 +26,41 @@ MIN_CELL = 0.25
 MAX_CELLS = 100_000
 #: Cells looked at around a robot's cell, per side, when choosing its heading.
 LOOKAHEAD = 2
+#: Memory the distance fields a grid keeps may take in all (float64 and float32 copies together).
+#: Beyond it a field is computed again each time it is asked for: the same values, only slower.
+FIELD_CACHE_BYTES = 512 * 1024 * 1024
+
+
+class _FieldStack:
+    """Distance fields of one dtype stacked ``(rows, ny, nx)`` for one-gather reads, grown by
+    doubling; ``rows_for`` falls back to a stack of this call's fields alone once the grid's
+    budget is spent."""
+
+    def __init__(self, grid: NavGrid, dtype):
+        self.grid, self.dtype = grid, np.dtype(dtype)
+        self.buf = np.empty((0, grid.ny, grid.nx), dtype=self.dtype)
+        self.n = 0
+        self.row: dict[tuple[float, float], int] = {}
+
+    def rows_for(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(stack, rows)``: the row of each target's field ``(K,)`` in ``stack``."""
+        uniq, inv = np.unique(np.asarray(targets, dtype=np.float64).reshape(-1, 2), axis=0, return_inverse=True)
+        keys = [(float(a), float(b)) for a, b in uniq.tolist()]  # one look-up per distinct target
+        missing = [k for k in keys if k not in self.row]
+        field_bytes = self.grid.ny * self.grid.nx * self.dtype.itemsize
+        if missing and not self.grid._reserve(len(missing) * field_bytes):
+            stack = np.stack([self.grid.distance_to(k).astype(self.dtype, copy=False) for k in keys])
+            return stack, np.arange(len(keys))[inv.ravel()]
+        if self.n + len(missing) > len(self.buf):
+            grown = np.empty((max(2 * len(self.buf), self.n + len(missing), 4), self.grid.ny, self.grid.nx),
+                             dtype=self.dtype)
+            grown[:self.n] = self.buf[:self.n]
+            self.buf = grown
+        for k in missing:
+            self.buf[self.n] = self.grid.distance_to(k)
+            self.row[k] = self.n
+            self.n += 1
+        return self.buf, np.array([self.row[k] for k in keys], dtype=np.intp)[inv.ravel()]
 
 
 class NavGrid:
@@ -44,11 +79,17 @@ class NavGrid:
         self.ny, self.nx = self.blocked.shape
         self.free = np.flatnonzero(~self.blocked.ravel())
         self._graph = None
-        self._row: dict[tuple[float, float], int] = {}  # point -> row of the stacked fields
-        self._stack = np.empty((0, self.ny, self.nx), dtype=np.float32)
+        self._kept_bytes = 0  # of the fields kept below, against FIELD_CACHE_BYTES
         self._exact: dict[tuple[float, float], np.ndarray] = {}  # point -> float64 field (distance_to)
-        self._row64: dict[tuple[float, float], int] = {}  # point -> row of the float64 stack
-        self._stack64 = np.empty((0, self.ny, self.nx), dtype=np.float64)
+        self._f32 = _FieldStack(self, np.float32)  # headings (downhill)
+        self._f64 = _FieldStack(self, np.float64)  # path lengths (the energy rule)
+
+    def _reserve(self, nbytes: int) -> bool:
+        """Whether ``nbytes`` more of kept fields fit the budget (and if so, count them)."""
+        if self._kept_bytes + nbytes > FIELD_CACHE_BYTES:
+            return False
+        self._kept_bytes += nbytes
+        return True
 
     def cell_of(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row and column ``(K,)`` of the cells holding ``points`` ``(K, 2)`` (clipped to the grid)."""
@@ -85,13 +126,14 @@ class NavGrid:
     def distance_to(self, point) -> np.ndarray:
         """Shortest-path length ``(ny, nx)`` from every cell to ``point`` (``inf`` where blocked or
         cut off). The path starts from the free cell nearest to ``point``. Computed once per point
-        and kept: the array returned is read-only and shared."""
+        and kept while :data:`FIELD_CACHE_BYTES` lasts: the array returned is read-only and shared."""
         key = (float(point[0]), float(point[1]))
         field = self._exact.get(key)
         if field is None:
             field = self._dijkstra(key)
             field.flags.writeable = False
-            self._exact[key] = field
+            if self._reserve(field.nbytes):
+                self._exact[key] = field
         return field
 
     def _dijkstra(self, key: tuple[float, float]) -> np.ndarray:
@@ -108,40 +150,6 @@ class NavGrid:
             dist[self.blocked.ravel()] = np.inf
         return dist.reshape(self.ny, self.nx)
 
-    def _rows_for(self, targets: np.ndarray) -> np.ndarray:
-        """Row of each target's distance field in the stacked array, computing new ones."""
-        uniq, inv = np.unique(targets, axis=0, return_inverse=True)
-        rows = np.empty(len(uniq), dtype=np.intp)
-        new = []
-        for k, tp in enumerate(uniq.tolist()):  # one look-up per distinct target, not per robot
-            key = (float(tp[0]), float(tp[1]))
-            row = self._row.get(key)
-            if row is None:
-                row = len(self._stack) + len(new)
-                new.append(self.distance_to(key).astype(np.float32))
-                self._row[key] = row
-            rows[k] = row
-        if new:
-            self._stack = np.concatenate([self._stack, np.stack(new)])
-        return rows[inv.ravel()]
-
-    def _rows64_for(self, targets: np.ndarray) -> np.ndarray:
-        """Row of each target's float64 distance field in :attr:`_stack64`, adding new ones."""
-        uniq, inv = np.unique(np.asarray(targets, dtype=np.float64).reshape(-1, 2), axis=0, return_inverse=True)
-        rows = np.empty(len(uniq), dtype=np.intp)
-        new = []
-        for k, tp in enumerate(uniq.tolist()):  # one look-up per distinct target, not per robot
-            key = (float(tp[0]), float(tp[1]))
-            row = self._row64.get(key)
-            if row is None:
-                row = len(self._stack64) + len(new)
-                new.append(self.distance_to(key))
-                self._row64[key] = row
-            rows[k] = row
-        if new:
-            self._stack64 = np.concatenate([self._stack64, np.stack(new)])
-        return rows[inv.ravel()]
-
     def path_lengths(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Shortest-path length ``(K,)`` from each of ``points`` ``(K, 2)`` to its own target
         (``targets`` ``(K, 2)``): the best of the free cells within two cells of the point, plus
@@ -152,9 +160,9 @@ class NavGrid:
         p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if not len(p):
             return np.zeros(0)
-        rows = self._rows64_for(targets)
+        stack, rows = self._f64.rows_for(targets)
         jj, ii, step = self._near_cells(p)
-        return (self._stack64[rows[:, None], jj, ii] + step).min(axis=1)
+        return (stack[rows[:, None], jj, ii] + step).min(axis=1)
 
     def path_lengths_to_each(self, points: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Shortest-path length ``(K, T)`` from every one of ``points`` ``(K, 2)`` to every one of
@@ -163,9 +171,9 @@ class NavGrid:
         t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
         if not len(p) or not len(t):
             return np.zeros((len(p), len(t)))
-        rows = self._rows64_for(t)
+        stack, rows = self._f64.rows_for(t)
         jj, ii, step = self._near_cells(p)
-        d = self._stack64[rows[None, :, None], jj[:, None, :], ii[:, None, :]]  # (K, T, 25)
+        d = stack[rows[None, :, None], jj[:, None, :], ii[:, None, :]]  # (K, T, 25)
         return (d + step[:, None, :]).min(axis=2)
 
     def _near_cells(self, p: np.ndarray):
@@ -214,13 +222,13 @@ class NavGrid:
         out = np.zeros((len(p), 2))
         if not len(p):
             return out
-        field = self._rows_for(t)
+        stack, field = self._f32.rows_for(t)
         j, i = self.cell_of(p)
         offs = np.arange(-LOOKAHEAD, LOOKAHEAD + 1)
         dj, di = np.meshgrid(offs, offs, indexing="ij")
         jj = np.clip(j[:, None] + dj.ravel()[None, :], 0, self.ny - 1)
         ii = np.clip(i[:, None] + di.ravel()[None, :], 0, self.nx - 1)
-        d = self._stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
+        d = stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
         best = np.argmin(d, axis=1)
         k = np.arange(len(p))
         finite = np.isfinite(d[k, best])

@@ -80,6 +80,26 @@ def test_fields_are_computed_once_and_path_lengths_agree(make_level):
     np.testing.assert_array_equal(each[:, 1], path_lengths(g, g.distance_to((2.0, 10.0)), pts))
 
 
+def test_past_the_field_budget_the_same_answers_are_computed_again(make_level, monkeypatch):
+    """Kept fields are bounded by FIELD_CACHE_BYTES; beyond it each call computes its fields again,
+    and headings and path lengths do not change."""
+    import pfarena.navgrid as navgrid
+
+    level = _behind(make_level)
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(0.5, 19.5, (40, 2))
+    targets = rng.choice(np.array([(15.0, 10.0), (2.0, 10.0), (10.0, 17.0), (3.0, 3.0)]), 40)
+    kept = NavGrid(level)
+    want = kept.downhill(pts, targets), kept.path_lengths(pts, targets), kept.path_lengths_to_each(pts, targets)
+    monkeypatch.setattr(navgrid, "FIELD_CACHE_BYTES", kept.ny * kept.nx * 8)  # room for one float64 field
+    tight = NavGrid(level)
+    for _ in range(2):
+        got = tight.downhill(pts, targets), tight.path_lengths(pts, targets), tight.path_lengths_to_each(pts, targets)
+        for a, b in zip(want, got):
+            np.testing.assert_array_equal(a, b)
+    assert tight._kept_bytes <= navgrid.FIELD_CACHE_BYTES < kept._kept_bytes
+
+
 def test_a_robot_that_must_charge_never_backs_off(make_level):
     """Every second escape backs off at random, except for robots given right of way."""
     lv = _behind(make_level)
