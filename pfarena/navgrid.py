@@ -204,14 +204,21 @@ class NavGrid:
         if not len(rows):
             return out
         ds = 0.5 * self.h
-        m = int(np.ceil(span[rows].max() / ds)) + 1
-        t = np.arange(m) * ds  # distance along the segment past `skip`
-        valid = t[None, :] <= span[rows, None]
-        u = (skip + np.minimum(t[None, :], span[rows, None])) / length[rows, None]
-        pts = a[rows, None, :] + u[..., None] * d[rows, None, :]  # (R, m, 2)
-        j, i = self.cell_of(pts.reshape(-1, 2))
-        hit = self.blocked[j, i].reshape(len(rows), m) & valid
-        out[rows] = hit.any(axis=1)
+        sp = span[rows]
+        # samples k * ds for k = 0, 1, ... while k * ds <= span: a different count per segment,
+        # laid end to end (a long segment no longer pads every short one to its length)
+        n = np.floor(sp / ds).astype(np.intp) + 1
+        n[n * ds <= sp] += 1
+        n[(n - 1) * ds > sp] -= 1
+        starts = np.zeros(len(rows), dtype=np.intp)
+        np.cumsum(n[:-1], out=starts[1:])
+        r = np.repeat(rows, n)
+        t = (np.arange(int(n.sum())) - np.repeat(starts, n)) * ds  # distance along the segment past `skip`
+        u = (skip + t) / np.take(length, r)
+        # the points a + u d and their cells as in cell_of, one coordinate at a time (1-D takes)
+        i = np.clip(((np.take(a[:, 0], r) + u * np.take(d[:, 0], r)) / self.h).astype(np.intp), 0, self.nx - 1)
+        j = np.clip(((np.take(a[:, 1], r) + u * np.take(d[:, 1], r)) / self.h).astype(np.intp), 0, self.ny - 1)
+        out[rows] = np.logical_or.reduceat(np.take(self.blocked.ravel(), j * self.nx + i), starts)
         return out
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:

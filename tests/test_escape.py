@@ -66,6 +66,29 @@ def test_line_blocked_on_the_grid(make_level):
     np.testing.assert_array_equal(g.line_blocked(a, b), [True, False, False, False])
 
 
+def test_line_blocked_matches_sampling_each_segment_alone():
+    """The segments laid end to end give what sampling each one on its own every half cell gives."""
+    from pfarena.generate import random_level
+
+    level = random_level(50, 40, 1)
+    g = NavGrid(level)
+    rng = np.random.default_rng(4)
+    a = rng.uniform(-1.0, level.width + 1.0, (400, 2))
+    b = rng.uniform(0.0, level.width, (400, 2))
+    b[:60] = a[:60] + rng.normal(0.0, 0.7, (60, 2))  # short ones, some shorter than the skipped ends
+    want = []
+    for p, q in zip(a, b):
+        length = float(np.hypot(*(q - p)))
+        span, ds, k, hit = length - 1.0, 0.5 * g.h, 0, False
+        while span > 0 and k * ds <= span:
+            x, y = p + (0.5 + k * ds) / length * (q - p)
+            hit |= bool(g.blocked[min(max(int(y / g.h), 0), g.ny - 1), min(max(int(x / g.h), 0), g.nx - 1)])
+            k += 1
+        want.append(hit)
+    got = g.line_blocked(a, b)
+    assert got.tolist() == want and 0 < got.sum() < len(got)
+
+
 def test_fields_are_computed_once_and_path_lengths_agree(make_level):
     g = NavGrid(_behind(make_level))
     t = (15.0, 10.0)
