@@ -16,6 +16,7 @@ each) in one stacked array that a single gather reads for every robot.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -31,6 +32,13 @@ LOOKAHEAD = 2
 FIELD_CACHE_BYTES = 512 * 1024 * 1024
 
 
+@functools.lru_cache(maxsize=None)
+def _offsets(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column offsets ``((2n+1)**2,)`` of the cells within ``n`` of a cell (row-major)."""
+    offs = np.arange(-n, n + 1)
+    return tuple(a.ravel() for a in np.meshgrid(offs, offs, indexing="ij"))
+
+
 class _FieldStack:
     """Distance fields of one dtype stacked ``(rows, ny, nx)`` for one-gather reads, grown by
     doubling; ``rows_for`` falls back to a stack of this call's fields alone once the grid's
@@ -44,8 +52,10 @@ class _FieldStack:
 
     def rows_for(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(stack, rows)``: the row of each target's field ``(K,)`` in ``stack``."""
-        uniq, inv = np.unique(np.asarray(targets, dtype=np.float64).reshape(-1, 2), axis=0, return_inverse=True)
-        keys = [(float(a), float(b)) for a, b in uniq.tolist()]  # one look-up per distinct target
+        t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+        # distinct targets as complex numbers: a 1-D unique, far cheaper than unique(axis=0)
+        uniq, inv = np.unique(t[:, 0] + 1j * t[:, 1], return_inverse=True)
+        keys = [(z.real, z.imag) for z in uniq.tolist()]  # one look-up per distinct target
         missing = [k for k in keys if k not in self.row]
         field_bytes = self.grid.ny * self.grid.nx * self.dtype.itemsize
         if missing and not self.grid._reserve(len(missing) * field_bytes):
@@ -180,8 +190,7 @@ class NavGrid:
         """The cells within two of each point's cell ``(K, 25)`` (rows, columns) and the straight
         line from the point to each cell's centre."""
         j, i = self.cell_of(p)
-        offs = np.arange(-2, 3)
-        dj, di = (a.ravel() for a in np.meshgrid(offs, offs, indexing="ij"))
+        dj, di = _offsets(2)
         jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
         ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
         cx, cy = (ii + 0.5) * self.h, (jj + 0.5) * self.h
@@ -231,10 +240,9 @@ class NavGrid:
             return out
         stack, field = self._f32.rows_for(t)
         j, i = self.cell_of(p)
-        offs = np.arange(-LOOKAHEAD, LOOKAHEAD + 1)
-        dj, di = np.meshgrid(offs, offs, indexing="ij")
-        jj = np.clip(j[:, None] + dj.ravel()[None, :], 0, self.ny - 1)
-        ii = np.clip(i[:, None] + di.ravel()[None, :], 0, self.nx - 1)
+        dj, di = _offsets(LOOKAHEAD)
+        jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
+        ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
         d = stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
         best = np.argmin(d, axis=1)
         k = np.arange(len(p))
