@@ -200,7 +200,7 @@ class NavGrid:
         """Whether the straight segment from each of ``a`` to each of ``b`` (both ``(K, 2)``) crosses
         a blocked cell, ``(K,)`` bool. The segment is sampled every half cell; its first and last
         ``skip`` world units are not looked at (a robot, or a target, right next to an obstacle may
-        sit in a blocked cell). One gather for every segment."""
+        sit in a blocked cell). A few gathers for all segments together, in growing windows."""
         a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
         b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
         out = np.zeros(len(a), dtype=bool)
@@ -219,15 +219,27 @@ class NavGrid:
         n = np.floor(sp / ds).astype(np.intp) + 1
         n[n * ds <= sp] += 1
         n[(n - 1) * ds > sp] -= 1
-        starts = np.zeros(len(rows), dtype=np.intp)
-        np.cumsum(n[:-1], out=starts[1:])
-        r = np.repeat(rows, n)
-        t = (np.arange(int(n.sum())) - np.repeat(starts, n)) * ds  # distance along the segment past `skip`
-        u = (skip + t) / np.take(length, r)
-        # the points a + u d and their cells as in cell_of, one coordinate at a time (1-D takes)
-        i = np.clip(((np.take(a[:, 0], r) + u * np.take(d[:, 0], r)) / self.h).astype(np.intp), 0, self.nx - 1)
-        j = np.clip(((np.take(a[:, 1], r) + u * np.take(d[:, 1], r)) / self.h).astype(np.intp), 0, self.ny - 1)
-        out[rows] = np.logical_or.reduceat(np.take(self.blocked.ravel(), j * self.nx + i), starts)
+        flat = self.blocked.ravel()
+        hit = np.zeros(len(rows), dtype=bool)
+        lo, width = 0, 16
+        live = np.arange(len(rows))  # segments with samples left and no blocked cell seen yet
+        while len(live):
+            # samples lo .. lo + width - 1 of each live segment, laid end to end; most segments
+            # that cross an obstacle are settled in the first windows, so the rest are never sampled
+            c = np.minimum(n[live], lo + width) - lo
+            starts = np.zeros(len(live), dtype=np.intp)
+            np.cumsum(c[:-1], out=starts[1:])
+            r = np.repeat(rows[live], c)
+            t = (lo + np.arange(int(c.sum())) - np.repeat(starts, c)) * ds  # distance past `skip`
+            u = (skip + t) / np.take(length, r)
+            # the points a + u d and their cells as in cell_of, one coordinate at a time (1-D takes)
+            i = np.clip(((np.take(a[:, 0], r) + u * np.take(d[:, 0], r)) / self.h).astype(np.intp), 0, self.nx - 1)
+            j = np.clip(((np.take(a[:, 1], r) + u * np.take(d[:, 1], r)) / self.h).astype(np.intp), 0, self.ny - 1)
+            hit[live] = np.logical_or.reduceat(np.take(flat, j * self.nx + i), starts)
+            lo += width
+            width *= 2
+            live = live[~hit[live] & (n[live] > lo)]
+        out[rows] = hit
         return out
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
