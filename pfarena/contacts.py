@@ -86,6 +86,7 @@ class ContactBook:
         self.G = n_robots + n_obstacles + n_walls
         self._offsets = np.array([0, n_robots, n_robots + n_obstacles], dtype=np.int64)
         self.count = 0
+        self._episodes_at = -1  # self.count when episodes_per_robot last counted
         self._cap = 0
         self._f = np.zeros((0, len(_FLOAT_FIELDS)))
         self._i = np.zeros((0, len(_INT_FIELDS)), dtype=np.int64)
@@ -281,6 +282,16 @@ class ContactBook:
                         "max_impulse": round(float(imp[sel].max(initial=0.0)), 9),
                         "max_impact_speed": round(float(s.max(initial=0.0)), 9)}
         return out
+
+    def episodes_per_robot(self) -> np.ndarray:
+        """Episodes each robot has been in, all kinds together, ``(N,)`` int64 (read-only). Rows are
+        only ever added, and a row's robots and kind never change, so the count is kept until the
+        next episode begins (an environment asks every step)."""
+        if self._episodes_at != self.count:
+            self._episodes = self.per_robot()[0].sum(axis=1)
+            self._episodes.flags.writeable = False
+            self._episodes_at = self.count
+        return self._episodes
 
     def per_robot(self) -> tuple[np.ndarray, np.ndarray]:
         """``(counts (N, 3) int64, contact_time (N,) s)``: episodes per robot and kind (robot,

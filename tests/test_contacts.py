@@ -290,3 +290,19 @@ def test_impacts_above_0_1_have_impulse_in_a_contact_heavy_paper_run(paper_level
     assert len(speed) >= 50 and np.isfinite(speed).all()
     assert (imp[speed > 0.1] > 0).all()
     assert (speed > 0.1).sum() >= 40 and (imp == 0).any()
+
+
+def test_episodes_per_robot_follows_every_new_episode(crowd):
+    """The kept per-robot episode count (what an environment's contact reward reads every step)
+    equals a fresh count after every step of a run full of contacts."""
+    from pfarena.level import load_level
+
+    sim = Simulation(load_level(crowd), seed=0)
+    book = sim._metrics.book
+    seen = set()
+    for _ in range(300):
+        sim.step()
+        kept = book.episodes_per_robot()
+        np.testing.assert_array_equal(kept, book.per_robot()[0].sum(axis=1))
+        seen.add(int(kept.sum()))
+    assert len(seen) > 5  # the count did move during the run

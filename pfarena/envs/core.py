@@ -189,7 +189,7 @@ class Core:
         self.sim = Simulation(self.level, seed=self.seed, controller=_Driven(), brake=self.options.brake)
         m = self.sim._metrics
         self._trips = m.trips.copy()
-        self._contacts = m.book.per_robot()[0].sum(axis=1)
+        self._contacts = m.book.episodes_per_robot()
         self._battery = self.sim.battery.copy()
         self._depleted = self.sim.depleted.copy()
         self.state = self.sim.team_state()
@@ -233,7 +233,7 @@ class Core:
             self.renderer.observe(self.snap)
         m = sim._metrics
         trips = m.trips.copy()
-        contacts = m.book.per_robot()[0].sum(axis=1)
+        contacts = m.book.episodes_per_robot()
         battery = sim.battery
         self.state = st = sim.team_state()  # with the next step's mode switches made (idempotent)
         dist = self._target_distance(st)

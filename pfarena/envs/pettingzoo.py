@@ -77,10 +77,21 @@ class PfarenaParallelEnv(ParallelEnv):
         c = self.core
         cmd = self._zero.copy()
         index = self._index
-        for agent, a in actions.items():  # one entry per agent: PettingZoo's dict API
-            if agent not in index:
+        rows = []
+        for agent in actions:  # one entry per agent: PettingZoo's dict API
+            i = index.get(agent)
+            if i is None:
                 raise KeyError(f"actions: no agent {agent!r} in this environment")
-            cmd[index[agent]] = a
+            rows.append(i)
+        try:  # every action at once when they stack into (K, 2)
+            stacked = np.asarray(list(actions.values()), dtype=np.float64)
+        except (TypeError, ValueError):
+            stacked = None
+        if stacked is not None and stacked.shape == (len(rows), 2):
+            cmd[rows] = stacked
+        else:  # something odd in one of them: one at a time, so numpy names the bad one as before
+            for i, a in zip(rows, actions.values()):
+                cmd[i] = a
         obs, reward, depleted, truncated = c.step(cmd)
         live = self.agents
         rows = [index[a] for a in live]
