@@ -198,6 +198,20 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     kk = min(k, m)
     if kk <= 0 or n == 0:
         return idx, off, clear
+    if mc and not ms and n * mc <= OBSTACLE_DENSE_LIMIT and kk < mc and mc > SMALL_SORT:
+        # circles only, few enough for the dense matrix: clearance from the two coordinate
+        # differences, and offsets gathered for the k chosen only (no (N, M, 2) array)
+        dx = obstacles.centres[:, 0][None, :] - p[:, 0:1]
+        dy = obstacles.centres[:, 1][None, :] - p[:, 1:2]
+        cl = np.sqrt(dx * dx + dy * dy) - obstacles.radii
+        rows = _rows(n)
+        part = np.argpartition(cl, kk - 1, axis=1)[:, :kk]
+        sel = part[rows, np.argsort(cl[rows, part], axis=1, kind="stable")]
+        off_sel = np.stack([dx[rows, sel], dy[rows, sel]], axis=-1)
+        if kk == k:
+            return sel, off_sel, cl[rows, sel]
+        idx[:, :kk], off[:, :kk], clear[:, :kk] = sel, off_sel, cl[rows, sel]
+        return idx, off, clear
     parts_c, parts_i, parts_o = [], [], []
     if mc:  # candidate circles: clearance, index (_IDENTITY: column j is circle j) and offset
         c = obstacles.centres

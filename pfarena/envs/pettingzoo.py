@@ -94,13 +94,16 @@ class PfarenaParallelEnv(ParallelEnv):
                 cmd[i] = a
         obs, reward, depleted, truncated = c.step(cmd)
         live = self.agents
-        rows = [index[a] for a in live]
         rew, dep, infos = reward.tolist(), depleted.tolist(), c.infos()
-        o = {a: obs[i] for a, i in zip(live, rows)}
-        r = {a: rew[i] for a, i in zip(live, rows)}
-        term = {a: dep[i] for a, i in zip(live, rows)}
+        if len(live) == c.n:  # every agent still live, in robot order: rows 0 .. N-1 (the usual case)
+            o, r, term, info = dict(zip(live, obs)), dict(zip(live, rew)), dict(zip(live, dep)), dict(zip(live, infos))
+        else:
+            rows = [index[a] for a in live]
+            o = {a: obs[i] for a, i in zip(live, rows)}
+            r = {a: rew[i] for a, i in zip(live, rows)}
+            term = {a: dep[i] for a, i in zip(live, rows)}
+            info = {a: infos[i] for a, i in zip(live, rows)}
         trunc = {a: bool(truncated) and not term[a] for a in live}
-        info = {a: infos[i] for a, i in zip(live, rows)}
         self.agents = [a for a in live if not (term[a] or trunc[a])]
         return o, r, term, trunc, info
 
