@@ -34,13 +34,10 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     if others is None:
         others = points
     n, m = len(points), len(others)
-    idx = np.full((n, k), -1, dtype=np.intp)
-    dist = np.full((n, k), np.inf)
-    off = np.zeros((n, k, 2))
     avail = m - (1 if exclude_self else 0)
     kk = min(k, avail)
     if kk <= 0 or n == 0:
-        return idx, off, dist
+        return _padded(k, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0, 2)), np.zeros((n, 0)))
     if n * m <= DENSE_LIMIT:
         # squared distances by one matrix product (|p|^2 + |q|^2 - 2 p.q): they only rank the
         # neighbours; the offsets and distances returned are computed exactly from the centres
@@ -48,18 +45,9 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
         d2 -= 2.0 * (points @ others.T)
         if exclude_self:
             np.fill_diagonal(d2, np.inf)
-        if kk < m and m > SMALL_SORT:
-            part = np.argpartition(d2, kk - 1, axis=1)[:, :kk]
-            sel = part[_rows(n), np.argsort(d2[_rows(n), part], axis=1, kind="stable")]
-        else:  # few candidates: one stable sort is cheaper than a partition and a sort
-            sel = np.argsort(d2, axis=1, kind="stable")[:, :kk]
+        sel = _smallest(d2, kk)
         o = others[sel] - points[:, None, :]
-        if kk == k:
-            return sel, o, np.sqrt(np.einsum("nkj,nkj->nk", o, o))
-        idx[:, :kk] = sel
-        off[:, :kk] = o
-        dist[:, :kk] = np.sqrt(np.einsum("nkj,nkj->nk", o, o))
-        return idx, off, dist
+        return _padded(k, sel, o, np.sqrt(np.einsum("nkj,nkj->nk", o, o)))
     if tree is None:
         from scipy.spatial import cKDTree
 
@@ -74,13 +62,7 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
             me = j == np.arange(n)[:, None]
             me[~me.any(axis=1), -1] = True
             d, j = d[~me].reshape(n, kk), j[~me].reshape(n, kk)
-    o = others[j] - points[:, None, :]
-    if kk == k:
-        return j.astype(np.intp, copy=False), o, d
-    idx[:, :kk] = j
-    dist[:, :kk] = d
-    off[:, :kk] = o
-    return idx, off, dist
+    return _padded(k, j.astype(np.intp, copy=False), others[j] - points[:, None, :], d)
 
 
 #: Up to this many candidate obstacles per point, one stable sort ranks them (no partition first).
@@ -92,6 +74,29 @@ _IDENTITY = None
 def _rows(n: int) -> np.ndarray:
     """Row indices ``(n, 1)`` for picking one column per row."""
     return np.arange(n)[:, None]
+
+
+def _smallest(values: np.ndarray, kk: int) -> np.ndarray:
+    """Columns ``(N, kk)`` of each row's ``kk`` smallest ``values`` ``(N, W)``, smallest first
+    (ties by column: a stable sort)."""
+    w = values.shape[1]
+    if kk < w and w > SMALL_SORT:
+        part = np.argpartition(values, kk - 1, axis=1)[:, :kk]
+        rows = _rows(len(values))
+        return part[rows, np.argsort(values[rows, part], axis=1, kind="stable")]
+    return np.argsort(values, axis=1, kind="stable")[:, :kk]  # few: one sort beats partition + sort
+
+
+def _padded(k: int, ids: np.ndarray, off: np.ndarray, dist: np.ndarray):
+    """``(ids, off, dist)`` for ``kk <= k`` found, padded to ``k`` columns with ``-1`` / 0 / ``inf``."""
+    n, kk = ids.shape
+    if kk == k:
+        return ids, off, dist
+    idx = np.full((n, k), -1, dtype=np.intp)
+    full_off = np.zeros((n, k, 2))
+    full_dist = np.full((n, k), np.inf)
+    idx[:, :kk], full_off[:, :kk], full_dist[:, :kk] = ids, off, dist
+    return idx, full_off, full_dist
 
 
 class Obstacles:
@@ -192,32 +197,16 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     n, mc, ms = len(p), obstacles.n_circles, len(obstacles.shaped)
     m = mc + ms
-    idx = np.full((n, k), -1, dtype=np.intp)
-    clear = np.full((n, k), np.inf)
-    off = np.zeros((n, k, 2))
     kk = min(k, m)
     if kk <= 0 or n == 0:
-        return idx, off, clear
-    if mc and not ms and n * mc <= OBSTACLE_DENSE_LIMIT and kk < mc and mc > SMALL_SORT:
-        # circles only, few enough for the dense matrix: clearance from the two coordinate
-        # differences, and offsets gathered for the k chosen only (no (N, M, 2) array)
-        dx = obstacles.centres[:, 0][None, :] - p[:, 0:1]
-        dy = obstacles.centres[:, 1][None, :] - p[:, 1:2]
-        cl = np.sqrt(dx * dx + dy * dy) - obstacles.radii
-        rows = _rows(n)
-        part = np.argpartition(cl, kk - 1, axis=1)[:, :kk]
-        sel = part[rows, np.argsort(cl[rows, part], axis=1, kind="stable")]
-        off_sel = np.stack([dx[rows, sel], dy[rows, sel]], axis=-1)
-        if kk == k:
-            return sel, off_sel, cl[rows, sel]
-        idx[:, :kk], off[:, :kk], clear[:, :kk] = sel, off_sel, cl[rows, sel]
-        return idx, off, clear
-    parts_c, parts_i, parts_o = [], [], []
-    if mc:  # candidate circles: clearance, index (_IDENTITY: column j is circle j) and offset
+        return _padded(k, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0, 2)), np.zeros((n, 0)))
+    parts_c, parts_i = [], []
+    if mc:  # candidate circles: clearance and index (_IDENTITY: column j is circle j)
         c = obstacles.centres
         if n * mc <= OBSTACLE_DENSE_LIMIT or mc <= kk:
-            o = c[None, :, :] - p[:, None, :]  # (N, Mc, 2)
+            dx, dy = c[:, 0][None, :] - p[:, 0:1], c[:, 1][None, :] - p[:, 1:2]  # (N, Mc) each
             ci = _IDENTITY if not ms else np.broadcast_to(np.arange(mc), (n, mc))
+            radii = obstacles.radii
         else:  # a KD-tree over the centres: enough candidates that the kk best by clearance are among them
             if obstacles.tree is None:
                 from scipy.spatial import cKDTree
@@ -233,30 +222,24 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
                 if q == mc or (d[:, -1] >= kth + spread + obstacles.radii.min()).all():
                     break  # any farther centre has a clearance above the kk-th best
                 q = min(mc, 2 * q)
-            o = c[ci] - p[:, None, :]
-        parts_o.append(o)
+            dx, dy = c[ci, 0] - p[:, 0:1], c[ci, 1] - p[:, 1:2]
+            radii = obstacles.radii[ci]
         parts_i.append(ci)
-        parts_c.append(np.sqrt(np.einsum("nmj,nmj->nm", o, o)) - (obstacles.radii if ci is _IDENTITY
-                                                                   else obstacles.radii[ci]))
+        parts_c.append(np.sqrt(dx * dx + dy * dy) - radii)
     if ms:
         sc, so = obstacles.shaped_clearance(p)
         parts_c.append(sc)
-        parts_o.append(so)
         parts_i.append(np.broadcast_to(np.arange(mc, m), (n, ms)))
     cl = np.concatenate(parts_c, axis=1) if len(parts_c) > 1 else parts_c[0]
     ci = np.concatenate(parts_i, axis=1) if len(parts_i) > 1 else parts_i[0]
-    oo = np.concatenate(parts_o, axis=1) if len(parts_o) > 1 else parts_o[0]
-    w = cl.shape[1]
-    if kk < w and w > SMALL_SORT:
-        part = np.argpartition(cl, kk - 1, axis=1)[:, :kk]
-        sel = part[_rows(n), np.argsort(cl[_rows(n), part], axis=1, kind="stable")]
-    else:  # few candidates: one stable sort is cheaper than a partition and a sort
-        sel = np.argsort(cl, axis=1, kind="stable")[:, :kk]
+    sel = _smallest(cl, kk)
     rows = _rows(n)
     ids = sel if ci is _IDENTITY else ci[rows, sel]
-    if kk == k:
-        return ids, oo[rows, sel], cl[rows, sel]
-    idx[:, :kk] = ids
-    clear[:, :kk] = cl[rows, sel]
-    off[:, :kk] = oo[rows, sel]
-    return idx, off, clear
+    # offsets of the chosen ones only: to a circle's centre, or to a shape's nearest point
+    off = np.zeros((n, kk, 2))
+    if mc:
+        off = c[np.minimum(ids, mc - 1)] - p[:, None, :]
+    if ms:
+        shaped = ids >= mc
+        off[shaped] = so[np.broadcast_to(rows, ids.shape)[shaped], ids[shaped] - mc]
+    return _padded(k, ids, off, cl[rows, sel])
