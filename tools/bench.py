@@ -179,26 +179,23 @@ def time_env(level, steps: int, repeat: int = 3) -> dict:
     actions = np.random.default_rng(0).uniform(-1.0, 1.0, (steps, n, 2))
     commands = actions * v
     ids = [r.id for r in level.robots]
-    t_sim = t_gym = t_pz = math.inf
-    for _ in range(repeat):
-        sim = Simulation(level, seed=0, controller=_Driven())
+    dicts = [dict(zip(ids, actions[k])) for k in range(steps)]
+
+    def timed(step, inputs) -> float:
         t0 = time.perf_counter()
-        for k in range(steps):
-            sim.step(commands[k])
-        t_sim = min(t_sim, time.perf_counter() - t0)
+        for x in inputs:
+            step(x)
+        return time.perf_counter() - t0
+
+    t_sim = t_gym = t_pz = math.inf
+    for _ in range(repeat):  # each freshly built and reset, then timed over the same inputs
+        t_sim = min(t_sim, timed(Simulation(level, seed=0, controller=_Driven()).step, commands))
         env = E.gym_env(level=level)
         env.reset(seed=0)
-        t0 = time.perf_counter()
-        for k in range(steps):
-            env.step(actions[k])
-        t_gym = min(t_gym, time.perf_counter() - t0)
+        t_gym = min(t_gym, timed(env.step, actions))
         penv = E.parallel_env(level=level)
         penv.reset(seed=0)
-        dicts = [dict(zip(ids, actions[k])) for k in range(steps)]
-        t0 = time.perf_counter()
-        for k in range(steps):
-            penv.step(dicts[k])
-        t_pz = min(t_pz, time.perf_counter() - t0)
+        t_pz = min(t_pz, timed(penv.step, dicts))
     return {"robots": n, "steps": steps, "sim_steps_per_s": steps / t_sim, "gym_ratio": t_gym / t_sim,
             "pettingzoo_ratio": t_pz / t_sim}
 
