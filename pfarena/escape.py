@@ -118,14 +118,9 @@ class Escape:
         blocked = g.line_blocked(p, t)
         if not np.count_nonzero(blocked):
             return None
-        rows, p, t = rows[blocked], p[blocked], t[blocked]
-        heading = g.downhill(p, t)
-        ok = np.any(heading != 0.0, axis=1)
-        if not np.count_nonzero(ok):
-            return None
-        rows, p, t, heading = rows[ok], p[ok], t[ok], heading[ok]
         out = np.array(targets, dtype=np.float64, copy=True)
-        out[rows] = p + np.hypot(*(t - p).T)[:, None] * heading
+        if not g.guide_points(p[blocked], t[blocked], rows[blocked], out):
+            return None
         return out
 
     def steer(self, step: np.ndarray, repulsion: np.ndarray, positions: np.ndarray | None = None,

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from . import kernels
 from .level import Level
 
 MIN_CELL = 0.25
@@ -49,10 +50,15 @@ class _FieldStack:
         self.buf = np.empty((0, grid.ny, grid.nx), dtype=self.dtype)
         self.n = 0
         self.row: dict[tuple[float, float], int] = {}
+        self._last: tuple[bytes, np.ndarray] | None = None  # the last call's targets and rows
 
     def rows_for(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(stack, rows)``: the row of each target's field ``(K,)`` in ``stack``."""
+        """``(stack, rows)``: the row of each target's field ``(K,)`` in ``stack``. The targets of
+        one step are mostly the last step's: those are answered from the last call."""
         t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+        key = t.tobytes()
+        if self._last is not None and self._last[0] == key:
+            return self.buf, self._last[1]
         # distinct targets as complex numbers: a 1-D unique, far cheaper than unique(axis=0)
         uniq, inv = np.unique(t[:, 0] + 1j * t[:, 1], return_inverse=True)
         keys = [(z.real, z.imag) for z in uniq.tolist()]  # one look-up per distinct target
@@ -70,7 +76,10 @@ class _FieldStack:
             self.buf[self.n] = self.grid.distance_to(k)
             self.row[k] = self.n
             self.n += 1
-        return self.buf, np.array([self.row[k] for k in keys], dtype=np.intp)[inv.ravel()]
+        rows = np.array([self.row[k] for k in keys], dtype=np.intp)[inv.ravel()]
+        rows.flags.writeable = False
+        self._last = (key, rows)
+        return self.buf, rows
 
 
 class NavGrid:
@@ -208,6 +217,10 @@ class NavGrid:
             return out
         d = b - a
         length = np.hypot(d[:, 0], d[:, 1])
+        fast = kernels.kernel("line_blocked")
+        if fast is not None:  # the same samples in the same order, one compiled call
+            fast(a, b, length, float(skip), float(self.h), self.blocked, out)
+            return out
         span = length - 2.0 * skip
         rows = np.flatnonzero(span > 0)
         if not len(rows):
@@ -242,6 +255,26 @@ class NavGrid:
         out[rows] = hit
         return out
 
+    def guide_points(self, positions: np.ndarray, targets: np.ndarray, rows: np.ndarray, out: np.ndarray) -> int:
+        """For the robots ``rows`` ``(K,)`` at ``positions`` with ``targets`` (both ``(K, 2)``), write
+        into ``out[rows]`` the point as far away as the target along the shortest path's heading
+        (:meth:`downhill`), where there is one; return how many rows were written."""
+        p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+        t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+        if not len(p):
+            return 0
+        fast = kernels.kernel("guide_points")
+        if fast is not None:  # downhill and the points below, in one compiled call
+            stack, field = self._f32.rows_for(t)
+            return int(fast(p, t, np.asarray(rows, dtype=np.intp), stack, field, float(self.h), LOOKAHEAD, out))
+        heading = self.downhill(p, t)
+        ok = np.any(heading != 0.0, axis=1)
+        if not np.count_nonzero(ok):
+            return 0
+        p, t, heading = p[ok], t[ok], heading[ok]
+        out[np.asarray(rows)[ok]] = p + np.hypot(*(t - p).T)[:, None] * heading
+        return int(np.count_nonzero(ok))
+
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Unit headings ``(K, 2)`` along the shortest paths from ``positions`` to ``targets``
         (both ``(K, 2)``); zero where no free cell nearby leads anywhere shorter."""
@@ -251,15 +284,23 @@ class NavGrid:
         if not len(p):
             return out
         stack, field = self._f32.rows_for(t)
-        j, i = self.cell_of(p)
-        dj, di = _offsets(LOOKAHEAD)
-        jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
-        ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
-        d = stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
-        best = np.argmin(d, axis=1)
-        k = np.arange(len(p))
-        finite = np.isfinite(d[k, best])
-        vec = np.column_stack([(ii[k, best] + 0.5) * self.h, (jj[k, best] + 0.5) * self.h]) - p
+        fast = kernels.kernel("best_cells")
+        if fast is not None:  # the same cells in the same order, one compiled call
+            bj = np.empty(len(p), dtype=np.intp)
+            bi = np.empty(len(p), dtype=np.intp)
+            finite = np.empty(len(p), dtype=bool)
+            fast(p, field, stack, float(self.h), LOOKAHEAD, bj, bi, finite)
+        else:
+            j, i = self.cell_of(p)
+            dj, di = _offsets(LOOKAHEAD)
+            jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
+            ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
+            d = stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
+            best = np.argmin(d, axis=1)
+            k = np.arange(len(p))
+            finite = np.isfinite(d[k, best])
+            bj, bi = jj[k, best], ii[k, best]
+        vec = np.column_stack([(bi + 0.5) * self.h, (bj + 0.5) * self.h]) - p
         norm = np.hypot(vec[:, 0], vec[:, 1])
         ok = finite & (norm > 1e-9)
         out[ok] = vec[ok] / norm[ok, None]

@@ -1,0 +1,121 @@
+"""The compiled grid kernels give the numpy versions' answers bit for bit (pfarena.kernels)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pfarena import kernels
+from pfarena.generate import random_level
+from pfarena.navgrid import NavGrid
+
+pytestmark = pytest.mark.skipif(not kernels.enabled(), reason="numba is not installed")
+
+
+@pytest.fixture()
+def numpy_only(monkeypatch):
+    """Within the test, the numpy versions run instead of the kernels."""
+
+    def use_numpy():
+        monkeypatch.setattr(kernels, "kernel", lambda name: None)
+
+    return use_numpy
+
+
+def _segments(grid: NavGrid, rng, k: int):
+    w, h = grid.nx * grid.h, grid.ny * grid.h
+    a = rng.uniform(-1.0, 1.0, (k, 2)) * [w + 2, h + 2] * 0.6 + [w / 2, h / 2]
+    b = rng.uniform(-1.0, 1.0, (k, 2)) * [w + 2, h + 2] * 0.6 + [w / 2, h / 2]
+    b[: k // 5] = a[: k // 5] + rng.normal(0.0, 0.4, (k // 5, 2))  # short ones, around `skip`
+    b[k // 5: k // 4] = a[k // 5: k // 4]  # zero length
+    return a, b
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_line_blocked_matches_numpy(seed, numpy_only):
+    lv = random_level(30, 25, seed)
+    grid = NavGrid(lv)
+    rng = np.random.default_rng(seed)
+    a, b = _segments(grid, rng, 20_000)
+    fast = grid.line_blocked(a, b)
+    skip_fast = grid.line_blocked(a, b, skip=0.0)
+    numpy_only()
+    slow = grid.line_blocked(a, b)
+    assert 0.2 < slow.mean() < 0.9  # both answers occur
+    np.testing.assert_array_equal(fast, slow)
+    np.testing.assert_array_equal(skip_fast, grid.line_blocked(a, b, skip=0.0))
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_downhill_matches_numpy(seed, numpy_only):
+    lv = random_level(30, 25, seed)
+    grid = NavGrid(lv)
+    rng = np.random.default_rng(seed)
+    p, _ = _segments(grid, rng, 5_000)
+    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals)])
+    t = places[rng.integers(0, len(places), len(p))]
+    fast = grid.downhill(p, t)
+    numpy_only()
+    slow = grid.downhill(p, t)
+    assert np.count_nonzero(np.any(slow != 0.0, axis=1)) > len(p) // 2
+    assert fast.tobytes() == slow.tobytes()
+
+
+_RUN = """
+import hashlib, json, sys
+import numpy as np
+from pfarena.generate import random_level
+from pfarena.level import load_level
+from pfarena.sim import Simulation
+lv = load_level(sys.argv[1]) if sys.argv[1].endswith(".json") else random_level(20, 40, 1)
+sim = Simulation(lv, seed=0)
+h = hashlib.sha256()
+for _ in range(int(sys.argv[2])):
+    s = sim.step()
+    h.update(np.ascontiguousarray(s.positions).tobytes())
+m = sim.metrics()
+print(json.dumps({"hash": h.hexdigest(), "trips": m["totals"]["trips"]}))
+"""
+
+
+@pytest.mark.parametrize("level, steps", [("levels/paper.json", 600), ("generated", 400)])
+def test_runs_are_the_same_without_numba(level, steps):
+    """A whole run, its every position bit for bit, with the kernels and with numpy alone."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = []
+    for flag in ("1", "0"):
+        env = dict(os.environ, PFARENA_NUMBA=flag)
+        r = subprocess.run([sys.executable, "-c", _RUN, level, str(steps)], cwd=root, env=env,
+                           capture_output=True, text=True, check=True)
+        out.append(json.loads(r.stdout))
+    assert out[0] == out[1]
+
+
+def test_switch_off(monkeypatch):
+    monkeypatch.setattr(kernels, "_state", {})
+    monkeypatch.setenv("PFARENA_NUMBA", "0")
+    assert not kernels.enabled()
+    assert kernels.kernel("line_blocked") is None
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_guide_points_match_numpy(seed, numpy_only):
+    lv = random_level(30, 25, seed)
+    grid = NavGrid(lv)
+    rng = np.random.default_rng(seed)
+    p, _ = _segments(grid, rng, 5_000)
+    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals, *lv.chargers)])
+    t = places[rng.integers(0, len(places), len(p))]
+    rows = np.sort(rng.choice(len(p) * 2, len(p), replace=False))
+    base = rng.normal(size=(len(p) * 2, 2))
+    fast, slow = base.copy(), base.copy()
+    n_fast = grid.guide_points(p, t, rows, fast)
+    numpy_only()
+    n_slow = grid.guide_points(p, t, rows, slow)
+    assert n_fast == n_slow > len(p) // 2
+    assert fast.tobytes() == slow.tobytes()
