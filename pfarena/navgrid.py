@@ -28,7 +28,7 @@ MIN_CELL = 0.25
 MAX_CELLS = 100_000
 #: Cells looked at around a robot's cell, per side, when choosing its heading.
 LOOKAHEAD = 2
-#: Memory the distance fields a grid keeps may take in all (float64 and float32 copies together).
+#: Memory the distance fields a grid keeps may take in all (a float64 and a float32 stack).
 #: Beyond it a field is computed again each time it is asked for: the same values, only slower.
 FIELD_CACHE_BYTES = 512 * 1024 * 1024
 
@@ -42,15 +42,48 @@ def _offsets(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 class _FieldStack:
     """Distance fields of one dtype stacked ``(rows, ny, nx)`` for one-gather reads, grown by
-    doubling; ``rows_for`` falls back to a stack of this call's fields alone once the grid's
-    budget is spent."""
+    doubling; ``source(key)`` gives a point's float64 field. ``rows_for`` falls back to a stack of
+    this call's fields alone once the grid's budget is spent."""
 
-    def __init__(self, grid: NavGrid, dtype):
-        self.grid, self.dtype = grid, np.dtype(dtype)
+    def __init__(self, grid: NavGrid, dtype, source):
+        self.grid, self.dtype, self.source = grid, np.dtype(dtype), source
         self.buf = np.empty((0, grid.ny, grid.nx), dtype=self.dtype)
         self.n = 0
         self.row: dict[tuple[float, float], int] = {}
+        self._views: dict[tuple[float, float], np.ndarray] = {}  # read-only rows of buf, as handed out
         self._last: tuple[bytes, np.ndarray] | None = None  # the last call's targets and rows
+
+    def keep(self, keys: list[tuple[float, float]], room: int = 0) -> bool:
+        """Compute and keep the fields of ``keys`` (not kept yet), if the grid's budget allows all
+        of them; a new buffer has room for ``room`` fields at least."""
+        missing = [k for k in dict.fromkeys(keys) if k not in self.row]
+        if not missing:
+            return True
+        field_bytes = self.grid.ny * self.grid.nx * self.dtype.itemsize
+        if not self.grid._reserve(len(missing) * field_bytes):
+            return False
+        if self.n + len(missing) > len(self.buf):
+            grown = np.empty((max(2 * len(self.buf), self.n + len(missing), room, 4), self.grid.ny, self.grid.nx),
+                             dtype=self.dtype)
+            grown[:self.n] = self.buf[:self.n]
+            self.buf = grown
+            self._views.clear()  # views of the old buffer would keep it alive
+        for k in missing:
+            self.buf[self.n] = self.source(k)
+            self.row[k] = self.n
+            self.n += 1
+        return True
+
+    def get(self, key: tuple[float, float]) -> np.ndarray | None:
+        """The kept field of ``key`` (a read-only view), or None."""
+        v = self._views.get(key)
+        if v is None:
+            r = self.row.get(key)
+            if r is None:
+                return None
+            v = self._views[key] = self.buf[r]
+            v.flags.writeable = False
+        return v
 
     def rows_for(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(stack, rows)``: the row of each target's field ``(K,)`` in ``stack``. The targets of
@@ -59,23 +92,15 @@ class _FieldStack:
         key = t.tobytes()
         if self._last is not None and self._last[0] == key:
             return self.buf, self._last[1]
+        self.grid.prepare()
         # distinct targets as complex numbers: a 1-D unique, far cheaper than unique(axis=0)
         uniq, inv = np.unique(t[:, 0] + 1j * t[:, 1], return_inverse=True)
         keys = [(z.real, z.imag) for z in uniq.tolist()]  # one look-up per distinct target
-        missing = [k for k in keys if k not in self.row]
-        field_bytes = self.grid.ny * self.grid.nx * self.dtype.itemsize
-        if missing and not self.grid._reserve(len(missing) * field_bytes):
-            stack = np.stack([self.grid.distance_to(k).astype(self.dtype, copy=False) for k in keys])
+        if not self.keep(keys):
+            got = [self.get(k) for k in keys]
+            stack = np.stack([(self.source(k) if g is None else g).astype(self.dtype, copy=False)
+                              for k, g in zip(keys, got)])
             return stack, np.arange(len(keys))[inv.ravel()]
-        if self.n + len(missing) > len(self.buf):
-            grown = np.empty((max(2 * len(self.buf), self.n + len(missing), 4), self.grid.ny, self.grid.nx),
-                             dtype=self.dtype)
-            grown[:self.n] = self.buf[:self.n]
-            self.buf = grown
-        for k in missing:
-            self.buf[self.n] = self.grid.distance_to(k)
-            self.row[k] = self.n
-            self.n += 1
         rows = np.array([self.row[k] for k in keys], dtype=np.intp)[inv.ravel()]
         rows.flags.writeable = False
         self._last = (key, rows)
@@ -99,9 +124,23 @@ class NavGrid:
         self.free = np.flatnonzero(~self.blocked.ravel())
         self._graph = None
         self._kept_bytes = 0  # of the fields kept below, against FIELD_CACHE_BYTES
-        self._exact: dict[tuple[float, float], np.ndarray] = {}  # point -> float64 field (distance_to)
-        self._f32 = _FieldStack(self, np.float32)  # headings (downhill)
-        self._f64 = _FieldStack(self, np.float64)  # path lengths (the energy rule)
+        self._f64 = _FieldStack(self, np.float64, self._dijkstra)  # distance_to, path lengths (energy rule)
+        self._f32 = _FieldStack(self, np.float32, self.distance_to)  # headings (downhill, the guide)
+        self._places = [(float(q.x), float(q.y)) for q in (*level.homes, *level.goals, *level.chargers)]
+        self._prepared = False
+
+    def prepare(self) -> None:
+        """Compute the fields of every home, goal and charger of the level at once, as far as
+        :data:`FIELD_CACHE_BYTES` allows (the first field asked for calls it): a run then pays for
+        them before its steps, not in the step where a robot first heads for a place."""
+        if self._prepared:
+            return
+        self._prepared = True
+        places = list(dict.fromkeys(self._places))
+        per = self.ny * self.nx * 12  # float64 and float32
+        places = places[:max(0, (FIELD_CACHE_BYTES - self._kept_bytes) // per)]
+        if places and self._f64.keep(places, room=len(places)):
+            self._f32.keep(places, room=len(places))
 
     def _reserve(self, nbytes: int) -> bool:
         """Whether ``nbytes`` more of kept fields fit the budget (and if so, count them)."""
@@ -147,12 +186,13 @@ class NavGrid:
         cut off). The path starts from the free cell nearest to ``point``. Computed once per point
         and kept while :data:`FIELD_CACHE_BYTES` lasts: the array returned is read-only and shared."""
         key = (float(point[0]), float(point[1]))
-        field = self._exact.get(key)
+        self.prepare()
+        field = self._f64.get(key)
         if field is None:
+            if self._f64.keep([key]):
+                return self._f64.get(key)
             field = self._dijkstra(key)
             field.flags.writeable = False
-            if self._reserve(field.nbytes):
-                self._exact[key] = field
         return field
 
     def _dijkstra(self, key: tuple[float, float]) -> np.ndarray:

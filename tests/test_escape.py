@@ -89,11 +89,19 @@ def test_line_blocked_matches_sampling_each_segment_alone():
     assert got.tolist() == want and 0 < got.sum() < len(got)
 
 
-def test_fields_are_computed_once_and_path_lengths_agree(make_level):
+def test_fields_are_computed_once_and_path_lengths_agree(make_level, monkeypatch):
+    """The first field asked for computes every place's (the goal and the home here) once."""
     g = NavGrid(_behind(make_level))
+    runs = []
+    real = g._dijkstra
+    g._f64.source = lambda key: runs.append(key) or real(key)
     t = (15.0, 10.0)
     d = g.distance_to(t)
     assert g.distance_to(t) is d and not d.flags.writeable
+    assert sorted(runs) == [(2.0, 10.0), (15.0, 10.0)]
+    g.downhill(np.array([[3.0, 4.0]]), np.array([t]))
+    g.path_lengths(np.array([[3.0, 4.0]]), np.array([(2.0, 10.0)]))
+    assert len(runs) == 2  # kept: not computed again
     rng = np.random.default_rng(1)
     pts = rng.uniform(0.5, 19.5, (50, 2))
     np.testing.assert_array_equal(g.path_lengths(pts, np.tile(t, (50, 1))), path_lengths(g, d, pts))
