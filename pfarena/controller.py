@@ -42,7 +42,7 @@ import math
 import numpy as np
 
 from . import field as F
-from . import shapes
+from . import kernels, shapes
 from .level import Level
 
 MODES = ("sum", "switch")
@@ -131,6 +131,7 @@ class Controller:
         self._well_cache: dict[tuple[int, int], np.ndarray] = {}
         self._pairs = None
         self._matrix = None
+        self._kernels = None  # the compiled matrix path (_matrix_setup)
 
     # -- the terms -----------------------------------------------------------------------------
 
@@ -337,12 +338,56 @@ class Controller:
         self._amp_static = amp
         self._radii = np.concatenate([self.obs_r, self.robot_r])
         self._diag = (np.arange(n), rb + np.arange(n))
+        self._kernels = None
+        if not ns and not self.shaped and rb <= kernels.MATRIX_ROW_MAX:  # circles only: compiled (pfarena.kernels)
+            geo, fld, brk = (kernels.kernel(k) for k in ("matrix_geometry", "matrix_field", "brake_matrix"))
+            if geo is not None:
+                self._kernels = (geo, fld, brk)
+                self._arg_s, self._arg_c, self._arg_r = np.zeros((n, rb)), np.zeros((n, m)), np.zeros((n, n))
+                self._u0 = amp * math.exp(-0.5)
+                self._inside_slope = -self._u0 / self.sigma
+                self._row = np.zeros(rb)
+                self._allowed_buf = np.zeros((n, rb + n))
+
+    def _gradients_compiled(self, positions: np.ndarray, att_pos, att_k, att_w, fade_to):
+        """:meth:`_gradients_matrix` in three compiled calls around numpy's exp: the same values,
+        bit for bit (``tests/test_kernels.py``)."""
+        geo, fld, _ = self._kernels
+        n, m = len(positions), len(self.obstacles)
+        p = np.ascontiguousarray(positions, dtype=np.float64)
+        sig2 = self.sigma * self.sigma
+        geo(p, self.obstacles, self._radii, self.robot_r, float(self.width), float(self.height), float(self.sigma),
+            -0.5 / sig2, -1.0 / self.obs_denom, -1.0 / self.rob_denom, self._out, self._clear,
+            self._arg_s, self._arg_c, self._arg_r)
+        centre = self.form == "centre" and m > 0 and self.obs_amp != 0.0
+        robots = n > 1 and self.rob_amp != 0.0
+        e_s = np.exp(self._arg_s)
+        e_c = np.exp(self._arg_c) if centre else self._arg_c
+        e_r = np.exp(self._arg_r) if robots else self._arg_r
+        rot = self.keep_right != 0
+        a = math.radians(self.keep_right)
+        grad, rep = np.empty((n, 2)), np.empty((n, 2))
+        accel2 = 2.0 * self.accel if math.isfinite(self.accel) else -1.0
+        fld(p, self.obstacles, self._clear, self._out, e_s, e_c, e_r, self._amp_static, self._u0, float(self.sigma),
+            float(self.clear_cut), -1.0 / sig2, self._inside_slope, centre, float(self.obs_amp),
+            self.obs_cut * self.obs_cut, -2.0 / self.obs_denom, self.zone * self.zone if self.zone > 0 else 0.0,
+            np.ascontiguousarray(fade_to, dtype=np.float64), robots, -2.0 * self.rob_amp / self.rob_denom,
+            self.rob_cut * self.rob_cut, rot, math.cos(a), math.sin(a),
+            np.ascontiguousarray(att_pos, dtype=np.float64), np.ascontiguousarray(att_k, dtype=np.float64),
+            np.ascontiguousarray(att_w, dtype=np.float64), self.eps * self.eps, self.brake, float(self.margin),
+            BRAKE_FRACTION / self.dt, accel2, self._share, grad, rep, self._allowed_buf, self._row)
+        self._pairs = None
+        if self.brake:
+            self._matrix = self._allowed_buf
+        return grad, rep
 
     def _gradients_matrix(self, positions: np.ndarray, att_pos, att_k, att_w, fade_to):
         """:meth:`gradients` for small teams: every robot against every obstacle, wall and robot."""
         n = len(positions)
         if getattr(self, "_mx_n", None) != n:
             self._matrix_setup(n)
+        if self._kernels is not None:
+            return self._gradients_compiled(positions, att_pos, att_k, att_w, fade_to)
         m = len(self.obstacles)
         w0 = m + len(self._edge_half)
         rb = w0 + 4
@@ -428,6 +473,10 @@ class Controller:
 
     def _brake_matrix(self, velocity: np.ndarray) -> np.ndarray:
         out, allowed = self._out, self._matrix
+        if self._kernels is not None:
+            v = np.ascontiguousarray(velocity, dtype=np.float64)
+            res = np.empty_like(v)
+            return res if self._kernels[2](v, out, allowed, res) else velocity
         approach = -np.einsum("nj,nkj->nk", velocity, out)  # speed toward each thing
         excess = approach - allowed
         if not (excess > 0).any():

@@ -114,12 +114,12 @@ class Escape:
         if not len(rows):
             return None
         g = self.grid
-        p, t = positions[rows], targets[rows]
+        p, t = (positions, targets) if moving is None else (positions[rows], targets[rows])
         blocked = g.line_blocked(p, t)
         if not np.count_nonzero(blocked):
             return None
         out = np.array(targets, dtype=np.float64, copy=True)
-        if not g.guide_points(p[blocked], t[blocked], rows[blocked], out):
+        if not g.guide_points(positions, targets, rows[blocked], out):
             return None
         return out
 

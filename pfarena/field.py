@@ -265,6 +265,7 @@ def circle_clearance(points, centres, radii, point_radii=0.0):
 
 #: Unit normals of the world's four walls, pointing into the world: left, right, bottom, top.
 WALL_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+_WALL_PICK = WALL_NORMALS.T.copy()  # (2, 4): p @ _WALL_PICK = [x, -x, y, -y]
 
 
 def wall_clearance(points, width: float, height: float, point_radii=0.0):
@@ -273,7 +274,9 @@ def wall_clearance(points, width: float, height: float, point_radii=0.0):
     p = _as_points(points)
     pr = np.asarray(point_radii, dtype=np.float64)
     pr = pr[:, None] if pr.ndim else pr
-    return np.column_stack([p[:, 0], width - p[:, 0], p[:, 1], height - p[:, 1]]) - pr
+    # [x, -x, y, -y] by a matrix of 0 and +-1 (every product exact, so no rounding), plus the far
+    # walls: the same values as [x, width - x, y, height - y] bit for bit, in three array operations
+    return (p @ _WALL_PICK + np.array([0.0, width, 0.0, height])) - pr
 
 
 def circle_repulsion(points, centres, radii, amplitude: float, sigma: float, point_radii=0.0,
@@ -399,6 +402,6 @@ def target_fade(points, targets, zone: float):
     d2 = np.einsum("kj,kj->k", diff, diff)
     z2 = zone * zone
     inside = d2 < z2
-    fade = np.where(inside, d2 / z2, 1.0)
+    fade = np.minimum(d2 / z2, 1.0)  # = d2 / z2 inside (at most 1 there), 1 outside
     dfade = np.where(inside[:, None], diff * (2.0 / z2), 0.0)
     return fade, dfade

@@ -38,7 +38,7 @@ def enabled() -> bool:
 
 
 def kernel(name: str):
-    """The compiled kernel ``name`` (``line_blocked``, ``best_cells``, ``guide_points``), or None without numba."""
+    """The compiled kernel ``name`` (a function ``_name`` of this module), or None without numba."""
     fn = _state.get(name)
     if fn is None:
         if not enabled():
@@ -101,16 +101,17 @@ def _best_cells(p, rows, stack, h, reach, jj_out, ii_out, ok_out):  # pragma: no
 
 
 def _guide_points(p, t, rows, stack, frows, h, reach, out):  # pragma: no cover - compiled
-    """:meth:`NavGrid.guide_points`: for each robot ``rows[k]`` at ``p[k]`` with target ``t[k]``,
-    write into ``out[rows[k]]`` the point as far away as the target along the heading to the best
-    cell within ``reach`` (as :func:`_best_cells`), where there is one; return how many."""
+    """:meth:`NavGrid.guide_points`: for each robot ``r`` of ``rows``, at ``p[r]`` with target
+    ``t[r]`` (field ``frows[r]`` of ``stack``), write into ``out[r]`` the point as far away as the
+    target along the heading to the best cell within ``reach`` (as :func:`_best_cells`), where
+    there is one; return how many."""
     ny, nx = stack.shape[1], stack.shape[2]
     done = 0
-    for k in range(p.shape[0]):
-        px, py = p[k, 0], p[k, 1]
+    for r in rows:
+        px, py = p[r, 0], p[r, 1]
         i0 = min(max(np.intp(px / h), 0), nx - 1)
         j0 = min(max(np.intp(py / h), 0), ny - 1)
-        f = frows[k]
+        f = frows[r]
         bj = min(max(j0 - reach, 0), ny - 1)
         bi = min(max(i0 - reach, 0), nx - 1)
         best = stack[f, bj, bi]
@@ -128,8 +129,223 @@ def _guide_points(p, t, rows, stack, frows, h, reach, out):  # pragma: no cover 
         norm = math.hypot(vx, vy)
         if not norm > 1e-9:
             continue
-        reach_len = math.hypot(t[k, 0] - px, t[k, 1] - py)
-        out[rows[k], 0] = px + reach_len * (vx / norm)
-        out[rows[k], 1] = py + reach_len * (vy / norm)
+        reach_len = math.hypot(t[r, 0] - px, t[r, 1] - py)
+        out[r, 0] = px + reach_len * (vx / norm)
+        out[r, 1] = py + reach_len * (vy / norm)
         done += 1
     return done
+
+
+# -- the small-team field (Controller._gradients_matrix) -------------------------------------------
+# Three kernels around numpy's exp (which rounds differently from the C library's, so it stays in
+# numpy): geometry and the exponents, then the field from the exponentials, then the brake. Every
+# sum is taken in numpy's order for the same expression: einsum's contractions add their terms in
+# order, and a row sum (``.sum(1)``) is numpy's pairwise summation, which below 8 terms adds in
+# order and up to 128 keeps 8 running sums (MATRIX_ROW_MAX: longer rows stay in numpy).
+
+#: Longest row the compiled field sums (numpy's pairwise summation splits longer ones).
+MATRIX_ROW_MAX = 128
+
+
+def _matrix_geometry(p, obstacles, radii, r, width, height, sigma, c_static, c_centre, c_robot,
+                     out, clear, arg_s, arg_c, arg_r):  # pragma: no cover - compiled
+    """Unit normals ``out`` ``(N, M+4+N, 2)`` and clearances ``clear`` from each circle obstacle,
+    wall and robot toward each robot (columns: obstacles, walls, robots), and the exponents of the
+    static columns' clearance profile ``arg_s`` ``(N, M+4)``, of the centre form ``arg_c`` ``(N, M)``
+    and of the robots' Gaussians ``arg_r`` ``(N, N)``."""
+    n, m = p.shape[0], obstacles.shape[0]
+    rb = m + 4
+    for a in range(n):
+        px, py = p[a, 0], p[a, 1]
+        ra = r[a]
+        for k in range(m + n):
+            if k < m:
+                cx, cy = obstacles[k, 0], obstacles[k, 1]
+                col = k
+            else:
+                cx, cy = p[k - m, 0], p[k - m, 1]
+                col = rb + k - m
+            dx, dy = px - cx, py - cy
+            d2 = dx * dx + dy * dy
+            d = math.sqrt(d2)
+            if d == 0.0:
+                out[a, col, 0] = 0.0
+                out[a, col, 1] = 0.0
+            else:
+                out[a, col, 0] = dx / d
+                out[a, col, 1] = dy / d
+            clear[a, col] = (d - radii[k]) - ra
+            if k < m:
+                arg_c[a, k] = d2 * c_centre
+            else:
+                arg_r[a, k - m] = d2 * c_robot
+        clear[a, m] = px - ra
+        clear[a, m + 1] = (width - px) - ra
+        clear[a, m + 2] = py - ra
+        clear[a, m + 3] = (height - py) - ra
+        clear[a, rb + a] = np.inf
+        for k in range(rb):
+            u = max(clear[a, k], 0.0) + sigma
+            arg_s[a, k] = u * u * c_static
+
+
+def _matrix_field(p, obstacles, clear, out, e_s, e_c, e_r, amp, u0, sigma, clear_cut, c_slope, inside_slope,
+                  centre, obs_amp, obs_cut2, c_centre_grad, zone2, fade_to, robots, c_w, rob_cut2, rot, rot_c, rot_s,
+                  att_pos, att_k, att_w, eps2, brake, margin, c_brake, accel2, share, grad, rep, allowed,
+                  row):  # pragma: no cover - compiled
+    """The field of :meth:`Controller._gradients_matrix` from the exponentials ``e_*`` of
+    :func:`_matrix_geometry`'s exponents: ``grad`` and ``rep`` ``(N, 2)``, and with ``brake`` the
+    approach speeds ``allowed`` ``(N, M+4+N)``. ``row`` is scratch ``(M+4,)``."""
+    def pairwise(a, n):
+        """numpy's pairwise sum of ``a[:n]`` (float64, ``n <= 128``)."""
+        if n < 8:
+            res = 0.0
+            for i in range(n):
+                res += a[i]
+            return res
+        r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+        i = 8
+        top = n - n % 8
+        while i < top:
+            r0 += a[i]
+            r1 += a[i + 1]
+            r2 += a[i + 2]
+            r3 += a[i + 3]
+            r4 += a[i + 4]
+            r5 += a[i + 5]
+            r6 += a[i + 6]
+            r7 += a[i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[i]
+            i += 1
+        return res
+
+    n, m = p.shape[0], obstacles.shape[0]
+    rb = m + 4
+    for a in range(n):
+        px, py = p[a, 0], p[a, 1]
+        sx = 0.0
+        sy = 0.0
+        for k in range(rb):
+            cs = clear[a, k]
+            u = max(cs, 0.0) + sigma
+            e = e_s[a, k] * amp[k]
+            slope = e * u * c_slope
+            if cs < 0.0:
+                e = u0[k] - (u0[k] / sigma) * cs
+                slope = inside_slope[k]
+            if cs > clear_cut:
+                e = 0.0
+                slope = 0.0
+            row[k] = e
+            sx += slope * out[a, k, 0]
+            sy += slope * out[a, k, 1]
+        su = 0.0 + pairwise(row, rb)
+        if centre:
+            ex = 0.0
+            ey = 0.0
+            for k in range(m):
+                dx, dy = px - obstacles[k, 0], py - obstacles[k, 1]
+                uo = obs_amp * e_c[a, k]
+                if dx * dx + dy * dy > obs_cut2:
+                    uo = 0.0
+                row[k] = uo
+                w = uo * c_centre_grad
+                ex += w * dx
+                ey += w * dy
+            sx = sx + ex
+            sy = sy + ey
+            su = su + (0.0 + pairwise(row, m))
+        if zone2 > 0.0:
+            tx, ty = px - fade_to[a, 0], py - fade_to[a, 1]
+            t2 = tx * tx + ty * ty
+            fade = min(t2 / zone2, 1.0)
+            if t2 < zone2:
+                gx, gy = tx * (2.0 / zone2), ty * (2.0 / zone2)
+            else:
+                gx, gy = 0.0, 0.0
+            rx = sx * fade + su * gx
+            ry = sy * fade + su * gy
+        else:
+            rx, ry = sx, sy
+        if robots:
+            ex = 0.0
+            ey = 0.0
+            for j in range(n):
+                dx, dy = px - p[j, 0], py - p[j, 1]
+                w = e_r[a, j] * c_w
+                if dx * dx + dy * dy > rob_cut2:
+                    w = 0.0
+                ex += w * dx
+                ey += w * dy
+            if rot:
+                ex, ey = rot_c * ex - rot_s * ey, rot_s * ex + rot_c * ey
+            rx += ex
+            ry += ey
+        rep[a, 0] = rx
+        rep[a, 1] = ry
+        gx, gy = rx, ry
+        for t in range(att_pos.shape[1]):
+            dx, dy = px - att_pos[a, t, 0], py - att_pos[a, t, 1]
+            s = dx * dx + dy * dy
+            s += eps2
+            s *= s
+            coef = att_w[a, t] / s
+            coef += att_k[a, t]
+            coef *= 2.0
+            gx += dx * coef
+            gy += dy * coef
+        grad[a, 0] = gx
+        grad[a, 1] = gy
+        if brake:
+            for k in range(clear.shape[1]):
+                c = max(clear[a, k] - margin, 0.0)
+                al = c * c_brake
+                if accel2 >= 0.0:
+                    al = min(al, math.sqrt(c * share[k] * accel2))
+                allowed[a, k] = al * share[k]
+
+
+def _brake_matrix(v, out, allowed, res):  # pragma: no cover - compiled
+    """:meth:`Controller._brake_matrix`: ``res`` the braked velocities ``(N, 2)``; returns False
+    (``res`` untouched) when no approach exceeds its allowed speed."""
+    n, kk = out.shape[0], out.shape[1]
+    excess_any = False
+    for a in range(n):
+        for k in range(kk):
+            ap = -(v[a, 0] * out[a, k, 0] + v[a, 1] * out[a, k, 1])
+            if ap - allowed[a, k] > 0:
+                excess_any = True
+                break
+        if excess_any:
+            break
+    if not excess_any:
+        return False
+    for a in range(n):
+        ex = 0.0
+        ey = 0.0
+        for k in range(kk):
+            ap = -(v[a, 0] * out[a, k, 0] + v[a, 1] * out[a, k, 1])
+            x = max(ap - allowed[a, k], 0.0)
+            ex += x * out[a, k, 0]
+            ey += x * out[a, k, 1]
+        res[a, 0] = v[a, 0] + ex
+        res[a, 1] = v[a, 1] + ey
+    over_any = False
+    for a in range(n):
+        for k in range(kk):
+            ap = -(res[a, 0] * out[a, k, 0] + res[a, 1] * out[a, k, 1])
+            if ap > allowed[a, k] * (1.0 + 1e-9):
+                over_any = True
+    if over_any:
+        for a in range(n):
+            ratio = np.inf
+            for k in range(kk):
+                ap = -(res[a, 0] * out[a, k, 0] + res[a, 1] * out[a, k, 1])
+                q = allowed[a, k] / ap if ap > allowed[a, k] * (1.0 + 1e-9) else 1.0
+                ratio = min(ratio, q)
+            res[a, 0] *= ratio
+            res[a, 1] *= ratio
+    return True

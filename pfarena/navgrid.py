@@ -296,23 +296,25 @@ class NavGrid:
         return out
 
     def guide_points(self, positions: np.ndarray, targets: np.ndarray, rows: np.ndarray, out: np.ndarray) -> int:
-        """For the robots ``rows`` ``(K,)`` at ``positions`` with ``targets`` (both ``(K, 2)``), write
-        into ``out[rows]`` the point as far away as the target along the shortest path's heading
-        (:meth:`downhill`), where there is one; return how many rows were written."""
+        """For the robots ``rows`` ``(K,)`` of ``positions`` and ``targets`` (both ``(N, 2)``, every
+        robot), write into ``out[rows]`` the point as far away as the target along the shortest
+        path's heading (:meth:`downhill`), where there is one; return how many rows were written."""
+        rows = np.asarray(rows, dtype=np.intp)
+        if not len(rows):
+            return 0
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
         t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
-        if not len(p):
-            return 0
         fast = kernels.kernel("guide_points")
         if fast is not None:  # downhill and the points below, in one compiled call
-            stack, field = self._f32.rows_for(t)
-            return int(fast(p, t, np.asarray(rows, dtype=np.intp), stack, field, float(self.h), LOOKAHEAD, out))
+            stack, field = self._f32.rows_for(t)  # every robot's: the same as the last step's, mostly
+            return int(fast(p, t, rows, stack, field, float(self.h), LOOKAHEAD, out))
+        p, t = p[rows], t[rows]
         heading = self.downhill(p, t)
         ok = np.any(heading != 0.0, axis=1)
         if not np.count_nonzero(ok):
             return 0
         p, t, heading = p[ok], t[ok], heading[ok]
-        out[np.asarray(rows)[ok]] = p + np.hypot(*(t - p).T)[:, None] * heading
+        out[rows[ok]] = p + np.hypot(*(t - p).T)[:, None] * heading
         return int(np.count_nonzero(ok))
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:

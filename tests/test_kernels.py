@@ -111,11 +111,52 @@ def test_guide_points_match_numpy(seed, numpy_only):
     p, _ = _segments(grid, rng, 5_000)
     places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals, *lv.chargers)])
     t = places[rng.integers(0, len(places), len(p))]
-    rows = np.sort(rng.choice(len(p) * 2, len(p), replace=False))
-    base = rng.normal(size=(len(p) * 2, 2))
+    rows = np.sort(rng.choice(len(p), len(p) * 3 // 4, replace=False))
+    base = rng.normal(size=(len(p), 2))
     fast, slow = base.copy(), base.copy()
     n_fast = grid.guide_points(p, t, rows, fast)
     numpy_only()
     n_slow = grid.guide_points(p, t, rows, slow)
-    assert n_fast == n_slow > len(p) // 2
+    assert n_fast == n_slow > len(p) // 3
     assert fast.tobytes() == slow.tobytes()
+
+
+@pytest.mark.parametrize("overrides", [
+    {},
+    {"field.obstacle_form": "centre"},
+    {"field.target_zone": 0.0, "controller.keep_right": 0.0},
+    {"controller.safety": "none", "field.robot_amplitude_factor": 0.0},
+    {"field.wall_factor": 0.0, "field.obstacle_sigma": 0.4},
+])
+@pytest.mark.parametrize("size", [(1, 0), (6, 3), (20, 40)])
+def test_small_team_field_matches_numpy(overrides, size):
+    """The compiled matrix field (gradient, repulsion, the brake's speeds and the braked velocity)
+    against the numpy one, robots anywhere (inside obstacles and walls too)."""
+    from pfarena.controller import Controller
+
+    lv = random_level(*size, seed=len(overrides)).with_overrides(overrides)
+    rng = np.random.default_rng(7)
+    ctrl = Controller(lv, accel=3.0)
+    n = len(lv.robots)
+    for trial in range(4):
+        p = rng.uniform(-0.5, [lv.width + 0.5, lv.height + 0.5], (n, 2))
+        if trial == 1 and len(lv.obstacles):  # right on obstacle centres, and two robots on one point
+            p[0] = (lv.obstacles[0].x, lv.obstacles[0].y)
+            if n > 2:
+                p[2] = p[1]
+        att = rng.uniform(0, lv.width, (n, 2, 2))
+        k, w = rng.uniform(0, 1, (n, 2)), rng.uniform(0, 2, (n, 2))
+        v = rng.normal(0.0, 4.0, (n, 2))
+        assert ctrl._gradients_matrix(p, att, k, w, att[:, 0]) is not None and ctrl._kernels is not None
+        fast = [a.copy() for a in ctrl.gradients(p, att, k, w)]
+        fast_v = ctrl.safe_velocity(v).copy()
+        fast_allowed = None if ctrl._matrix is None else ctrl._matrix.copy()
+        kept, ctrl._kernels = ctrl._kernels, None
+        slow = ctrl.gradients(p, att, k, w)
+        slow_v = ctrl.safe_velocity(v)
+        for a, b in zip(fast, slow):
+            assert a.tobytes() == b.tobytes()
+        assert fast_v.tobytes() == slow_v.tobytes()
+        if fast_allowed is not None:
+            assert fast_allowed.tobytes() == ctrl._matrix.tobytes()
+        ctrl._kernels = kept
