@@ -20,7 +20,12 @@ independent breadth-first search.
 ``P = 2 r_robot + gap``; each lattice point moves by at most ``(P - 2 r_robot) / 2`` per axis, so any
 two chosen points are at least ``2 r_robot`` apart. **Places apart**: homes, goals and chargers are
 also kept :func:`place_spacing` apart (half the side of the square each would have to itself, at
-least 3 units), so no goal sits next to a home or a charger. Obstacles keep a clearance of ``2 r_robot + 0.2``
+least 3 units), so no goal sits next to a home or a charger. **Room around places**: a place is also
+kept :data:`PLACE_CLEARANCE` from every obstacle's surface and every wall where the level has room
+(:func:`place_candidates`), because a place is where some twenty robots meet, arriving and leaving
+at once: one wedged between an obstacle and a wall, or tucked against an obstacle, can be reached
+from one side only, and the crowd in front of it takes in a robot every few hundred steps instead
+of every few. Obstacles keep a clearance of ``2 r_robot + 0.2``
 between each other (found with a uniform-grid hash) so that corridors exist.
 
 Cost: numpy over cells and lattice points; one Python iteration per obstacle (with O(1)
@@ -40,6 +45,9 @@ OBSTACLE_RADIUS = (0.6, 1.4)
 BATTERY = (50.0, 100.0)
 #: The least spacing between two places of a random level (world units), however crowded.
 PLACE_SPACING_MIN = 3.0
+#: Clearance (world units) kept between a place and any obstacle surface or wall, where there is room
+#: (:func:`place_candidates`).
+PLACE_CLEARANCE = 1.5
 #: Most grid cells the reachability map may use (the cell side grows to respect it).
 MAX_CELLS = 4_000_000
 
@@ -197,6 +205,28 @@ def place_spacing(width: float, height: float, n_places: int) -> float:
     return max(PLACE_SPACING_MIN, 0.5 * math.sqrt(width * height / max(1, n_places)))
 
 
+def place_candidates(points: np.ndarray, width: float, height: float, obstacles: np.ndarray, robot_r: float,
+                     need: int, clearance: float = PLACE_CLEARANCE) -> np.ndarray:
+    """Bool ``(K,)``: which of ``points`` ``(K, 2)`` (free spots of the largest component) may hold a
+    place: those at least ``clearance`` from every obstacle's surface (``obstacles`` ``(M, 3)``) and
+    every wall. Where fewer than ``need`` points qualify the clearance shrinks (x 0.8), down to
+    the robot's own, so a crowded level still gets its places. Numpy over points and obstacles."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    obs = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+    wall = np.minimum(np.minimum(p[:, 0], width - p[:, 0]), np.minimum(p[:, 1], height - p[:, 1]))
+    room = wall
+    for k in range(0, len(obs), 256):  # chunks bound the (K, 256) temporaries
+        o = obs[k:k + 256]
+        d = np.hypot(p[:, 0:1] - o[None, :, 0], p[:, 1:2] - o[None, :, 1]) - o[None, :, 2]
+        room = np.minimum(room, d.min(axis=1))
+    c = float(clearance)
+    while True:
+        ok = room >= c
+        if np.count_nonzero(ok) >= need or c <= robot_r:
+            return ok if np.count_nonzero(ok) >= need else np.ones(len(p), dtype=bool)
+        c = max(robot_r, 0.8 * c)
+
+
 def _spread(points: np.ndarray, k: int, spacing: float) -> np.ndarray:
     """Indices of ``k`` of ``points`` (already in random order), taken greedily in that order, each
     at least ``spacing`` from the ones taken before; the spacing shrinks (x 0.8) while ``k`` do not
@@ -275,7 +305,8 @@ def random_level(n_robots: int, n_obstacles: int, seed: int, size: float | tuple
                             f"{width:g} x {height:g} world with {n_obstacles} obstacles; use a larger --size")
     order = pts[rng.permutation(len(pts))]
     n_places = n_h + n_g + n_c
-    pick = _spread(order, n_places, place_spacing(width, height, n_places))
+    roomy = np.flatnonzero(place_candidates(order, width, height, obstacles, robot_radius, n_places))
+    pick = roomy[_spread(order[roomy], n_places, place_spacing(width, height, n_places))]
     places = order[pick]
     rest = np.ones(len(order), dtype=bool)
     rest[pick] = False
