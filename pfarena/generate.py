@@ -266,7 +266,8 @@ def random_level(n_robots: int, n_obstacles: int, seed: int, size: float | tuple
     ``size``: a side (square world) or ``(width, height)`` in world units; ``None`` picks
     :func:`default_size`. Homes, goals and chargers default to :func:`default_places` each.
     Robots get batteries uniform in [50, 100] percent and a random goal and home. The field uses
-    ``robot_sigma_factor = 1`` as levels/paper.json does; every other parameter keeps its default.
+    ``robot_sigma_factor = 1`` as levels/paper.json does, and the controller ``keep_right = 0`` (a
+    crowd's turned repulsion swirls among many obstacles); every other parameter keeps its default.
     The same arguments always give the same level. Raises GenerateError if it does not fit.
     """
     for label, v in (("n_robots", n_robots), ("n_obstacles", n_obstacles)):
@@ -336,5 +337,9 @@ def random_level(n_robots: int, n_obstacles: int, seed: int, size: float | tuple
         # The robot repulsion of levels/paper.json: with the paper's 1/16 the robots' Gaussians
         # reach less than one step of closing motion, and crowds collide (docs/paper-notes.md).
         "field": {"robot_sigma_factor": 1.0},
+        # Straight robot repulsion (no keep-right): among many obstacles the turned repulsion of a
+        # crowd adds up to a swirl that holds robots in the pocket in front of a gap for thousands
+        # of steps (docs/energy.md, the navigation suite).
+        "controller": {"keep_right": 0.0},
     }
     return parse_level(data)
