@@ -130,3 +130,50 @@ def test_places_are_kept_apart(n, m, seed):
     d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])
     np.fill_diagonal(d, np.inf)
     assert d.min() >= place_spacing(lv.width, lv.height, len(places))
+
+
+@pytest.mark.parametrize("n, m, seed", [(20, 40, 1), (50, 10, 9), (50, 40, 0), (200, 40, 5)])
+def test_places_have_room_around_them(n, m, seed):
+    """Every home, goal and charger keeps PLACE_CLEARANCE from obstacle surfaces and walls (these
+    levels once put a goal shared by ~17 robots in the slot between an obstacle and a wall)."""
+    from pfarena.generate import PLACE_CLEARANCE
+
+    lv = random_level(n, m, seed)
+    p = np.array([[q.x, q.y] for q in [*lv.homes, *lv.goals, *lv.chargers]])
+    obs = np.array([[o.x, o.y, o.radius] for o in lv.obstacles])
+    surface = np.hypot(p[:, None, 0] - obs[None, :, 0], p[:, None, 1] - obs[None, :, 1]) - obs[None, :, 2]
+    wall = np.minimum(np.minimum(p[:, 0], lv.width - p[:, 0]), np.minimum(p[:, 1], lv.height - p[:, 1]))
+    assert surface.min() >= PLACE_CLEARANCE
+    assert wall.min() >= PLACE_CLEARANCE
+
+
+def test_place_clearance_shrinks_when_there_is_no_room():
+    """A crowded world still gets its places: the clearance gives way before the level fails."""
+    from pfarena.generate import PLACE_CLEARANCE, place_candidates
+
+    pts = np.array([[1.0, 1.0], [2.0, 1.0], [5.0, 5.0]])
+    ok = place_candidates(pts, 10.0, 10.0, np.empty((0, 3)), 0.2, need=1)
+    assert ok.tolist() == [False, False, True]
+    ok = place_candidates(pts, 10.0, 10.0, np.empty((0, 3)), 0.2, need=3)
+    assert ok.all()
+    # 5 x 5: no point is 1.5 from every wall but the centre's few; 15 places still fit
+    lv = random_level(10, 0, 0, size=5, n_homes=5, n_goals=5, n_chargers=5)
+    p = np.array([[q.x, q.y] for q in [*lv.homes, *lv.goals, *lv.chargers]])
+    assert len(p) == 15 and np.minimum(p, 5 - p).min() < PLACE_CLEARANCE
+
+
+def test_random_levels_use_straight_robot_repulsion():
+    assert random_level(20, 10, 0).controller.keep_right == 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n, m, seed", [(20, 40, 0), (50, 10, 9)])
+def test_suite_levels_that_trapped_robots_now_pass(n, m, seed):
+    """20 x 40 seed 0: a crowd swirled for 1,000+ steps in the pocket before a gap (6 robots stuck
+    with keep-right on); 50 x 10 seed 9: a goal in the slot between an obstacle and the wall took
+    in 17 robots in 3,000 steps (4 robots made no trip). Both now pass ``pfarena check``."""
+    from pfarena.suite import SuiteTask, run_one
+
+    row = run_one(SuiteTask(n, m, seed))
+    assert row["status"] == "ok", row["error"]
+    assert row["stuck"] == 0 and row["no_trip"] == 0 and row["check"], row
