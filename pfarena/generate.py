@@ -215,11 +215,21 @@ def place_candidates(points: np.ndarray, width: float, height: float, obstacles:
     obs = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
     wall = np.minimum(np.minimum(p[:, 0], width - p[:, 0]), np.minimum(p[:, 1], height - p[:, 1]))
     room = wall
-    for k in range(0, len(obs), 256):  # chunks bound the (K, 256) temporaries
-        o = obs[k:k + 256]
-        d = np.hypot(p[:, 0:1] - o[None, :, 0], p[:, 1:2] - o[None, :, 1]) - o[None, :, 2]
-        room = np.minimum(room, d.min(axis=1))
     c = float(clearance)
+    if len(obs) and len(p):
+        # Only an obstacle whose centre is within clearance + its radius can bring a point's room
+        # below the clearance (the most asked for; it only shrinks), so the pairs within that reach
+        # (KD-trees) decide every comparison below: memory and time grow with those pairs, not with
+        # points x obstacles
+        from scipy.spatial import cKDTree
+
+        reach = c + float(obs[:, 2].max()) + 1e-6
+        pairs = cKDTree(obs[:, :2]).sparse_distance_matrix(cKDTree(p), reach, output_type="ndarray")
+        i, j = pairs["i"], pairs["j"]
+        d = np.hypot(p[j, 0] - obs[i, 0], p[j, 1] - obs[i, 1]) - obs[i, 2]
+        near = np.full(len(p), np.inf)
+        np.minimum.at(near, j, d)
+        room = np.minimum(room, near)
     while True:
         ok = room >= c
         if np.count_nonzero(ok) >= need or c <= robot_r:
