@@ -173,6 +173,8 @@ class Core:
         w = options.weights
         self.w_trip, self.w_contact, self.w_depleted = w["trip"], w["contact"], w["depleted"]
         self.w_energy, self.w_progress = w["energy"], w["progress"]
+        self._no_contacts = np.zeros(self.n, dtype=np.int64)
+        self._no_contacts.flags.writeable = False
         self.sim = None
         self.renderer = None
         self.seed = None
@@ -189,7 +191,9 @@ class Core:
         self.sim = Simulation(self.level, seed=self.seed, controller=_Driven(), brake=self.options.brake)
         m = self.sim._metrics
         self._trips = m.trips.copy()
-        self._contacts = m.book.episodes_per_robot()
+        self._book = self.sim.contacts
+        self._contacts = self._book.episodes_per_robot().copy()  # counted on from here (_new_contacts)
+        self._counted = self._book.count
         self._battery = self.sim.battery.copy()
         self._depleted = self.sim.depleted.copy()
         self.state = self.sim.team_state()
@@ -233,11 +237,11 @@ class Core:
             self.renderer.observe(self.snap)
         m = sim._metrics
         trips = m.trips.copy()
-        contacts = m.book.episodes_per_robot()
+        new_contacts = self._new_contacts()
         battery = sim.battery
         self.state = st = sim.team_state()  # with the next step's mode switches made (idempotent)
         dist = self._target_distance(st)
-        reward = self.w_trip * (trips - self._trips) + self.w_contact * (contacts - self._contacts)
+        reward = self.w_trip * (trips - self._trips) + self.w_contact * new_contacts
         depleted = sim.depleted.copy()
         if self.w_depleted:
             reward += self.w_depleted * (depleted & ~self._depleted)
@@ -246,9 +250,25 @@ class Core:
         if self.w_progress:
             same = st.targets == self._targets
             reward += self.w_progress * np.where(same, self._dist - dist, 0.0)
-        self._trips, self._contacts, self._battery, self._depleted, self._dist = trips, contacts, battery.copy(), \
-            depleted, dist
+        self._trips, self._battery, self._depleted, self._dist = trips, battery.copy(), depleted, dist
         return self.observe(st), reward, depleted, sim.step_count >= self.max_steps
+
+    def _new_contacts(self) -> np.ndarray:
+        """Contact episodes each robot entered during the step, ``(N,)`` int64, added to the running
+        count: the book's rows are only ever appended and never change their robots, so the new
+        rows alone say it (the same counts as ``ContactBook.episodes_per_robot``, without a pass
+        over every episode so far)."""
+        book, start = self._book, self._counted
+        end = book.count
+        if end == start:
+            return self._no_contacts
+        rows = slice(start, end)
+        b = book.column_at("b", rows)
+        new = np.bincount(book.column_at("a", rows), minlength=self.n)
+        new += np.bincount(b[book.column_at("kind", rows) == 0], minlength=self.n)  # robot-robot: both robots
+        self._contacts += new
+        self._counted = end
+        return new
 
     def _target_distance(self, st: TeamState) -> np.ndarray:
         self._targets = st.targets.copy()
