@@ -343,12 +343,16 @@ class Core:
 
     # -- info and rendering -------------------------------------------------------------------
 
-    def infos(self) -> list[dict]:
-        """Each robot's info: its mode's name, battery (percent), trips and contacts so far."""
-        names = [MODES[k] for k in self.state.modes.tolist()]
+    def infos(self, agents, rows=None) -> dict:
+        """Each agent's info, keyed by ``agents`` (the robots of ``rows``, default every robot in
+        order): its mode's name, battery (percent), trips and contacts so far."""
+        names = self.state.modes.tolist()
+        battery, trips, contacts = self.sim.battery.tolist(), self._trips.tolist(), self._contacts.tolist()
+        if rows is not None:
+            names, battery, trips, contacts = ([x[i] for i in rows] for x in (names, battery, trips, contacts))
         # trips and contacts as counted by the last reset or step (the metrics' own numbers)
-        return [{"mode": a, "battery": b, "trips": t, "contacts": c} for a, b, t, c in
-                zip(names, self.sim.battery.tolist(), self._trips.tolist(), self._contacts.tolist())]
+        return {a: {"mode": MODES[m], "battery": b, "trips": t, "contacts": c} for a, m, b, t, c in
+                zip(agents, names, battery, trips, contacts)}
 
     def team_info(self) -> dict:
         t = self.sim._metrics

@@ -70,11 +70,43 @@ class PfarenaParallelEnv(ParallelEnv):
         obs = self.core.reset(sim_seed)
         self.agents = list(self.possible_agents)
         self._zero = np.zeros((self.core.n, 2))
-        infos = self.core.infos()
-        return {a: obs[i] for i, a in enumerate(self.agents)}, {a: infos[i] for i, a in enumerate(self.agents)}
+        return dict(zip(self.agents, obs)), self.core.infos(self.agents)
 
     def step(self, actions: dict):
         c = self.core
+        cmd = None
+        if len(actions) == c.n and list(actions) == self.possible_agents:  # the usual case: every agent, in order
+            try:  # every action at once when they stack into (N, 2)
+                cmd = np.asarray(list(actions.values()), dtype=np.float64)
+            except (TypeError, ValueError):
+                cmd = None
+            if cmd is not None and cmd.shape != (c.n, 2):
+                cmd = None
+        if cmd is None:
+            cmd = self._command(actions)
+        obs, reward, depleted, truncated = c.step(cmd)
+        live = self.agents
+        rew, dep = reward.tolist(), depleted.tolist()
+        if len(live) == c.n:  # every agent still live, in robot order: rows 0 .. N-1 (the usual case)
+            o, r, term, info = dict(zip(live, obs)), dict(zip(live, rew)), dict(zip(live, dep)), c.infos(live)
+        else:
+            rows = [self._index[a] for a in live]
+            o = {a: obs[i] for a, i in zip(live, rows)}
+            r = {a: rew[i] for a, i in zip(live, rows)}
+            dep = [dep[i] for i in rows]
+            term = dict(zip(live, dep))
+            info = c.infos(live, rows)
+        if truncated:  # every agent leaves: the depleted ones terminated, the others truncated
+            trunc = {a: not d for a, d in zip(live, dep)}
+            self.agents = []
+        else:
+            trunc = dict.fromkeys(live, False)
+            self.agents = [a for a, d in zip(live, dep) if not d] if True in dep else list(live)
+        return o, r, term, trunc, info
+
+    def _command(self, actions: dict) -> np.ndarray:
+        """The ``(N, 2)`` actions of any subset of the agents, in any order; a zero action for
+        every agent left out. An unknown agent is a KeyError naming it."""
         cmd = self._zero.copy()
         index = self._index
         rows = []
@@ -89,23 +121,10 @@ class PfarenaParallelEnv(ParallelEnv):
             stacked = None
         if stacked is not None and stacked.shape == (len(rows), 2):
             cmd[rows] = stacked
-        else:  # something odd in one of them: one at a time, so numpy names the bad one as before
+        else:  # something odd in one of them: one at a time, so numpy names the bad one
             for i, a in zip(rows, actions.values()):
                 cmd[i] = a
-        obs, reward, depleted, truncated = c.step(cmd)
-        live = self.agents
-        rew, dep, infos = reward.tolist(), depleted.tolist(), c.infos()
-        if len(live) == c.n:  # every agent still live, in robot order: rows 0 .. N-1 (the usual case)
-            o, r, term, info = dict(zip(live, obs)), dict(zip(live, rew)), dict(zip(live, dep)), dict(zip(live, infos))
-        else:
-            rows = [index[a] for a in live]
-            o = {a: obs[i] for a, i in zip(live, rows)}
-            r = {a: rew[i] for a, i in zip(live, rows)}
-            term = {a: dep[i] for a, i in zip(live, rows)}
-            info = {a: infos[i] for a, i in zip(live, rows)}
-        trunc = {a: bool(truncated) and not term[a] for a in live}
-        self.agents = [a for a in live if not (term[a] or trunc[a])]
-        return o, r, term, trunc, info
+        return cmd
 
     def render(self):
         return self.core.render()
