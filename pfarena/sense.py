@@ -107,9 +107,14 @@ class Obstacles:
     Obstacle ``j`` is circle ``j`` for ``j < n_circles`` and ``shaped[j - n_circles]`` after.
     :attr:`disc_radii` is, per obstacle, the radius of the disc that :func:`nearest_obstacles`
     reports it as: a circle's radius, half a wall's thickness, 0 for a polygon.
+
+    ``bounds``: ``(x0, y0, x1, y1)``, the region the query points keep to (a level's world). With
+    it, the circles' candidates are tabled once per cell of a grid over that region
+    (:class:`_CandidateGrid`), so that a query ranks a few circles per point rather than all of
+    them; a point outside the region is answered without the grid. The answers are the same.
     """
 
-    def __init__(self, centres, radii, shaped=()):
+    def __init__(self, centres, radii, shaped=(), bounds=None):
         self.centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
         self.radii = np.asarray(radii, dtype=np.float64).reshape(-1)
         self.n_circles = len(self.centres)
@@ -138,6 +143,20 @@ class Obstacles:
         # edges of the polygons only, for the even-odd inside test
         self._pe = np.flatnonzero(self.is_polygon[self.edge_owner]) if a else np.empty(0, dtype=np.intp)
         self.tree = None
+        self.bounds = None if bounds is None else tuple(float(v) for v in bounds)
+        self._grids: dict = {}
+
+    def candidate_grid(self, kk: int):
+        """The :class:`_CandidateGrid` for the ``kk`` nearest circles, built on first use; None
+        where a grid would not pay (no bounds, shaped obstacles, or few circles)."""
+        if kk not in self._grids:
+            grid = None
+            if self.bounds is not None and not self.shaped and self.n_circles >= max(GRID_MIN_CIRCLES, 2 * kk + 2):
+                grid = _CandidateGrid(self.centres, self.radii, kk, self.bounds)
+                if grid.width * 2 > self.n_circles:  # cells see most circles: ranking them all costs no more
+                    grid = None
+            self._grids[kk] = grid
+        return self._grids[kk]
 
     def __len__(self) -> int:
         return self.n_circles + len(self.shaped)
@@ -174,6 +193,84 @@ class Obstacles:
         return clear, off
 
 
+#: A candidate grid only for levels with at least this many circles (below, ranking all is cheap).
+GRID_MIN_CIRCLES = 12
+#: Cells in a candidate grid: about this many per circle, at most GRID_MAX_CELLS.
+GRID_CELLS_PER_CIRCLE = 8
+GRID_MAX_CELLS = 16384
+
+
+class _CandidateGrid:
+    """Per cell of a uniform grid over ``bounds``, the circles that can be among the ``kk``
+    nearest by clearance to some point of the cell (ascending index, padded with the index
+    ``M`` of a sentinel circle at infinity).
+
+    Circle ``j``'s clearance over a cell lies between ``L_j`` (from the cell's nearest point) and
+    ``U_j`` (from its farthest corner). Every point of the cell has ``kk`` circles within the
+    ``kk``-th smallest ``U``, ``T``, so a circle with ``L_j > T`` is never among its ``kk``
+    nearest, nor tied with the ``kk``-th (a small margin covers rounding and points a rounding
+    error outside their cell).
+    """
+
+    def __init__(self, centres, radii, kk: int, bounds):
+        x0, y0, x1, y1 = bounds
+        m = len(centres)
+        w, h = max(x1 - x0, 1e-9), max(y1 - y0, 1e-9)
+        cells = min(GRID_MAX_CELLS, GRID_CELLS_PER_CIRCLE * m)
+        size = max(np.sqrt(w * h / cells), 1e-9)
+        self.nx, self.ny = max(1, int(np.ceil(w / size))), max(1, int(np.ceil(h / size)))
+        self.x0, self.y0, self.inv = x0, y0, 1.0 / size
+        bx = x0 + size * np.arange(self.nx + 1)
+        by = y0 + size * np.arange(self.ny + 1)
+        cx, cy = centres[:, 0], centres[:, 1]
+        near_x, far_x = _spans(bx, cx)
+        near_y, far_y = _spans(by, cy)
+        low = np.hypot(near_y[:, None, :], near_x[None, :, :]).reshape(-1, m) - radii  # (cells, M), row-major y, x
+        high = np.hypot(far_y[:, None, :], far_x[None, :, :]).reshape(-1, m) - radii
+        t = np.partition(high, kk - 1, axis=1)[:, kk - 1]
+        margin = 1e-9 * (1.0 + w + h + float(np.abs(radii).max()))
+        keep = low <= (t + margin)[:, None]
+        self.width = int(keep.sum(axis=1).max())
+        order = np.argsort(~keep, axis=1, kind="stable")[:, :self.width]  # the kept circles first, ascending
+        self.cand = np.where(np.take_along_axis(keep, order, axis=1), order, m)
+        self.cx, self.cy = np.r_[cx, np.inf], np.r_[cy, np.inf]
+        self.r = np.r_[radii, 0.0]
+
+    def candidates(self, p: np.ndarray):
+        """Each point's candidate circles ``(N, width)``, or None if a point is outside the grid."""
+        fx = (p[:, 0] - self.x0) * self.inv
+        fy = (p[:, 1] - self.y0) * self.inv
+        if not ((fx >= 0.0) & (fx < self.nx) & (fy >= 0.0) & (fy < self.ny)).all():  # (NaN: outside)
+            return None
+        return self.cand[fy.astype(np.intp) * self.nx + fx.astype(np.intp)]
+
+
+def _spans(edges: np.ndarray, c: np.ndarray):
+    """Along one axis, per cell (between consecutive ``edges``) and circle centre coordinate ``c``:
+    the distance to the cell's nearest point and to its farthest side, ``(cells, M)`` each."""
+    lo, hi = edges[:-1, None] - c[None, :], c[None, :] - edges[1:, None]
+    return np.maximum(np.maximum(lo, hi), 0.0), np.maximum(np.abs(lo), np.abs(hi))
+
+
+def _nearest_circles_by_grid(p: np.ndarray, kk: int, grid: _CandidateGrid):
+    """``(ids, offsets, clearances)`` of the ``kk`` nearest circles from the grid's candidates, or
+    None when a point is off the grid or two of its kk + 1 nearest have equal clearances (the
+    full ranking then decides, as it always has: the order of ties is its own)."""
+    cand = grid.candidates(p)
+    if cand is None:
+        return None
+    # the same arithmetic as the full ranking, element by element: the same clearances, bit for bit
+    dx, dy = grid.cx[cand] - p[:, 0:1], grid.cy[cand] - p[:, 1:2]
+    cl = np.sqrt(dx * dx + dy * dy) - grid.r[cand]
+    top = min(kk + 1, cand.shape[1])
+    order = _smallest(cl, top)
+    rows = _rows(len(p))
+    v = cl[rows, order]
+    if (v[:, 1:] == v[:, :-1]).any():  # a tie among the kk + 1 nearest
+        return None
+    return cand[rows, order[:, :kk]], v[:, :kk]
+
+
 def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     """The ``k`` obstacles nearest to each of ``points`` ``(N, 2)`` by clearance, the distance from
     the point to the obstacle's surface (of any shape: :class:`Obstacles`), nearest first.
@@ -200,6 +297,12 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     kk = min(k, m)
     if kk <= 0 or n == 0:
         return _padded(k, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0, 2)), np.zeros((n, 0)))
+    grid = obstacles.candidate_grid(kk)
+    if grid is not None:
+        found = _nearest_circles_by_grid(p, kk, grid)
+        if found is not None:
+            ids, clear = found
+            return _padded(k, ids, obstacles.centres[ids] - p[:, None, :], clear)
     parts_c, parts_i = [], []
     if mc:  # candidate circles: clearance and index (_IDENTITY: column j is circle j)
         c = obstacles.centres

@@ -83,3 +83,56 @@ def test_team_state_and_env_observation_see_polygons_and_walls(make_level):
     assert idx.tolist() == [[1, 0]] and clear[0].tolist() == pytest.approx([0.8, np.hypot(4, 6) - 1])
     assert obs[0, OWN:OWN + 4].tolist() == pytest.approx([0.0, 1.0, 0.2, 1.0])
     assert obs[0, OWN + 4:OWN + 8].tolist() == pytest.approx([4.0, -6.0, 1.0, 1.0])
+
+
+def same_answers(a, b):
+    """Bit for bit: indices, offsets and clearances (dtypes included)."""
+    return all(x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes() for x, y in zip(a, b))
+
+
+@pytest.mark.parametrize("n_points, n_circles, k", [(100, 40, 4), (60, 300, 6), (1000, 200, 4), (30, 24, 1),
+                                                    (50, 120, 9)])
+def test_candidate_grid_gives_the_full_rankings_answers_bit_for_bit(n_points, n_circles, k):
+    """With ``bounds`` the circles' candidates come from a grid of cells (dense or KD-tree full
+    path alike otherwise); the answers are the same, to the last bit, wherever the points are."""
+    rng = np.random.default_rng(n_points + n_circles + k)
+    side = 4.0 * np.sqrt(n_circles)
+    cents, radii = rng.uniform(0, side, (n_circles, 2)), rng.uniform(0.3, 1.5, n_circles)
+    gridded = Obstacles(cents, radii, bounds=(-1.0, -1.0, side + 1.0, side + 1.0))
+    assert gridded.candidate_grid(k) is not None and gridded.candidate_grid(k).width < n_circles / 2
+    plain = Obstacles(cents, radii)
+    for _ in range(5):
+        pts = rng.uniform(-0.5, side + 0.5, (n_points, 2))
+        assert same_answers(nearest_obstacles(pts, k, gridded), nearest_obstacles(pts, k, plain))
+
+
+def test_candidate_grid_leaves_ties_and_points_off_the_grid_to_the_full_ranking():
+    """A point equidistant from two circles' surfaces, a point outside the bounds and a NaN are
+    answered exactly as without the grid (the full ranking orders ties its own way)."""
+    ring = np.column_stack([np.cos(np.arange(16) * np.pi / 8), np.sin(np.arange(16) * np.pi / 8)]) * 5.0 + 10.0
+    field = np.stack(np.meshgrid(np.linspace(25, 55, 6), np.linspace(25, 55, 6)), axis=-1).reshape(-1, 2)
+    cents = np.vstack([ring, field])
+    radii = np.full(len(cents), 0.5)
+    gridded = Obstacles(cents, radii, bounds=(0.0, 0.0, 60.0, 60.0))
+    plain = Obstacles(cents, radii)
+    assert gridded.candidate_grid(3) is not None
+    centre = np.array([[10.0, 10.0], [3.0, 4.0]])  # ring's centre: all 16 tied
+    outside = np.array([[65.0, 3.0], [3.0, 4.0]])
+    for pts in (centre, outside, np.array([[np.nan, 1.0], [3.0, 4.0]])):
+        with np.errstate(invalid="ignore"):
+            got, want = nearest_obstacles(pts, 3, gridded), nearest_obstacles(pts, 3, plain)
+        assert same_answers(got, want)
+    from pfarena.sense import _nearest_circles_by_grid
+
+    assert _nearest_circles_by_grid(centre, 3, gridded.candidate_grid(3)) is None  # the tie was seen
+    assert _nearest_circles_by_grid(outside, 3, gridded.candidate_grid(3)) is None
+    assert _nearest_circles_by_grid(np.array([[3.0, 4.0]]), 3, gridded.candidate_grid(3)) is not None
+
+
+def test_no_grid_where_it_cannot_pay():
+    rng = np.random.default_rng(3)
+    cents, radii = rng.uniform(0, 20, (40, 2)), np.ones(40)
+    assert Obstacles(cents, radii).candidate_grid(4) is None  # no bounds
+    assert Obstacles(cents[:6], radii[:6], bounds=(0, 0, 20, 20)).candidate_grid(4) is None  # few circles
+    w = wall("w", [[1, 1], [4, 5]], 0.3)
+    assert Obstacles(cents, radii, [w], bounds=(0, 0, 20, 20)).candidate_grid(4) is None  # shaped obstacles

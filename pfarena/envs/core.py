@@ -37,6 +37,7 @@ from ..controllers.base import TeamState
 from ..errors import InputError
 from ..level import Level, load_level
 from ..modes import MODES
+from ..sense import nearest_obstacles
 
 #: Level names the environments accept instead of a path (shipped with the package).
 BUILTIN_LEVELS = {"paper": Path(__file__).resolve().parents[1] / "data" / "levels" / "paper.json"}
@@ -175,6 +176,7 @@ class Core:
         self.w_energy, self.w_progress = w["energy"], w["progress"]
         self._no_contacts = np.zeros(self.n, dtype=np.int64)
         self._no_contacts.flags.writeable = False
+        self.obstacles = None  # the level's obstacles for the observations (:meth:`observe`), built once
         self.sim = None
         self.renderer = None
         self.seed = None
@@ -197,6 +199,12 @@ class Core:
         self._battery = self.sim.battery.copy()
         self._depleted = self.sim.depleted.copy()
         self.state = self.sim.team_state()
+        if self.obstacles is None:  # the same obstacles as the TeamState's, with the world as the points' region
+            from ..sense import Obstacles
+
+            st, lv = self.state, self.level
+            self.obstacles = Obstacles(st.obstacles, st.obstacle_radii, st.shaped_obstacles,
+                                       bounds=(-1.0, -1.0, lv.width + 1.0, lv.height + 1.0))
         self._dist = self._target_distance(self.state)
         self.snap = self.sim.snapshot()
         if self.options.render_mode == "rgb_array":
@@ -235,22 +243,23 @@ class Core:
         self.snap = sim.step(self.command(action))
         if self.renderer is not None:
             self.renderer.observe(self.snap)
-        m = sim._metrics
-        trips = m.trips.copy()
+        trips = sim._metrics.trips.copy()
         new_contacts = self._new_contacts()
         battery = sim.battery
         self.state = st = sim.team_state()  # with the next step's mode switches made (idempotent)
-        dist = self._target_distance(st)
         reward = self.w_trip * (trips - self._trips) + self.w_contact * new_contacts
         depleted = sim.depleted.copy()
         if self.w_depleted:
             reward += self.w_depleted * (depleted & ~self._depleted)
         if self.w_energy:
             reward += self.w_energy * np.maximum(self._battery - battery, 0.0)
-        if self.w_progress:
+            self._battery = battery.copy()
+        if self.w_progress:  # (the distances are only needed for this term)
+            dist = self._target_distance(st)
             same = st.targets == self._targets
             reward += self.w_progress * np.where(same, self._dist - dist, 0.0)
-        self._trips, self._battery, self._depleted, self._dist = trips, battery.copy(), depleted, dist
+            self._dist = dist
+        self._trips, self._depleted = trips, depleted
         return self.observe(st), reward, depleted, sim.step_count >= self.max_steps
 
     def _new_contacts(self) -> np.ndarray:
@@ -290,11 +299,14 @@ class Core:
         col = OWN
         if self.k_obs:
             k = self.k_obs
-            idx, off, _ = st.nearest_obstacles(k)
+            idx, off, _ = nearest_obstacles(st.positions, k, self.obstacles)  # as st.nearest_obstacles(k)
             block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
             block[..., 0:2] = off
-            radii = st.obstacle_disc_radii
-            if len(radii):
+            radii = self.obstacles.disc_radii
+            if len(radii) >= k:  # every row found: no absent obstacles to mask
+                block[..., 2] = radii[idx]
+                block[..., 3] = 1.0
+            elif len(radii):
                 have = idx >= 0
                 block[..., 2] = radii[idx] * have
                 block[..., 3] = have
@@ -304,9 +316,13 @@ class Core:
             idx, off, _ = st.nearest_robots(k)
             block = out[:, col:col + ROBOT_FIELDS * k].reshape(n, k, ROBOT_FIELDS)
             block[..., 0:2] = off
-            if n > 1:
+            v = st.velocities
+            if n > k:  # k other robots for each: none absent
+                block[..., 2:4] = v[idx] - v[:, None, :]
+                block[..., 4] = 1.0
+            elif n > 1:
                 have = idx >= 0
-                block[..., 2:4] = (st.velocities[idx] - st.velocities[:, None, :]) * have[..., None]
+                block[..., 2:4] = (v[idx] - v[:, None, :]) * have[..., None]
                 block[..., 4] = have
         np.clip(out, self._low, self._high, out=out)
         return out
