@@ -30,6 +30,29 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     ``exclude_self`` (``others`` is ``points``) a point is never its own neighbour. ``tree`` is a
     prebuilt ``cKDTree`` over ``others`` (static obstacles), used when the sets are large.
     """
+    points, others, ids, d = _ranked(points, k, others, exclude_self, tree)
+    o = others[ids] - points[:, None, :]
+    if d is None:
+        d = np.sqrt(np.einsum("nkj,nkj->nk", o, o))
+    return _padded(k, ids, o, d)
+
+
+def nearest_ids(points: np.ndarray, k: int, others: np.ndarray | None = None, exclude_self: bool = False,
+                tree=None) -> np.ndarray:
+    """Only the index ``(N, k)`` of :func:`nearest` (the same, ``-1`` where missing), without its
+    offsets and distances: for a caller that gathers what it needs by the index itself."""
+    _, _, ids, _ = _ranked(points, k, others, exclude_self, tree)
+    n, kk = ids.shape
+    if kk == k:
+        return ids
+    idx = np.full((n, k), -1, dtype=np.intp)
+    idx[:, :kk] = ids
+    return idx
+
+
+def _ranked(points, k: int, others, exclude_self: bool, tree):
+    """``(points, others, index (N, kk) intp, distance (N, kk) or None)`` for :func:`nearest`,
+    ``kk = min(k, available)``; the distances come from the KD-tree, None from the dense path."""
     points = np.asarray(points, dtype=np.float64)
     if others is None:
         others = points
@@ -37,7 +60,7 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     avail = m - (1 if exclude_self else 0)
     kk = min(k, avail)
     if kk <= 0 or n == 0:
-        return _padded(k, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0, 2)), np.zeros((n, 0)))
+        return points, others, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0))
     if n * m <= DENSE_LIMIT:
         # squared distances by one matrix product (|p|^2 + |q|^2 - 2 p.q): they only rank the
         # neighbours; the offsets and distances returned are computed exactly from the centres
@@ -45,9 +68,7 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
         d2 -= 2.0 * (points @ others.T)
         if exclude_self:
             np.fill_diagonal(d2, np.inf)
-        sel = _smallest(d2, kk)
-        o = others[sel] - points[:, None, :]
-        return _padded(k, sel, o, np.sqrt(np.einsum("nkj,nkj->nk", o, o)))
+        return points, others, _smallest(d2, kk), None
     if tree is None:
         from scipy.spatial import cKDTree
 
@@ -62,7 +83,7 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
             me = j == np.arange(n)[:, None]
             me[~me.any(axis=1), -1] = True
             d, j = d[~me].reshape(n, kk), j[~me].reshape(n, kk)
-    return _padded(k, j.astype(np.intp, copy=False), others[j] - points[:, None, :], d)
+    return points, others, j.astype(np.intp, copy=False), d
 
 
 #: Up to this many candidate obstacles per point, one stable sort ranks them (no partition first).
@@ -232,17 +253,28 @@ class _CandidateGrid:
         keep = low <= (t + margin)[:, None]
         self.width = int(keep.sum(axis=1).max())
         order = np.argsort(~keep, axis=1, kind="stable")[:, :self.width]  # the kept circles first, ascending
-        self.cand = np.where(np.take_along_axis(keep, order, axis=1), order, m)
-        self.cx, self.cy = np.r_[cx, np.inf], np.r_[cy, np.inf]
-        self.r = np.r_[radii, 0.0]
+        self.cand = np.where(np.take_along_axis(keep, order, axis=1), order, m)  # (cells, width)
+        # per cell, its candidates' centre coordinates and radii (cells, width) each, gathered once
+        self.cx, self.cy = np.r_[cx, np.inf][self.cand], np.r_[cy, np.inf][self.cand]
+        self.r = np.r_[radii, 0.0][self.cand]
+        self.origin = np.array([x0, y0])
+        self._row_starts: dict = {}
 
-    def candidates(self, p: np.ndarray):
-        """Each point's candidate circles ``(N, width)``, or None if a point is outside the grid."""
-        fx = (p[:, 0] - self.x0) * self.inv
-        fy = (p[:, 1] - self.y0) * self.inv
-        if not ((fx >= 0.0) & (fx < self.nx) & (fy >= 0.0) & (fy < self.ny)).all():  # (NaN: outside)
+    def row_starts(self, n: int) -> np.ndarray:
+        """``(n, 1)``: where each of n rows of ``width`` columns starts in the flattened array."""
+        starts = self._row_starts.get(n)
+        if starts is None:
+            starts = self._row_starts[n] = np.arange(n)[:, None] * self.width
+        return starts
+
+    def cells(self, p: np.ndarray):
+        """Each point's cell ``(N,)``, or None if a point is outside the grid (or not finite)."""
+        f = (p - self.origin) * self.inv
+        high = f.max(axis=0)
+        if not (f.min() >= 0.0 and high[0] < self.nx and high[1] < self.ny):  # (a NaN fails too)
             return None
-        return self.cand[fy.astype(np.intp) * self.nx + fx.astype(np.intp)]
+        ij = f.astype(np.intp)
+        return ij[:, 1] * self.nx + ij[:, 0]
 
 
 def _spans(edges: np.ndarray, c: np.ndarray):
@@ -253,22 +285,39 @@ def _spans(edges: np.ndarray, c: np.ndarray):
 
 
 def _nearest_circles_by_grid(p: np.ndarray, kk: int, grid: _CandidateGrid):
-    """``(ids, offsets, clearances)`` of the ``kk`` nearest circles from the grid's candidates, or
-    None when a point is off the grid or two of its kk + 1 nearest have equal clearances (the
-    full ranking then decides, as it always has: the order of ties is its own)."""
-    cand = grid.candidates(p)
-    if cand is None:
+    """``(ids (N, kk), clearances (N, kk))`` of the ``kk`` nearest circles from the grid's
+    candidates, or None when a point is off the grid or two of its kk + 1 nearest have equal
+    clearances (the full ranking then decides, as it always has: the order of ties is its own)."""
+    cell = grid.cells(p)
+    if cell is None:
         return None
     # the same arithmetic as the full ranking, element by element: the same clearances, bit for bit
-    dx, dy = grid.cx[cand] - p[:, 0:1], grid.cy[cand] - p[:, 1:2]
-    cl = np.sqrt(dx * dx + dy * dy) - grid.r[cand]
-    top = min(kk + 1, cand.shape[1])
-    order = _smallest(cl, top)
-    rows = _rows(len(p))
-    v = cl[rows, order]
+    dx = grid.cx[cell]
+    dx -= p[:, 0:1]
+    dy = grid.cy[cell]
+    dy -= p[:, 1:2]
+    cl = dx * dx
+    dy *= dy
+    cl += dy
+    np.sqrt(cl, out=cl)
+    cl -= grid.r[cell]
+    flat = _smallest(cl, min(kk + 1, grid.width))
+    flat += grid.row_starts(len(p))
+    v = cl.take(flat)
     if (v[:, 1:] == v[:, :-1]).any():  # a tie among the kk + 1 nearest
         return None
-    return cand[rows, order[:, :kk]], v[:, :kk]
+    return grid.cand[cell].take(flat[:, :kk]), v[:, :kk]
+
+
+def nearest_obstacle_ids(points: np.ndarray, k: int, obstacles: Obstacles) -> np.ndarray:
+    """Only the index ``(N, k)`` of :func:`nearest_obstacles` (the same, ``-1`` where missing)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    kk = min(k, len(obstacles))
+    grid = obstacles.candidate_grid(kk) if kk > 0 and len(p) else None
+    found = _nearest_circles_by_grid(p, kk, grid) if grid is not None else None
+    if found is None:
+        return nearest_obstacles(p, k, obstacles)[0]
+    return found[0] if kk == k else _padded(k, found[0], np.zeros((len(p), kk, 2)), found[1])[0]
 
 
 def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):

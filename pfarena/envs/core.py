@@ -37,7 +37,7 @@ from ..controllers.base import TeamState
 from ..errors import InputError
 from ..level import Level, load_level
 from ..modes import MODES
-from ..sense import nearest_obstacles
+from ..sense import nearest_ids, nearest_obstacle_ids, nearest_obstacles
 
 #: Level names the environments accept instead of a path (shipped with the package).
 BUILTIN_LEVELS = {"paper": Path(__file__).resolve().parents[1] / "data" / "levels" / "paper.json"}
@@ -171,6 +171,9 @@ class Core:
         self.k_obs, self.k_rob = options.k_obstacles, options.k_robots
         self.obs_dim = obs_size(self.k_obs, self.k_rob)
         self._low, self._high = self.obs_bounds()
+        # the bounds row by row (clipping against them is the same clip, a little faster than broadcast)
+        self._low_rows = np.broadcast_to(self._low, (self.n, self.obs_dim)).copy()
+        self._high_rows = np.broadcast_to(self._high, (self.n, self.obs_dim)).copy()
         w = options.weights
         self.w_trip, self.w_contact, self.w_depleted = w["trip"], w["contact"], w["depleted"]
         self.w_energy, self.w_progress = w["energy"], w["progress"]
@@ -290,42 +293,61 @@ class Core:
         """Every robot's observation, ``(N, obs_dim)`` float32 (module docstring)."""
         n = self.n
         out = np.zeros((n, self.obs_dim), dtype=np.float32)
-        out[:, 0:2] = st.positions
-        out[:, 2:4] = st.velocities
+        pos, vel = st.positions, st.velocities
+        out[:, 0:2] = pos
+        out[:, 2:4] = vel
         out[:, 4] = st.batteries / 100.0
-        out[:, 5:7] = st.target_positions - st.positions
+        out[:, 5:7] = st.target_positions - pos
         out[:, 7] = st.busy
         out[:, 8] = st.to_charger
         col = OWN
+        obstacles = self.obstacles
         if self.k_obs:
             k = self.k_obs
-            idx, off, _ = nearest_obstacles(st.positions, k, self.obstacles)  # as st.nearest_obstacles(k)
-            block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
-            block[..., 0:2] = off
-            radii = self.obstacles.disc_radii
-            if len(radii) >= k:  # every row found: no absent obstacles to mask
-                block[..., 2] = radii[idx]
-                block[..., 3] = 1.0
-            elif len(radii):
-                have = idx >= 0
-                block[..., 2] = radii[idx] * have
-                block[..., 3] = have
+            if len(obstacles) >= k and not obstacles.shaped:  # circles, k for every robot: by columns
+                idx = nearest_obstacle_ids(pos, k, obstacles)
+                c = obstacles.centres
+                self._columns(out, col, OBSTACLE_FIELDS, k, idx, (c[:, 0], pos[:, 0:1]), (c[:, 1], pos[:, 1:2]))
+                out[:, col + 2:col + OBSTACLE_FIELDS * k:OBSTACLE_FIELDS] = obstacles.disc_radii[idx]
+                out[:, col + 3:col + OBSTACLE_FIELDS * k:OBSTACLE_FIELDS] = 1.0
+            else:
+                idx, off, _ = nearest_obstacles(pos, k, obstacles)  # as st.nearest_obstacles(k)
+                block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
+                block[..., 0:2] = off
+                radii = obstacles.disc_radii
+                if len(radii):
+                    have = idx >= 0
+                    block[..., 2] = radii[idx] * have
+                    block[..., 3] = have
             col += OBSTACLE_FIELDS * k
         if self.k_rob:
             k = self.k_rob
-            idx, off, _ = st.nearest_robots(k)
-            block = out[:, col:col + ROBOT_FIELDS * k].reshape(n, k, ROBOT_FIELDS)
-            block[..., 0:2] = off
-            v = st.velocities
-            if n > k:  # k other robots for each: none absent
-                block[..., 2:4] = v[idx] - v[:, None, :]
-                block[..., 4] = 1.0
-            elif n > 1:
-                have = idx >= 0
-                block[..., 2:4] = (v[idx] - v[:, None, :]) * have[..., None]
-                block[..., 4] = have
-        np.clip(out, self._low, self._high, out=out)
+            if n > k:  # k other robots for each: by columns
+                idx = nearest_ids(pos, k, exclude_self=True)  # as st.nearest_robots(k)
+                self._columns(out, col, ROBOT_FIELDS, k, idx, (pos[:, 0], pos[:, 0:1]), (pos[:, 1], pos[:, 1:2]),
+                              (vel[:, 0], vel[:, 0:1]), (vel[:, 1], vel[:, 1:2]))
+                out[:, col + 4:col + ROBOT_FIELDS * k:ROBOT_FIELDS] = 1.0
+            else:
+                idx, off, _ = st.nearest_robots(k)
+                block = out[:, col:col + ROBOT_FIELDS * k].reshape(n, k, ROBOT_FIELDS)
+                block[..., 0:2] = off
+                if n > 1:
+                    have = idx >= 0
+                    block[..., 2:4] = (vel[idx] - vel[:, None, :]) * have[..., None]
+                    block[..., 4] = have
+        np.clip(out, self._low_rows, self._high_rows, out=out)
         return out
+
+    @staticmethod
+    def _columns(out, col: int, fields: int, k: int, idx, *pairs) -> None:
+        """For each ``(values (M,), own (N, 1))`` of ``pairs``, field ``f`` of the block at ``col``:
+        ``out[:, col + f + fields * j] = values[idx[:, j]] - own[:, 0]``, a neighbour's coordinate
+        relative to the robot's, for each neighbour ``j`` (``idx`` (N, k), none absent); the same
+        numbers as ``(xy[idx] - xy[:, None, :])[..., f]``, a field at a time."""
+        for f, (values, own) in enumerate(pairs):
+            rel = values[idx]
+            rel -= own
+            out[:, col + f:col + fields * k:fields] = rel
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Finite bounds of one robot's observation; :meth:`observe` clips into them (a robot pushed
