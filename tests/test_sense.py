@@ -136,3 +136,17 @@ def test_no_grid_where_it_cannot_pay():
     assert Obstacles(cents[:6], radii[:6], bounds=(0, 0, 20, 20)).candidate_grid(4) is None  # few circles
     w = wall("w", [[1, 1], [4, 5]], 0.3)
     assert Obstacles(cents, radii, [w], bounds=(0, 0, 20, 20)).candidate_grid(4) is None  # shaped obstacles
+
+
+@pytest.mark.parametrize("n, k", [(5, 4), (3, 4), (100, 4), (300, 6), (1, 2)])
+def test_index_only_queries_are_the_full_queries_index(n, k):
+    from pfarena.sense import nearest, nearest_ids, nearest_obstacle_ids
+
+    rng = np.random.default_rng(n + k)
+    pts = rng.uniform(0, 30, (n, 2))
+    assert nearest_ids(pts, k, exclude_self=True).tobytes() == nearest(pts, k, exclude_self=True)[0].tobytes()
+    cents, radii = rng.uniform(0, 30, (40, 2)), rng.uniform(0.3, 1.2, 40)
+    for obs in (Obstacles(cents, radii, bounds=(0, 0, 30, 30)), Obstacles(cents[:3], radii[:3], bounds=(0, 0, 30, 30)),
+                Obstacles(cents, radii, [wall("w", [[1, 1], [9, 5]], 0.3)])):
+        got, want = nearest_obstacle_ids(pts, k, obs), nearest_obstacles(pts, k, obs)[0]
+        assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
