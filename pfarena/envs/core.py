@@ -180,6 +180,8 @@ class Core:
         self._no_contacts = np.zeros(self.n, dtype=np.int64)
         self._no_contacts.flags.writeable = False
         self.obstacles = None  # the level's obstacles for the observations (:meth:`observe`), built once
+        self._obstacle_rows = None
+        self._robot_rows = np.ones((self.n, ROBOT_FIELDS))  # scratch for :meth:`observe`
         self.sim = None
         self.renderer = None
         self.seed = None
@@ -206,8 +208,11 @@ class Core:
             from ..sense import Obstacles
 
             st, lv = self.state, self.level
-            self.obstacles = Obstacles(st.obstacles, st.obstacle_radii, st.shaped_obstacles,
-                                       bounds=(-1.0, -1.0, lv.width + 1.0, lv.height + 1.0))
+            self.obstacles = obs = Obstacles(st.obstacles, st.obstacle_radii, st.shaped_obstacles,
+                                             bounds=(-1.0, -1.0, lv.width + 1.0, lv.height + 1.0))
+            # circles only: each obstacle's observation fields (x, y, radius, present), to gather by index
+            self._obstacle_rows = None if obs.shaped else \
+                np.column_stack([obs.centres, obs.disc_radii, np.ones(len(obs))])
         self._dist = self._target_distance(self.state)
         self.snap = self.sim.snapshot()
         if self.options.render_mode == "rgb_array":
@@ -294,8 +299,10 @@ class Core:
         n = self.n
         out = np.zeros((n, self.obs_dim), dtype=np.float32)
         pos, vel = st.positions, st.velocities
-        out[:, 0:2] = pos
-        out[:, 2:4] = vel
+        rows = self._robot_rows  # (N, 5): x, y, vx, vy, 1
+        rows[:, 0:2] = pos
+        rows[:, 2:4] = vel
+        out[:, 0:4] = rows[:, 0:4]
         out[:, 4] = st.batteries / 100.0
         out[:, 5:7] = st.target_positions - pos
         out[:, 7] = st.busy
@@ -304,12 +311,11 @@ class Core:
         obstacles = self.obstacles
         if self.k_obs:
             k = self.k_obs
-            if len(obstacles) >= k and not obstacles.shaped:  # circles, k for every robot: by columns
-                idx = nearest_obstacle_ids(pos, k, obstacles)
-                c = obstacles.centres
-                self._columns(out, col, OBSTACLE_FIELDS, k, idx, (c[:, 0], pos[:, 0:1]), (c[:, 1], pos[:, 1:2]))
-                out[:, col + 2:col + OBSTACLE_FIELDS * k:OBSTACLE_FIELDS] = obstacles.disc_radii[idx]
-                out[:, col + 3:col + OBSTACLE_FIELDS * k:OBSTACLE_FIELDS] = 1.0
+            if self._obstacle_rows is not None and len(obstacles) >= k:  # circles, k for every robot
+                # each neighbour's row (x, y, radius, 1), then its x, y relative to the robot's
+                block = self._obstacle_rows[nearest_obstacle_ids(pos, k, obstacles)]  # (N, k, 4)
+                block[..., 0:2] -= pos[:, None, :]
+                out[:, col:col + OBSTACLE_FIELDS * k] = block.reshape(n, OBSTACLE_FIELDS * k)
             else:
                 idx, off, _ = nearest_obstacles(pos, k, obstacles)  # as st.nearest_obstacles(k)
                 block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
@@ -322,11 +328,10 @@ class Core:
             col += OBSTACLE_FIELDS * k
         if self.k_rob:
             k = self.k_rob
-            if n > k:  # k other robots for each: by columns
-                idx = nearest_ids(pos, k, exclude_self=True)  # as st.nearest_robots(k)
-                self._columns(out, col, ROBOT_FIELDS, k, idx, (pos[:, 0], pos[:, 0:1]), (pos[:, 1], pos[:, 1:2]),
-                              (vel[:, 0], vel[:, 0:1]), (vel[:, 1], vel[:, 1:2]))
-                out[:, col + 4:col + ROBOT_FIELDS * k:ROBOT_FIELDS] = 1.0
+            if n > k:  # k other robots for each: their rows (x, y, vx, vy, 1) less the robot's own
+                block = rows[nearest_ids(pos, k, exclude_self=True)]  # (N, k, 5), as st.nearest_robots(k)
+                block[..., 0:4] -= rows[:, None, 0:4]
+                out[:, col:col + ROBOT_FIELDS * k] = block.reshape(n, ROBOT_FIELDS * k)
             else:
                 idx, off, _ = st.nearest_robots(k)
                 block = out[:, col:col + ROBOT_FIELDS * k].reshape(n, k, ROBOT_FIELDS)
@@ -337,17 +342,6 @@ class Core:
                     block[..., 4] = have
         np.clip(out, self._low_rows, self._high_rows, out=out)
         return out
-
-    @staticmethod
-    def _columns(out, col: int, fields: int, k: int, idx, *pairs) -> None:
-        """For each ``(values (M,), own (N, 1))`` of ``pairs``, field ``f`` of the block at ``col``:
-        ``out[:, col + f + fields * j] = values[idx[:, j]] - own[:, 0]``, a neighbour's coordinate
-        relative to the robot's, for each neighbour ``j`` (``idx`` (N, k), none absent); the same
-        numbers as ``(xy[idx] - xy[:, None, :])[..., f]``, a field at a time."""
-        for f, (values, own) in enumerate(pairs):
-            rel = values[idx]
-            rel -= own
-            out[:, col + f:col + fields * k:fields] = rel
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Finite bounds of one robot's observation; :meth:`observe` clips into them (a robot pushed
