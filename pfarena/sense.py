@@ -244,16 +244,22 @@ class _CandidateGrid:
         bx = x0 + size * np.arange(self.nx + 1)
         by = y0 + size * np.arange(self.ny + 1)
         cx, cy = centres[:, 0], centres[:, 1]
-        near_x, far_x = _spans(bx, cx)
-        near_y, far_y = _spans(by, cy)
-        low = np.hypot(near_y[:, None, :], near_x[None, :, :]).reshape(-1, m) - radii  # (cells, M), row-major y, x
-        high = np.hypot(far_y[:, None, :], far_x[None, :, :]).reshape(-1, m) - radii
-        t = np.partition(high, kk - 1, axis=1)[:, kk - 1]
+        near_x, far_x = _spans(bx, cx)  # (nx, M)
+        near_y, far_y = _spans(by, cy)  # (ny, M)
         margin = 1e-9 * (1.0 + w + h + float(np.abs(radii).max()))
-        keep = low <= (t + margin)[:, None]
-        self.width = int(keep.sum(axis=1).max())
-        order = np.argsort(~keep, axis=1, kind="stable")[:, :self.width]  # the kept circles first, ascending
-        self.cand = np.where(np.take_along_axis(keep, order, axis=1), order, m)  # (cells, width)
+        rows = []
+        for iy in range(self.ny):  # a row of cells at a time: (nx, M) temporaries, whatever the grid
+            low = np.hypot(near_y[iy], near_x) - radii  # (nx, M): clearance from each cell's nearest point
+            high = np.hypot(far_y[iy], far_x) - radii  # ... and its farthest corner
+            t = np.partition(high, kk - 1, axis=1)[:, kk - 1]
+            keep = low <= (t + margin)[:, None]
+            width = int(keep.sum(axis=1).max())
+            order = np.argsort(~keep, axis=1, kind="stable")[:, :width]  # the kept circles first, ascending
+            rows.append(np.where(np.take_along_axis(keep, order, axis=1), order, m))
+        self.width = max(r.shape[1] for r in rows)
+        #: ``(cells, width)``: cell ``iy * nx + ix``'s candidates, padded with ``M``
+        self.cand = np.concatenate([np.pad(r, ((0, 0), (0, self.width - r.shape[1])), constant_values=m)
+                                    for r in rows])
         # per cell, its candidates' centre coordinates and radii (cells, width) each, gathered once
         self.cx, self.cy = np.r_[cx, np.inf][self.cand], np.r_[cy, np.inf][self.cand]
         self.r = np.r_[radii, 0.0][self.cand]
