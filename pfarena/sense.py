@@ -131,7 +131,7 @@ class Obstacles:
 
     ``bounds``: ``(x0, y0, x1, y1)``, the region the query points keep to (a level's world). With
     it, the circles' candidates are tabled once per cell of a grid over that region
-    (:class:`_CandidateGrid`), so that a query ranks a few circles per point rather than all of
+    (a candidate grid), so that a query ranks a few circles per point rather than all of
     them; a point outside the region is answered without the grid. The answers are the same.
     """
 
@@ -168,7 +168,7 @@ class Obstacles:
         self._grids: dict = {}
 
     def candidate_grid(self, kk: int):
-        """The :class:`_CandidateGrid` for the ``kk`` nearest circles, built on first use; None
+        """The candidate grid for the ``kk`` nearest circles, built on first use; None
         where a grid would not pay (no bounds, shaped obstacles, or few circles)."""
         if kk not in self._grids:
             grid = None
