@@ -134,6 +134,54 @@ def test_observations_hold_own_state_target_and_neighbours():
     assert env.observation_space.contains(obs)
 
 
+def reference_observation(st, k_obs, k_rob, low, high):
+    """The observation as docs/controllers.md defines it, from the TeamState's own neighbour
+    queries, written the plain way (float64 arithmetic, one cast to float32, one clip)."""
+    n = st.n
+    out = np.zeros((n, E.obs_size(k_obs, k_rob)), dtype=np.float32)
+    out[:, 0:2], out[:, 2:4], out[:, 4] = st.positions, st.velocities, st.batteries / 100.0
+    out[:, 5:7], out[:, 7], out[:, 8] = st.target_positions - st.positions, st.busy, st.to_charger
+    if k_obs:
+        idx, off, _ = st.nearest_obstacles(k_obs)
+        block = out[:, 9:9 + 4 * k_obs].reshape(n, k_obs, 4)
+        block[..., 0:2] = off
+        if len(st.obstacle_disc_radii):
+            block[..., 2], block[..., 3] = st.obstacle_disc_radii[idx] * (idx >= 0), idx >= 0
+    if k_rob:
+        idx, off, _ = st.nearest_robots(k_rob)
+        block = out[:, 9 + 4 * k_obs:].reshape(n, k_rob, 5)
+        block[..., 0:2] = off
+        if n > 1:
+            have = idx >= 0
+            block[..., 2:4] = (st.velocities[idx] - st.velocities[:, None, :]) * have[..., None]
+            block[..., 4] = have
+    return np.clip(out, low, high)
+
+
+@pytest.mark.parametrize("scene, k_obs, k_rob", [("random", 4, 4), ("random", 7, 2), ("shaped", 5, 3),
+                                                  ("paper", 9, 6)])
+def test_observations_are_their_definition_bit_for_bit_along_a_run(make_level, scene, k_obs, k_rob):
+    """The environment builds its observations by faster routes (a candidate grid over the
+    obstacles, neighbours' rows gathered by index); every number must still be the definition's."""
+    from pfarena.generate import random_level
+
+    if scene == "random":
+        lv = random_level(60, 30, 1)
+    elif scene == "shaped":
+        lv = make_level(obstacles=[{"id": "w", "shape": "segment", "points": [[2, 12], [18, 12]], "thickness": 0.4},
+                                   {"id": "p", "shape": "polygon", "points": [[12, 3], [15, 3], [15, 6], [12, 6]]},
+                                   {"id": "o", "x": 6.0, "y": 5.0, "radius": 1.0}])
+    else:
+        lv = PAPER
+    env = E.gym_env(level=lv, k_obstacles=k_obs, k_robots=k_rob)
+    obs, _ = env.reset(seed=3)
+    low, high = env.core.obs_bounds()
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        assert obs.tobytes() == reference_observation(env.team_state(), k_obs, k_rob, low, high).tobytes()
+        obs, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+
+
 def test_rewards_count_trips_contacts_and_energy(make_level):
     """A robot driven at its goal then home earns the trip; one driven into a wall pays for the contact."""
     lv = make_level({"controller.safety": "none"}, chargers=[],
