@@ -165,10 +165,16 @@ def time_frames(level, frames: int, scale: float = 40.0, repeat: int = 3) -> dic
     return {"frames": frames, "size": f"{fr.width}x{fr.height}", "frames_per_s": frames / t}
 
 
-def time_env(level, steps: int, repeat: int = 3) -> dict:
+def time_env(level, steps: int, repeat: int = 3, block: int = 20) -> dict:
     """The environments' step against ``Simulation.step(command)`` on the same level with the same
     commands (seeded random velocities): the overhead of actions, observations, rewards and
-    infos. Fastest of ``repeat`` runs each."""
+    infos.
+
+    The three run in lockstep, ``block`` steps at a time (the simulation's block, then Gymnasium's,
+    then PettingZoo's, on the same commands), so that each block of each is timed under the same
+    load of a shared machine; each block's figure is the fastest of ``repeat`` runs (each run on a
+    fresh simulation and freshly reset environments), and a variant's time is the sum of its
+    blocks."""
     import numpy as np
 
     import pfarena.envs as E
@@ -180,6 +186,7 @@ def time_env(level, steps: int, repeat: int = 3) -> dict:
     commands = actions * v
     ids = [r.id for r in level.robots]
     dicts = [dict(zip(ids, actions[k])) for k in range(steps)]
+    starts = range(0, steps, block)
 
     def timed(step, inputs) -> float:
         t0 = time.perf_counter()
@@ -187,15 +194,16 @@ def time_env(level, steps: int, repeat: int = 3) -> dict:
             step(x)
         return time.perf_counter() - t0
 
-    t_sim = t_gym = t_pz = math.inf
-    for _ in range(repeat):  # each freshly built and reset, then timed over the same inputs
-        t_sim = min(t_sim, timed(Simulation(level, seed=0, controller=_Driven()).step, commands))
-        env = E.gym_env(level=level)
+    best = np.full((3, len(starts)), math.inf)  # simulation, Gymnasium, PettingZoo x blocks
+    for _ in range(repeat):
+        env, penv = E.gym_env(level=level), E.parallel_env(level=level)
         env.reset(seed=0)
-        t_gym = min(t_gym, timed(env.step, actions))
-        penv = E.parallel_env(level=level)
         penv.reset(seed=0)
-        t_pz = min(t_pz, timed(penv.step, dicts))
+        runs = (Simulation(level, seed=0, controller=_Driven()).step, env.step, penv.step)
+        for b, k in enumerate(starts):
+            for i, (step, inputs) in enumerate(zip(runs, (commands, actions, dicts))):
+                best[i, b] = min(best[i, b], timed(step, inputs[k:k + block]))
+    t_sim, t_gym, t_pz = best.sum(axis=1)
     return {"robots": n, "steps": steps, "sim_steps_per_s": steps / t_sim, "gym_ratio": t_gym / t_sim,
             "pettingzoo_ratio": t_pz / t_sim}
 
