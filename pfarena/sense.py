@@ -30,6 +30,29 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     ``exclude_self`` (``others`` is ``points``) a point is never its own neighbour. ``tree`` is a
     prebuilt ``cKDTree`` over ``others`` (static obstacles), used when the sets are large.
     """
+    points, others, ids, d = _ranked(points, k, others, exclude_self, tree)
+    o = others[ids] - points[:, None, :]
+    if d is None:
+        d = np.sqrt(np.einsum("nkj,nkj->nk", o, o))
+    return _padded(k, ids, o, d)
+
+
+def nearest_ids(points: np.ndarray, k: int, others: np.ndarray | None = None, exclude_self: bool = False,
+                tree=None) -> np.ndarray:
+    """Only the index ``(N, k)`` of :func:`nearest` (the same, ``-1`` where missing), without its
+    offsets and distances: for a caller that gathers what it needs by the index itself."""
+    _, _, ids, _ = _ranked(points, k, others, exclude_self, tree)
+    n, kk = ids.shape
+    if kk == k:
+        return ids
+    idx = np.full((n, k), -1, dtype=np.intp)
+    idx[:, :kk] = ids
+    return idx
+
+
+def _ranked(points, k: int, others, exclude_self: bool, tree):
+    """``(points, others, index (N, kk) intp, distance (N, kk) or None)`` for :func:`nearest`,
+    ``kk = min(k, available)``; the distances come from the KD-tree, None from the dense path."""
     points = np.asarray(points, dtype=np.float64)
     if others is None:
         others = points
@@ -37,7 +60,7 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
     avail = m - (1 if exclude_self else 0)
     kk = min(k, avail)
     if kk <= 0 or n == 0:
-        return _padded(k, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0, 2)), np.zeros((n, 0)))
+        return points, others, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0))
     if n * m <= DENSE_LIMIT:
         # squared distances by one matrix product (|p|^2 + |q|^2 - 2 p.q): they only rank the
         # neighbours; the offsets and distances returned are computed exactly from the centres
@@ -45,9 +68,7 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
         d2 -= 2.0 * (points @ others.T)
         if exclude_self:
             np.fill_diagonal(d2, np.inf)
-        sel = _smallest(d2, kk)
-        o = others[sel] - points[:, None, :]
-        return _padded(k, sel, o, np.sqrt(np.einsum("nkj,nkj->nk", o, o)))
+        return points, others, _smallest(d2, kk), None
     if tree is None:
         from scipy.spatial import cKDTree
 
@@ -62,7 +83,7 @@ def nearest(points: np.ndarray, k: int, others: np.ndarray | None = None, exclud
             me = j == np.arange(n)[:, None]
             me[~me.any(axis=1), -1] = True
             d, j = d[~me].reshape(n, kk), j[~me].reshape(n, kk)
-    return _padded(k, j.astype(np.intp, copy=False), others[j] - points[:, None, :], d)
+    return points, others, j.astype(np.intp, copy=False), d
 
 
 #: Up to this many candidate obstacles per point, one stable sort ranks them (no partition first).
@@ -107,9 +128,14 @@ class Obstacles:
     Obstacle ``j`` is circle ``j`` for ``j < n_circles`` and ``shaped[j - n_circles]`` after.
     :attr:`disc_radii` is, per obstacle, the radius of the disc that :func:`nearest_obstacles`
     reports it as: a circle's radius, half a wall's thickness, 0 for a polygon.
+
+    ``bounds``: ``(x0, y0, x1, y1)``, the region the query points keep to (a level's world). With
+    it, the circles' candidates are tabled once per cell of a grid over that region
+    (a candidate grid), so that a query ranks a few circles per point rather than all of
+    them; a point outside the region is answered without the grid. The answers are the same.
     """
 
-    def __init__(self, centres, radii, shaped=()):
+    def __init__(self, centres, radii, shaped=(), bounds=None):
         self.centres = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
         self.radii = np.asarray(radii, dtype=np.float64).reshape(-1)
         self.n_circles = len(self.centres)
@@ -138,6 +164,20 @@ class Obstacles:
         # edges of the polygons only, for the even-odd inside test
         self._pe = np.flatnonzero(self.is_polygon[self.edge_owner]) if a else np.empty(0, dtype=np.intp)
         self.tree = None
+        self.bounds = None if bounds is None else tuple(float(v) for v in bounds)
+        self._grids: dict = {}
+
+    def candidate_grid(self, kk: int):
+        """The candidate grid for the ``kk`` nearest circles, built on first use; None
+        where a grid would not pay (no bounds, shaped obstacles, or few circles)."""
+        if kk not in self._grids:
+            grid = None
+            if self.bounds is not None and not self.shaped and self.n_circles >= max(GRID_MIN_CIRCLES, 2 * kk + 2):
+                grid = _CandidateGrid(self.centres, self.radii, kk, self.bounds)
+                if grid.width * 2 > self.n_circles:  # cells see most circles: ranking them all costs no more
+                    grid = None
+            self._grids[kk] = grid
+        return self._grids[kk]
 
     def __len__(self) -> int:
         return self.n_circles + len(self.shaped)
@@ -174,6 +214,118 @@ class Obstacles:
         return clear, off
 
 
+#: A candidate grid only for levels with at least this many circles (below, ranking all is cheap).
+GRID_MIN_CIRCLES = 12
+#: Cells in a candidate grid: about this many per circle, at most GRID_MAX_CELLS.
+GRID_CELLS_PER_CIRCLE = 8
+GRID_MAX_CELLS = 16384
+
+
+class _CandidateGrid:
+    """Per cell of a uniform grid over ``bounds``, the circles that can be among the ``kk``
+    nearest by clearance to some point of the cell (ascending index, padded with the index
+    ``M`` of a sentinel circle at infinity).
+
+    Circle ``j``'s clearance over a cell lies between ``L_j`` (from the cell's nearest point) and
+    ``U_j`` (from its farthest corner). Every point of the cell has ``kk`` circles within the
+    ``kk``-th smallest ``U``, ``T``, so a circle with ``L_j > T`` is never among its ``kk``
+    nearest, nor tied with the ``kk``-th (a small margin covers rounding and points a rounding
+    error outside their cell).
+    """
+
+    def __init__(self, centres, radii, kk: int, bounds):
+        x0, y0, x1, y1 = bounds
+        m = len(centres)
+        w, h = max(x1 - x0, 1e-9), max(y1 - y0, 1e-9)
+        cells = min(GRID_MAX_CELLS, GRID_CELLS_PER_CIRCLE * m)
+        size = max(np.sqrt(w * h / cells), 1e-9)
+        self.nx, self.ny = max(1, int(np.ceil(w / size))), max(1, int(np.ceil(h / size)))
+        self.x0, self.y0, self.inv = x0, y0, 1.0 / size
+        bx = x0 + size * np.arange(self.nx + 1)
+        by = y0 + size * np.arange(self.ny + 1)
+        cx, cy = centres[:, 0], centres[:, 1]
+        near_x, far_x = _spans(bx, cx)  # (nx, M)
+        near_y, far_y = _spans(by, cy)  # (ny, M)
+        margin = 1e-9 * (1.0 + w + h + float(np.abs(radii).max()))
+        rows = []
+        for iy in range(self.ny):  # a row of cells at a time: (nx, M) temporaries, whatever the grid
+            low = np.hypot(near_y[iy], near_x) - radii  # (nx, M): clearance from each cell's nearest point
+            high = np.hypot(far_y[iy], far_x) - radii  # ... and its farthest corner
+            t = np.partition(high, kk - 1, axis=1)[:, kk - 1]
+            keep = low <= (t + margin)[:, None]
+            width = int(keep.sum(axis=1).max())
+            order = np.argsort(~keep, axis=1, kind="stable")[:, :width]  # the kept circles first, ascending
+            rows.append(np.where(np.take_along_axis(keep, order, axis=1), order, m))
+        self.width = max(r.shape[1] for r in rows)
+        #: ``(cells, width)``: cell ``iy * nx + ix``'s candidates, padded with ``M``
+        self.cand = np.concatenate([np.pad(r, ((0, 0), (0, self.width - r.shape[1])), constant_values=m)
+                                    for r in rows])
+        # per cell, its candidates' centre coordinates and radii (cells, width) each, gathered once
+        self.cx, self.cy = np.r_[cx, np.inf][self.cand], np.r_[cy, np.inf][self.cand]
+        self.r = np.r_[radii, 0.0][self.cand]
+        self.origin = np.array([x0, y0])
+        self._row_starts: dict = {}
+
+    def row_starts(self, n: int) -> np.ndarray:
+        """``(n, 1)``: where each of n rows of ``width`` columns starts in the flattened array."""
+        starts = self._row_starts.get(n)
+        if starts is None:
+            starts = self._row_starts[n] = np.arange(n)[:, None] * self.width
+        return starts
+
+    def cells(self, p: np.ndarray):
+        """Each point's cell ``(N,)``, or None if a point is outside the grid (or not finite)."""
+        f = (p - self.origin) * self.inv
+        high = f.max(axis=0)
+        if not (f.min() >= 0.0 and high[0] < self.nx and high[1] < self.ny):  # (a NaN fails too)
+            return None
+        ij = f.astype(np.intp)
+        return ij[:, 1] * self.nx + ij[:, 0]
+
+
+def _spans(edges: np.ndarray, c: np.ndarray):
+    """Along one axis, per cell (between consecutive ``edges``) and circle centre coordinate ``c``:
+    the distance to the cell's nearest point and to its farthest side, ``(cells, M)`` each."""
+    lo, hi = edges[:-1, None] - c[None, :], c[None, :] - edges[1:, None]
+    return np.maximum(np.maximum(lo, hi), 0.0), np.maximum(np.abs(lo), np.abs(hi))
+
+
+def _nearest_circles_by_grid(p: np.ndarray, kk: int, grid: _CandidateGrid):
+    """``(ids (N, kk), clearances (N, kk))`` of the ``kk`` nearest circles from the grid's
+    candidates, or None when a point is off the grid or two of its kk + 1 nearest have equal
+    clearances (the full ranking then decides, as it always has: the order of ties is its own)."""
+    cell = grid.cells(p)
+    if cell is None:
+        return None
+    # the same arithmetic as the full ranking, element by element: the same clearances, bit for bit
+    dx = grid.cx[cell]
+    dx -= p[:, 0:1]
+    dy = grid.cy[cell]
+    dy -= p[:, 1:2]
+    cl = dx * dx
+    dy *= dy
+    cl += dy
+    np.sqrt(cl, out=cl)
+    cl -= grid.r[cell]
+    flat = _smallest(cl, min(kk + 1, grid.width))
+    flat += grid.row_starts(len(p))
+    v = cl.take(flat)
+    if (v[:, 1:] == v[:, :-1]).any():  # a tie among the kk + 1 nearest
+        return None
+    return grid.cand[cell].take(flat[:, :kk]), v[:, :kk]
+
+
+def nearest_obstacle_ids(points: np.ndarray, k: int, obstacles: Obstacles) -> np.ndarray:
+    """Only the index ``(N, k)`` of :func:`nearest_obstacles` (the same, ``-1`` where missing)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    kk = min(k, len(obstacles))
+    grid = obstacles.candidate_grid(kk) if kk > 0 and len(p) else None
+    found = _nearest_circles_by_grid(p, kk, grid) if grid is not None else None
+    if found is None:
+        return nearest_obstacles(p, k, obstacles)[0]
+    return found[0] if kk == k else _padded(k, found[0], np.zeros((len(p), kk, 2)), found[1])[0]
+
+
 def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     """The ``k`` obstacles nearest to each of ``points`` ``(N, 2)`` by clearance, the distance from
     the point to the obstacle's surface (of any shape: :class:`Obstacles`), nearest first.
@@ -200,6 +352,12 @@ def nearest_obstacles(points: np.ndarray, k: int, obstacles: Obstacles):
     kk = min(k, m)
     if kk <= 0 or n == 0:
         return _padded(k, np.zeros((n, 0), dtype=np.intp), np.zeros((n, 0, 2)), np.zeros((n, 0)))
+    grid = obstacles.candidate_grid(kk)
+    if grid is not None:
+        found = _nearest_circles_by_grid(p, kk, grid)
+        if found is not None:
+            ids, clear = found
+            return _padded(k, ids, obstacles.centres[ids] - p[:, None, :], clear)
     parts_c, parts_i = [], []
     if mc:  # candidate circles: clearance and index (_IDENTITY: column j is circle j)
         c = obstacles.centres

@@ -37,6 +37,7 @@ from ..controllers.base import TeamState
 from ..errors import InputError
 from ..level import Level, load_level
 from ..modes import MODES
+from ..sense import nearest_ids, nearest_obstacle_ids, nearest_obstacles
 
 #: Level names the environments accept instead of a path (shipped with the package).
 BUILTIN_LEVELS = {"paper": Path(__file__).resolve().parents[1] / "data" / "levels" / "paper.json"}
@@ -170,9 +171,17 @@ class Core:
         self.k_obs, self.k_rob = options.k_obstacles, options.k_robots
         self.obs_dim = obs_size(self.k_obs, self.k_rob)
         self._low, self._high = self.obs_bounds()
+        # the bounds row by row (clipping against them is the same clip, a little faster than broadcast)
+        self._low_rows = np.broadcast_to(self._low, (self.n, self.obs_dim)).copy()
+        self._high_rows = np.broadcast_to(self._high, (self.n, self.obs_dim)).copy()
         w = options.weights
         self.w_trip, self.w_contact, self.w_depleted = w["trip"], w["contact"], w["depleted"]
         self.w_energy, self.w_progress = w["energy"], w["progress"]
+        self._no_contacts = np.zeros(self.n, dtype=np.int64)
+        self._no_contacts.flags.writeable = False
+        self.obstacles = None  # the level's obstacles for the observations (:meth:`observe`), built once
+        self._obstacle_rows = None
+        self._robot_rows = np.ones((self.n, ROBOT_FIELDS))  # scratch for :meth:`observe`
         self.sim = None
         self.renderer = None
         self.seed = None
@@ -189,10 +198,21 @@ class Core:
         self.sim = Simulation(self.level, seed=self.seed, controller=_Driven(), brake=self.options.brake)
         m = self.sim._metrics
         self._trips = m.trips.copy()
-        self._contacts = m.book.episodes_per_robot()
+        self._book = self.sim.contacts
+        self._contacts = self._book.episodes_per_robot().copy()  # counted on from here (_new_contacts)
+        self._counted = self._book.count
         self._battery = self.sim.battery.copy()
         self._depleted = self.sim.depleted.copy()
         self.state = self.sim.team_state()
+        if self.obstacles is None:  # the same obstacles as the TeamState's, with the world as the points' region
+            from ..sense import Obstacles
+
+            st, lv = self.state, self.level
+            self.obstacles = obs = Obstacles(st.obstacles, st.obstacle_radii, st.shaped_obstacles,
+                                             bounds=(-1.0, -1.0, lv.width + 1.0, lv.height + 1.0))
+            # circles only: each obstacle's observation fields (x, y, radius, present), to gather by index
+            self._obstacle_rows = None if obs.shaped else \
+                np.column_stack([obs.centres, obs.disc_radii, np.ones(len(obs))])
         self._dist = self._target_distance(self.state)
         self.snap = self.sim.snapshot()
         if self.options.render_mode == "rgb_array":
@@ -231,24 +251,41 @@ class Core:
         self.snap = sim.step(self.command(action))
         if self.renderer is not None:
             self.renderer.observe(self.snap)
-        m = sim._metrics
-        trips = m.trips.copy()
-        contacts = m.book.episodes_per_robot()
+        trips = sim._metrics.trips.copy()
+        new_contacts = self._new_contacts()
         battery = sim.battery
         self.state = st = sim.team_state()  # with the next step's mode switches made (idempotent)
-        dist = self._target_distance(st)
-        reward = self.w_trip * (trips - self._trips) + self.w_contact * (contacts - self._contacts)
+        reward = self.w_trip * (trips - self._trips) + self.w_contact * new_contacts
         depleted = sim.depleted.copy()
         if self.w_depleted:
             reward += self.w_depleted * (depleted & ~self._depleted)
         if self.w_energy:
             reward += self.w_energy * np.maximum(self._battery - battery, 0.0)
-        if self.w_progress:
+            self._battery = battery.copy()
+        if self.w_progress:  # (the distances are only needed for this term)
+            dist = self._target_distance(st)
             same = st.targets == self._targets
             reward += self.w_progress * np.where(same, self._dist - dist, 0.0)
-        self._trips, self._contacts, self._battery, self._depleted, self._dist = trips, contacts, battery.copy(), \
-            depleted, dist
+            self._dist = dist
+        self._trips, self._depleted = trips, depleted
         return self.observe(st), reward, depleted, sim.step_count >= self.max_steps
+
+    def _new_contacts(self) -> np.ndarray:
+        """Contact episodes each robot entered during the step, ``(N,)`` int64, added to the running
+        count: the book's rows are only ever appended and never change their robots, so the new
+        rows alone say it (the same counts as ``ContactBook.episodes_per_robot``, without a pass
+        over every episode so far)."""
+        book, start = self._book, self._counted
+        end = book.count
+        if end == start:
+            return self._no_contacts
+        rows = slice(start, end)
+        b = book.column_at("b", rows)
+        new = np.bincount(book.column_at("a", rows), minlength=self.n)
+        new += np.bincount(b[book.column_at("kind", rows) == 0], minlength=self.n)  # robot-robot: both robots
+        self._contacts += new
+        self._counted = end
+        return new
 
     def _target_distance(self, st: TeamState) -> np.ndarray:
         self._targets = st.targets.copy()
@@ -261,34 +298,49 @@ class Core:
         """Every robot's observation, ``(N, obs_dim)`` float32 (module docstring)."""
         n = self.n
         out = np.zeros((n, self.obs_dim), dtype=np.float32)
-        out[:, 0:2] = st.positions
-        out[:, 2:4] = st.velocities
+        pos, vel = st.positions, st.velocities
+        rows = self._robot_rows  # (N, 5): x, y, vx, vy, 1
+        rows[:, 0:2] = pos
+        rows[:, 2:4] = vel
+        out[:, 0:4] = rows[:, 0:4]
         out[:, 4] = st.batteries / 100.0
-        out[:, 5:7] = st.target_positions - st.positions
+        out[:, 5:7] = st.target_positions - pos
         out[:, 7] = st.busy
         out[:, 8] = st.to_charger
         col = OWN
+        obstacles = self.obstacles
         if self.k_obs:
             k = self.k_obs
-            idx, off, _ = st.nearest_obstacles(k)
-            block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
-            block[..., 0:2] = off
-            radii = st.obstacle_disc_radii
-            if len(radii):
-                have = idx >= 0
-                block[..., 2] = radii[idx] * have
-                block[..., 3] = have
+            if self._obstacle_rows is not None and len(obstacles) >= k:  # circles, k for every robot
+                # each neighbour's row (x, y, radius, 1), then its x, y relative to the robot's
+                block = self._obstacle_rows[nearest_obstacle_ids(pos, k, obstacles)]  # (N, k, 4)
+                block[..., 0:2] -= pos[:, None, :]
+                out[:, col:col + OBSTACLE_FIELDS * k] = block.reshape(n, OBSTACLE_FIELDS * k)
+            else:
+                idx, off, _ = nearest_obstacles(pos, k, obstacles)  # as st.nearest_obstacles(k)
+                block = out[:, col:col + OBSTACLE_FIELDS * k].reshape(n, k, OBSTACLE_FIELDS)  # a view into out
+                block[..., 0:2] = off
+                radii = obstacles.disc_radii
+                if len(radii):
+                    have = idx >= 0
+                    block[..., 2] = radii[idx] * have
+                    block[..., 3] = have
             col += OBSTACLE_FIELDS * k
         if self.k_rob:
             k = self.k_rob
-            idx, off, _ = st.nearest_robots(k)
-            block = out[:, col:col + ROBOT_FIELDS * k].reshape(n, k, ROBOT_FIELDS)
-            block[..., 0:2] = off
-            if n > 1:
-                have = idx >= 0
-                block[..., 2:4] = (st.velocities[idx] - st.velocities[:, None, :]) * have[..., None]
-                block[..., 4] = have
-        np.clip(out, self._low, self._high, out=out)
+            if n > k:  # k other robots for each: their rows (x, y, vx, vy, 1) less the robot's own
+                block = rows[nearest_ids(pos, k, exclude_self=True)]  # (N, k, 5), as st.nearest_robots(k)
+                block[..., 0:4] -= rows[:, None, 0:4]
+                out[:, col:col + ROBOT_FIELDS * k] = block.reshape(n, ROBOT_FIELDS * k)
+            else:
+                idx, off, _ = st.nearest_robots(k)
+                block = out[:, col:col + ROBOT_FIELDS * k].reshape(n, k, ROBOT_FIELDS)
+                block[..., 0:2] = off
+                if n > 1:
+                    have = idx >= 0
+                    block[..., 2:4] = (vel[idx] - vel[:, None, :]) * have[..., None]
+                    block[..., 4] = have
+        np.clip(out, self._low_rows, self._high_rows, out=out)
         return out
 
     def obs_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -323,12 +375,16 @@ class Core:
 
     # -- info and rendering -------------------------------------------------------------------
 
-    def infos(self) -> list[dict]:
-        """Each robot's info: its mode's name, battery (percent), trips and contacts so far."""
-        names = [MODES[k] for k in self.state.modes.tolist()]
+    def infos(self, agents, rows=None) -> dict:
+        """Each agent's info, keyed by ``agents`` (the robots of ``rows``, default every robot in
+        order): its mode's name, battery (percent), trips and contacts so far."""
+        names = self.state.modes.tolist()
+        battery, trips, contacts = self.sim.battery.tolist(), self._trips.tolist(), self._contacts.tolist()
+        if rows is not None:
+            names, battery, trips, contacts = ([x[i] for i in rows] for x in (names, battery, trips, contacts))
         # trips and contacts as counted by the last reset or step (the metrics' own numbers)
-        return [{"mode": a, "battery": b, "trips": t, "contacts": c} for a, b, t, c in
-                zip(names, self.sim.battery.tolist(), self._trips.tolist(), self._contacts.tolist())]
+        return {a: {"mode": MODES[m], "battery": b, "trips": t, "contacts": c} for a, m, b, t, c in
+                zip(agents, names, battery, trips, contacts)}
 
     def team_info(self) -> dict:
         t = self.sim._metrics
