@@ -122,7 +122,7 @@ def convex_parts(vertices) -> list[list[tuple[float, float]]]:
             break
         else:
             break  # no ear found (self-intersecting input): give up on the rest
-    if len(idx) == 3:
+    if len(idx) == 3 and cross(*(v[j] for j in idx)) > 1e-12:  # (three collinear corners cover nothing)
         tris.append([v[j] for j in idx])
     return tris
 
@@ -168,6 +168,6 @@ def thin_size(obstacle) -> float:
         t = np.array(tri)
         sides = np.hypot(*(t - np.roll(t, -1, axis=0)).T).sum()
         area = abs(polygon_area(t))
-        if sides > 0:
+        if sides > 0 and area > 0:
             best = min(best, 2.0 * area / sides)
     return float(best)

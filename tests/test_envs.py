@@ -207,6 +207,32 @@ def test_rewards_count_trips_contacts_and_energy(make_level):
     assert total["r2"] == pytest.approx(-0.1 * sum(m["r2"]["contacts"].values()) - drained["r2"], abs=1e-6)
 
 
+def test_progress_pays_distance_gained_and_nothing_when_the_target_changes(make_level):
+    """The progress term: the distance gained toward an unchanged target; the step in which a
+    robot's target changes (it arrived and turned) earns nothing for progress."""
+    lv = make_level({"controller.safety": "none"}, chargers=[],
+                    robots=[{"id": "r1", "x": 5.0, "y": 10.0, "radius": 0.2, "battery": 100}])
+    env = E.parallel_env(level=lv, rewards={"trip": 0.0, "contact": 0.0, "energy": 0.0, "depleted": 0.0,
+                                            "progress": 1.0}, max_steps=400)
+    env.reset(seed=0)
+    switched = 0
+    for _ in range(400):
+        st = env.team_state()
+        before_t, before_d = int(st.targets[0]), float(np.hypot(*(st.target_positions[0] - st.positions[0])))
+        to = st.target_positions[0] - st.positions[0]
+        _, r, _, _, _ = env.step({"r1": to / max(np.hypot(*to), 1e-9)})
+        st = env.team_state()
+        after_d = float(np.hypot(*(st.target_positions[0] - st.positions[0])))
+        if int(st.targets[0]) != before_t:
+            switched += 1
+            assert r["r1"] == 0.0
+        else:
+            assert r["r1"] == pytest.approx(before_d - after_d, abs=1e-9)
+        if not env.agents:
+            break
+    assert switched >= 2  # at the goal, then at home
+
+
 def test_a_nan_action_is_a_clear_error():
     env = E.gym_env()
     env.reset(seed=0)

@@ -137,3 +137,17 @@ def test_the_json_schema_knows_the_shapes():
     d["obstacles"][1] = {k: v for k, v in WALL.items() if k != "thickness"}
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(d, json_schema())
+
+
+def test_three_collinear_corners_leave_no_empty_triangle(make_level):
+    """A notch whose corners line up with a third: the triangles cover the polygon, none has zero
+    area, and the level loads and runs (its thinnest size is not 0)."""
+    pts = [[12, 3], [15, 3], [15, 6], [13.5, 4.5], [12, 6]]
+    tris = shapes.convex_parts(pts)
+    areas = [abs(shapes.polygon_area(t)) for t in tris]
+    assert min(areas) > 0 and sum(areas) == pytest.approx(abs(shapes.polygon_area(pts)))
+    lv = make_level(obstacles=[{"id": "notch", "shape": "polygon", "points": pts}])
+    assert shapes.thin_size(lv.obstacles[0]) > 0
+    sim = Simulation(lv, seed=0)
+    for _ in range(5):
+        sim.step()

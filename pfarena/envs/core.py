@@ -263,8 +263,8 @@ class Core:
             reward += self.w_energy * np.maximum(self._battery - battery, 0.0)
             self._battery = battery.copy()
         if self.w_progress:  # (the distances are only needed for this term)
+            same = st.targets == self._targets  # (before _target_distance keeps this step's targets)
             dist = self._target_distance(st)
-            same = st.targets == self._targets
             reward += self.w_progress * np.where(same, self._dist - dist, 0.0)
             self._dist = dist
         self._trips, self._depleted = trips, depleted
