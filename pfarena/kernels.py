@@ -349,3 +349,26 @@ def _brake_matrix(v, out, allowed, res):  # pragma: no cover - compiled
             res[a, 0] *= ratio
             res[a, 1] *= ratio
     return True
+
+
+def _path_lengths(p, rows, stack, h, reach, out):  # pragma: no cover - compiled
+    """:meth:`NavGrid.path_lengths_to_each`: ``out[k, t]`` the least of ``stack[rows[t]]`` plus the
+    straight line to the cell's centre, over the cells within ``reach`` of point ``p[k]``'s cell.
+    (:meth:`NavGrid.path_lengths` is the case of one row per point.)"""
+    ny, nx = stack.shape[1], stack.shape[2]
+    for k in range(p.shape[0]):
+        px, py = p[k, 0], p[k, 1]
+        i0 = min(max(np.intp(px / h), 0), nx - 1)
+        j0 = min(max(np.intp(py / h), 0), ny - 1)
+        for t in range(out.shape[1]):
+            f = rows[k, t]
+            best = np.inf
+            for dj in range(-reach, reach + 1):
+                j = min(max(j0 + dj, 0), ny - 1)
+                cy = (j + 0.5) * h - py
+                for di in range(-reach, reach + 1):
+                    i = min(max(i0 + di, 0), nx - 1)
+                    v = stack[f, j, i] + math.hypot((i + 0.5) * h - px, cy)
+                    if v < best:
+                        best = v
+            out[k, t] = best

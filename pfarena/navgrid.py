@@ -220,6 +220,11 @@ class NavGrid:
         if not len(p):
             return np.zeros(0)
         stack, rows = self._f64.rows_for(targets)
+        fast = kernels.kernel("path_lengths")
+        if fast is not None:  # the same sums and the same least, one compiled call
+            out = np.empty((len(p), 1))
+            fast(p, rows.reshape(-1, 1), stack, float(self.h), 2, out)
+            return out[:, 0]
         jj, ii, step = self._near_cells(p)
         return (stack[rows[:, None], jj, ii] + step).min(axis=1)
 
@@ -231,6 +236,11 @@ class NavGrid:
         if not len(p) or not len(t):
             return np.zeros((len(p), len(t)))
         stack, rows = self._f64.rows_for(t)
+        fast = kernels.kernel("path_lengths")
+        if fast is not None:
+            out = np.empty((len(p), len(t)))
+            fast(p, np.broadcast_to(rows, (len(p), len(t))), stack, float(self.h), 2, out)
+            return out
         jj, ii, step = self._near_cells(p)
         d = stack[rows[None, :, None], jj[:, None, :], ii[:, None, :]]  # (K, T, 25)
         return (d + step[:, None, :]).min(axis=2)

@@ -160,3 +160,18 @@ def test_small_team_field_matches_numpy(overrides, size):
         if fast_allowed is not None:
             assert fast_allowed.tobytes() == ctrl._matrix.tobytes()
         ctrl._kernels = kept
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_path_lengths_match_numpy(seed, numpy_only):
+    lv = random_level(30, 25, seed)
+    grid = NavGrid(lv)
+    rng = np.random.default_rng(seed)
+    p, _ = _segments(grid, rng, 4_000)
+    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals, *lv.chargers)])
+    t = places[rng.integers(0, len(places), len(p))]
+    fast, fast_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
+    numpy_only()
+    slow, slow_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
+    assert np.isfinite(slow).mean() > 0.5 and np.isinf(slow).any()  # reachable and cut-off points both
+    assert fast.tobytes() == slow.tobytes() and fast_each.tobytes() == slow_each.tobytes()
