@@ -372,3 +372,17 @@ def _path_lengths(p, rows, stack, h, reach, out):  # pragma: no cover - compiled
                     if v < best:
                         best = v
             out[k, t] = best
+
+
+def _max_abs(a, b):  # pragma: no cover - compiled
+    """``max(abs(a).max(), abs(b).max())`` of two float64 arrays ``(N, 2)`` (NaN if either holds one)."""
+    m = 0.0
+    for arr in (a, b):
+        for k in range(arr.shape[0]):
+            for j in range(arr.shape[1]):
+                x = abs(arr[k, j])
+                if x != x:
+                    return np.nan
+                if x > m:
+                    m = x
+    return m

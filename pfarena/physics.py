@@ -43,7 +43,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
-from . import shapes
+from . import kernels, shapes
 from .contacts import KINDS, ContactBook
 from .level import Level
 
@@ -342,7 +342,12 @@ class World:
         if not self.n:
             return self.substeps
         # cheap bound first: |v| <= sqrt(2) * max |component|
-        bound = 1.4142135623730951 * max(float(np.abs(v).max()), float(np.abs(velocity_command).max()))
+        fast = kernels.kernel("max_abs")
+        if fast is not None:
+            top = fast(v, np.ascontiguousarray(velocity_command, dtype=np.float64))
+        else:
+            top = max(float(np.abs(v).max()), float(np.abs(velocity_command).max()))
+        bound = 1.4142135623730951 * top
         if bound * self.dt <= self.max_travel * self.substeps:
             return self.substeps
         peak2 = max(float(np.einsum("ij,ij->i", v, v).max()),

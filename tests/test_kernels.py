@@ -175,3 +175,13 @@ def test_path_lengths_match_numpy(seed, numpy_only):
     slow, slow_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
     assert np.isfinite(slow).mean() > 0.5 and np.isinf(slow).any()  # reachable and cut-off points both
     assert fast.tobytes() == slow.tobytes() and fast_each.tobytes() == slow_each.tobytes()
+
+
+def test_max_abs_matches_numpy():
+    rng = np.random.default_rng(3)
+    fast = kernels.kernel("max_abs")
+    for _ in range(50):
+        a, b = rng.normal(0, 10, (int(rng.integers(1, 40)), 2)), rng.normal(0, 10, (int(rng.integers(1, 40)), 2))
+        assert fast(a, b) == max(float(np.abs(a).max()), float(np.abs(b).max()))
+    a[0, 1] = np.nan
+    assert np.isnan(fast(a, b))
