@@ -25,7 +25,11 @@ kept :data:`PLACE_CLEARANCE` from every obstacle's surface and every wall where 
 (:func:`place_candidates`), because a place is where some twenty robots meet, arriving and leaving
 at once: one wedged between an obstacle and a wall, or tucked against an obstacle, can be reached
 from one side only, and the crowd in front of it takes in a robot every few hundred steps instead
-of every few. Obstacles keep a clearance of ``2 r_robot + 0.2``
+of every few. **Wide ways to places**: where the level has room, places also lie in the largest
+free component of a map whose obstacles are inflated by a further :data:`GAP_MARGIN` / 2
+(:func:`wide_component`), so none sits in a room reached only through gaps narrower than a robot
+diameter plus :data:`GAP_MARGIN`; robots sent to a charger there stalled in the gaps again and
+again and ran flat on the way. Obstacles keep a clearance of ``2 r_robot + 0.2``
 between each other (found with a uniform-grid hash) so that corridors exist.
 
 Cost: numpy over cells and lattice points; one Python iteration per obstacle (with O(1)
@@ -48,6 +52,9 @@ PLACE_SPACING_MIN = 3.0
 #: Clearance (world units) kept between a place and any obstacle surface or wall, where there is room
 #: (:func:`place_candidates`).
 PLACE_CLEARANCE = 1.5
+#: Width (world units) beyond a robot's diameter that the gaps on a place's way to the open part of
+#: the world must have, where the level has room (:func:`wide_component`).
+GAP_MARGIN = 0.5
 #: Most grid cells the reachability map may use (the cell side grows to respect it).
 MAX_CELLS = 4_000_000
 
@@ -131,6 +138,16 @@ def largest_component(blocked: np.ndarray) -> np.ndarray:
     sizes = np.bincount(labels.ravel(), minlength=count + 1)
     sizes[0] = 0
     return labels == int(np.argmax(sizes))
+
+
+def wide_component(width: float, height: float, obstacles: np.ndarray, robot_r: float, h: float,
+                   margin: float = GAP_MARGIN) -> np.ndarray:
+    """Bool map ``(ny, nx)`` (cell side ``h``): the largest free component when every gap must let
+    through a robot of diameter ``2 robot_r + margin`` (obstacles and walls inflated by
+    ``robot_r + margin / 2``). Its cells are the open part of the world that a crowd can reach
+    without squeezing through a gap narrower than that; a corner room behind such gaps is not in it."""
+    blocked, _ = occupancy(width, height, obstacles, robot_r + 0.5 * margin, cell=h)
+    return largest_component(blocked)
 
 
 def _cells_of(points: np.ndarray, h: float, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -306,7 +323,12 @@ def random_level(n_robots: int, n_obstacles: int, seed: int, size: float | tuple
                             f"{width:g} x {height:g} world with {n_obstacles} obstacles; use a larger --size")
     order = pts[rng.permutation(len(pts))]
     n_places = n_h + n_g + n_c
-    roomy = np.flatnonzero(place_candidates(order, width, height, obstacles, robot_radius, n_places))
+    ok = place_candidates(order, width, height, obstacles, robot_radius, n_places)
+    wide = wide_component(width, height, obstacles, robot_radius, h)
+    j, i = _cells_of(order, h, wide.shape)
+    if np.count_nonzero(ok & wide[j, i]) >= n_places:  # else too crowded to be choosy
+        ok &= wide[j, i]
+    roomy = np.flatnonzero(ok)
     pick = roomy[_spread(order[roomy], n_places, place_spacing(width, height, n_places))]
     places = order[pick]
     rest = np.ones(len(order), dtype=bool)
