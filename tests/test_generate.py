@@ -177,3 +177,54 @@ def test_suite_levels_that_trapped_robots_now_pass(n, m, seed):
     row = run_one(SuiteTask(n, m, seed))
     assert row["status"] == "ok", row["error"]
     assert row["stuck"] == 0 and row["no_trip"] == 0 and row["check"], row
+
+
+def test_wide_component_leaves_out_a_room_behind_narrow_gaps():
+    """A corner room closed off by obstacles with 0.7-unit gaps (a robot of diameter 0.4 fits, but
+    not with GAP_MARGIN to spare) is free space reachable on the plain map, and not on the wide one."""
+    from pfarena.generate import GAP_MARGIN, largest_component, wide_component
+
+    # a quarter ring of obstacles around the top-right corner of a 20 x 20 world, 0.7 apart
+    r, R, gap = 1.0, 6.0, 0.7
+    step = 2 * math.asin((2 * r + gap) / (2 * R))
+    angles = np.arange(math.pi - 0.1, 1.5 * math.pi + 0.1 + step, step)
+    ring = np.array([[20 + R * math.cos(a), 20 + R * math.sin(a), r] for a in angles])
+    ring = ring[(ring[:, 0] > -1) & (ring[:, 1] > -1)]
+    blocked, h = occupancy(20, 20, ring, 0.2)
+    plain = largest_component(blocked)
+    wide = wide_component(20, 20, ring, 0.2, h)
+    room = (int(18 / h), int(18 / h))  # inside the ring, near the corner
+    hall = (int(5 / h), int(5 / h))
+    assert plain[room] and plain[hall]  # the gaps let a lone robot through
+    assert wide[hall] and not wide[room]
+    # one gap widened to a diameter plus the margin (and a cell either side) lets the room in
+    ring2 = ring.copy()
+    mid = len(ring2) // 2
+    ring2[mid:mid + 2, 2] -= 0.5 * GAP_MARGIN + 2 * h
+    assert wide_component(20, 20, ring2, 0.2, h)[room]
+
+
+@pytest.mark.parametrize("n, m, seed", [(20, 40, 11), (50, 40, 11), (200, 40, 13)])
+def test_places_are_reached_through_wide_gaps(n, m, seed):
+    """Every place lies on the wide map's largest component (20 x 40 seed 11 once put its only
+    charger in a corner room behind 0.67-0.9 gaps)."""
+    from pfarena.generate import wide_component
+
+    lv = random_level(n, m, seed)
+    obs = np.array([[o.x, o.y, o.radius] for o in lv.obstacles])
+    r = max(rb.radius for rb in lv.robots)
+    _, h = occupancy(lv.width, lv.height, obs, r)
+    wide = wide_component(lv.width, lv.height, obs, r, h)
+    for q in [*lv.homes, *lv.goals, *lv.chargers]:
+        assert wide[int(q.y / h), int(q.x / h)], f"{q.id} at ({q.x}, {q.y}) is behind narrow gaps"
+
+
+@pytest.mark.slow
+def test_charger_behind_narrow_gaps_no_longer_strands_robots():
+    """20 x 40 seed 11: with its charger in the corner room behind narrow gaps, 4 robots ran flat
+    and 4 were stuck; with the charger in the open, none."""
+    from pfarena.suite import SuiteTask, run_one
+
+    row = run_one(SuiteTask(20, 40, 11))
+    assert row["status"] == "ok", row["error"]
+    assert row["depleted"] == 0 and row["stuck"] == 0, row
