@@ -536,6 +536,16 @@ class Controller:
             return velocity
         oi, onorm, oclear, wclear, ri, rj, rdiff, rd = self._pairs
         n = len(velocity)
+        fast = kernels.kernel("brake_pairs")
+        if fast is not None:  # the same constraints, corrections and sums, one compiled call
+            v = np.ascontiguousarray(velocity, dtype=np.float64)
+            out = np.empty_like(v)
+            walls = wclear is not None
+            ok = fast(v, oi, np.ascontiguousarray(onorm), oclear, wclear if walls else np.zeros((n, 4)), ri, rj,
+                      np.ascontiguousarray(rdiff), rd, self.robot_r, float(self.brake_reach), float(self.brake_reach_rr),
+                      float(self.margin), BRAKE_FRACTION / self.dt,
+                      2.0 * self.accel if math.isfinite(self.accel) else -1.0, walls, out)
+            return out if ok else velocity
         # Constraints: robot index, unit normal toward the thing, clearance left, share of it.
         idx, nrm, clr, share = [], [], [], []
         if len(oi):

@@ -386,3 +386,81 @@ def _max_abs(a, b):  # pragma: no cover - compiled
                 if x > m:
                     m = x
     return m
+
+
+def _brake_pairs(v, oi, onorm, oclear, wclear, ri, rj, rdiff, rd, robot_r, reach, reach_rr, margin, c_brake,
+                 accel2, walls, out):  # pragma: no cover - compiled
+    """:meth:`Controller.safe_velocity` on the pair lists of the last field (big teams): the
+    constraints in the same order (obstacle pairs, walls row by row, robot pairs), each robot's
+    corrections summed in that order (as ``bincount``). Writes ``out`` ``(N, 2)`` and returns True,
+    or False when there is no constraint at all (``out`` untouched)."""
+    n = v.shape[0]
+    sx = np.zeros(n)
+    sy = np.zeros(n)
+    ratio = np.ones(n)
+    count = 0
+    any_excess = False
+    for rnd in range(2):  # 0: the excess along each normal; 1: the scale-down where several interact
+        for q in range(3):
+            m = oi.shape[0] if q == 0 else (n * 4 if q == 1 else ri.shape[0])
+            if q == 1 and not walls:
+                m = 0
+            for e in range(m):
+                if q == 0:
+                    c = oclear[e]
+                    if not c <= reach:
+                        continue
+                    a = oi[e]
+                    nx, ny = -onorm[e, 0], -onorm[e, 1]
+                    share = 1.0
+                elif q == 1:
+                    a, k = e // 4, e % 4
+                    c = wclear[a, k]
+                    if not c <= reach:
+                        continue
+                    nx = -1.0 if k == 0 else (1.0 if k == 1 else 0.0)
+                    ny = -1.0 if k == 2 else (1.0 if k == 3 else 0.0)
+                    nx, ny = (-0.0 if k >= 2 else nx), (-0.0 if k < 2 else ny)
+                    share = 1.0
+                else:
+                    a = ri[e]
+                    c = (rd[e] - robot_r[a]) - robot_r[rj[e]]
+                    if not c <= reach_rr:
+                        continue
+                    if rd[e] > 0:
+                        nx, ny = -rdiff[e, 0] / rd[e], -rdiff[e, 1] / rd[e]
+                    else:
+                        nx, ny = 0.0, 0.0
+                    share = 0.5
+                cm = max(c - margin, 0.0)
+                allowed = cm * c_brake
+                if accel2 >= 0.0:
+                    allowed = min(allowed, math.sqrt(cm * share * accel2))
+                allowed *= share
+                if rnd == 0:
+                    count += 1
+                    ap = v[a, 0] * nx + v[a, 1] * ny
+                    x = max(ap - allowed, 0.0)
+                    if x != 0.0:
+                        any_excess = True
+                    sx[a] += x * nx
+                    sy[a] += x * ny
+                else:
+                    ap = out[a, 0] * nx + out[a, 1] * ny
+                    if ap > allowed * (1.0 + 1e-9):
+                        ratio[a] = min(ratio[a], allowed / ap)
+        if rnd == 0:
+            if count == 0:
+                return False
+            for a in range(n):
+                out[a, 0] = v[a, 0]
+                out[a, 1] = v[a, 1]
+            if not any_excess:
+                return True
+            for a in range(n):
+                out[a, 0] = out[a, 0] - sx[a]
+                out[a, 1] = out[a, 1] - sy[a]
+    for a in range(n):
+        out[a, 0] *= ratio[a]
+        out[a, 1] *= ratio[a]
+    return True

@@ -72,7 +72,7 @@ import numpy as np
 from pfarena.generate import random_level
 from pfarena.level import load_level
 from pfarena.sim import Simulation
-lv = load_level(sys.argv[1]) if sys.argv[1].endswith(".json") else random_level(20, 40, 1)
+lv = load_level(sys.argv[1]) if sys.argv[1].endswith(".json") else random_level(*map(int, sys.argv[1].split("x")), 1)
 sim = Simulation(lv, seed=0)
 h = hashlib.sha256()
 for _ in range(int(sys.argv[2])):
@@ -83,7 +83,7 @@ print(json.dumps({"hash": h.hexdigest(), "trips": m["totals"]["trips"]}))
 """
 
 
-@pytest.mark.parametrize("level, steps", [("levels/paper.json", 600), ("generated", 400)])
+@pytest.mark.parametrize("level, steps", [("levels/paper.json", 600), ("20x40", 400), ("200x40", 200)])
 def test_runs_are_the_same_without_numba(level, steps):
     """A whole run, its every position bit for bit, with the kernels and with numpy alone."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -185,3 +185,28 @@ def test_max_abs_matches_numpy():
         assert fast(a, b) == max(float(np.abs(a).max()), float(np.abs(b).max()))
     a[0, 1] = np.nan
     assert np.isnan(fast(a, b))
+
+
+@pytest.mark.parametrize("overrides", [{}, {"field.wall_factor": 0.0}, {"field.robot_amplitude_factor": 0.0}])
+def test_big_team_brake_matches_numpy(overrides):
+    """The brake on pair lists (teams too big for the matrix path) against the numpy one."""
+    from pfarena import controller as C
+
+    lv = random_level(120, 60, seed=2).with_overrides(overrides)
+    ctrl = C.Controller(lv, accel=2.0)
+    assert not ctrl.matrix
+    rng = np.random.default_rng(1)
+    n = len(lv.robots)
+    for trial in range(4):
+        p = rng.uniform(-0.3, [lv.width + 0.3, lv.height + 0.3], (n, 2))
+        p[1] = p[0] + [0.3, 0.0] if trial else p[1]  # two robots nearly touching
+        att = rng.uniform(0, lv.width, (n, 1, 2))
+        ctrl.gradients(p, att, np.full((n, 1), 0.05), np.ones((n, 1)))
+        v = rng.normal(0.0, 3.0, (n, 2))
+        fast = ctrl.safe_velocity(v)
+        kernel, C.kernels.kernel = C.kernels.kernel, (lambda name: None)
+        try:
+            slow = ctrl.safe_velocity(v)
+        finally:
+            C.kernels.kernel = kernel
+        assert not np.array_equal(slow, v) and fast.tobytes() == slow.tobytes()
