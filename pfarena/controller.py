@@ -132,6 +132,7 @@ class Controller:
         self._pairs = None
         self._matrix = None
         self._kernels = None  # the compiled matrix path (_matrix_setup)
+        self._tree = self._tree_of = None  # the KD-tree of the positions, and a copy of them
 
     # -- the terms -----------------------------------------------------------------------------
 
@@ -171,6 +172,15 @@ class Controller:
 
     # -- neighbours ------------------------------------------------------------------------------
 
+    def _positions_tree(self, positions: np.ndarray):
+        """One KD-tree of this step's robot positions, for both pair searches (built on first use)."""
+        t = self._tree_of
+        if t is None or t.shape != positions.shape or not np.array_equal(t, positions):
+            from scipy.spatial import cKDTree
+
+            self._tree, self._tree_of = cKDTree(positions), np.array(positions, dtype=np.float64)
+        return self._tree
+
     def _obstacle_pairs(self, positions: np.ndarray):
         """Robot-obstacle pairs within ``obs_search`` of each other's centres: ``(i, j, diff, d)``."""
         m = len(self.obstacles)
@@ -187,7 +197,7 @@ class Controller:
 
         if self._obs_tree is None:
             self._obs_tree = cKDTree(self.obstacles)
-        tree = cKDTree(positions)
+        tree = self._positions_tree(positions)
         sdm = tree.sparse_distance_matrix(self._obs_tree, self.obs_search, output_type="ndarray")
         i = sdm["i"].astype(np.intp)
         j = sdm["j"].astype(np.intp)
@@ -247,7 +257,7 @@ class Controller:
             np.fill_diagonal(mask, False)
             i, j = np.nonzero(mask)
             return i, j, diff[i, j], np.sqrt(d2[i, j])
-        i, j = F.neighbour_pairs(positions, self.rob_search)
+        i, j = F.neighbour_pairs(positions, self.rob_search, self._positions_tree(positions))
         diff = np.take(positions, i, axis=0) - np.take(positions, j, axis=0)
         return i, j, diff, np.sqrt(np.einsum("pj,pj->p", diff, diff))
 
