@@ -368,7 +368,10 @@ def _path_lengths(p, rows, stack, h, reach, out):  # pragma: no cover - compiled
                 cy = (j + 0.5) * h - py
                 for di in range(-reach, reach + 1):
                     i = min(max(i0 + di, 0), nx - 1)
-                    v = stack[f, j, i] + math.hypot((i + 0.5) * h - px, cy)
+                    v = stack[f, j, i]
+                    if not v < best:  # the line to the cell only adds (v + step >= v): cannot win
+                        continue
+                    v = v + math.hypot((i + 0.5) * h - px, cy)
                     if v < best:
                         best = v
             out[k, t] = best
