@@ -43,7 +43,12 @@ def kernel(name: str):
     if fn is None:
         if not enabled():
             return None
-        fn = _state[name] = _state["numba"].njit(cache=True, nogil=True)(globals()["_" + name])
+        njit, py = _state["numba"].njit, globals()["_" + name]
+        try:
+            fn = njit(cache=True, nogil=True)(py)
+        except RuntimeError:  # no writable place for numba's cache: compile in each process instead
+            fn = njit(nogil=True)(py)
+        _state[name] = fn
     return fn
 
 
