@@ -19,8 +19,9 @@ independent breadth-first search.
 **No overlap.** Spawns and places are drawn from a jittered lattice of pitch
 ``P = 2 r_robot + gap``; each lattice point moves by at most ``(P - 2 r_robot) / 2`` per axis, so any
 two chosen points are at least ``2 r_robot`` apart. **Places apart**: homes, goals and chargers are
-also kept :func:`place_spacing` apart (half the side of the square each would have to itself, at
-least 3 units), so no goal sits next to a home or a charger. **Room around places**: a place is also
+also kept :func:`place_spacing` apart (:data:`PLACE_SPACING_SHARE` of the side of the square each
+would have to itself, at least 3 units), so no goal sits next to a home or a charger and the crowds
+at two places do not merge into one. **Room around places**: a place is also
 kept :data:`PLACE_CLEARANCE` from every obstacle's surface and every wall where the level has room
 (:func:`place_candidates`), because a place is where some twenty robots meet, arriving and leaving
 at once: one wedged between an obstacle and a wall, or tucked against an obstacle, can be reached
@@ -49,6 +50,11 @@ OBSTACLE_RADIUS = (0.6, 1.4)
 BATTERY = (50.0, 100.0)
 #: The least spacing between two places of a random level (world units), however crowded.
 PLACE_SPACING_MIN = 3.0
+#: Places are kept this share of the side of the square each would have to itself apart. At 0.5,
+#: 200-robot levels with 40 obstacles could put a home, a goal and a charger within 3.7-5.1 units of
+#: each other in one plaza ringed by obstacles, whose through-traffic kept a home's robots out for
+#: the whole run (2 % stuck on seeds 10-14; 300 robots x 60 obstacles, seeds 0-3: 2.25 %).
+PLACE_SPACING_SHARE = 0.7
 #: Clearance (world units) kept between a place and any obstacle surface or wall, where there is room
 #: (:func:`place_candidates`).
 PLACE_CLEARANCE = 1.5
@@ -215,11 +221,12 @@ def _place_obstacles(rng: np.random.Generator, n: int, width: float, height: flo
 
 
 def place_spacing(width: float, height: float, n_places: int) -> float:
-    """Least distance :func:`random_level` keeps between two places (homes, goals, chargers): half
-    the side of the square each place would have to itself, at least :data:`PLACE_SPACING_MIN`.
+    """Least distance :func:`random_level` keeps between two places (homes, goals, chargers):
+    :data:`PLACE_SPACING_SHARE` of the side of the square each place would have to itself, at
+    least :data:`PLACE_SPACING_MIN` (the spacing shrinks where that many places do not fit).
     A goal next to a home (or a charger) makes trips of a step or two and a crowd that every other
     robot on its way there has to get through."""
-    return max(PLACE_SPACING_MIN, 0.5 * math.sqrt(width * height / max(1, n_places)))
+    return max(PLACE_SPACING_MIN, PLACE_SPACING_SHARE * math.sqrt(width * height / max(1, n_places)))
 
 
 def place_candidates(points: np.ndarray, width: float, height: float, obstacles: np.ndarray, robot_r: float,
