@@ -37,6 +37,20 @@ def enabled() -> bool:
     return _state["numba"] is not None
 
 
+def _deferring(compile_for_args):
+    """numba's compile-on-first-call (and its cache load) with Ctrl-C and SIGTERM held until it is
+    done: a signal raised inside numba's compiler leaves the kernel half-built ("no compiled object
+    yet"), so the command would fail instead of stopping cleanly. The dispatcher calls this only
+    when no compiled version fits the arguments, so a step pays nothing for it."""
+    from .output import signals_deferred
+
+    def deferred(*args, **kws):
+        with signals_deferred():
+            return compile_for_args(*args, **kws)
+
+    return deferred
+
+
 def kernel(name: str):
     """The compiled kernel ``name`` (a function ``_name`` of this module), or None without numba."""
     fn = _state.get(name)
@@ -48,6 +62,7 @@ def kernel(name: str):
             fn = njit(cache=True, nogil=True)(py)
         except RuntimeError:  # no writable place for numba's cache: compile in each process instead
             fn = njit(nogil=True)(py)
+        fn._compile_for_args = _deferring(fn._compile_for_args)
         _state[name] = fn
     return fn
 

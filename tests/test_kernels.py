@@ -210,3 +210,24 @@ def test_big_team_brake_matches_numpy(overrides):
         finally:
             C.kernels.kernel = kernel
         assert not np.array_equal(slow, v) and fast.tobytes() == slow.tobytes()
+
+
+def test_a_signal_during_compilation_is_held_until_the_kernel_is_built():
+    """Ctrl-C in the middle of numba's compiler is delivered once the kernel is built: the command
+    then stops as usual, and the kernel works (unheld, it was left half-built)."""
+    import signal
+
+    import numba
+
+    disp = numba.njit(kernels._max_abs)
+    real = disp._compile_for_args
+
+    def compiling(*args, **kws):
+        os.kill(os.getpid(), signal.SIGINT)  # lands while compiling
+        return real(*args, **kws)
+
+    disp._compile_for_args = kernels._deferring(compiling)
+    a, b = np.ones((3, 2)), -2.0 * np.ones((2, 2))
+    with pytest.raises(KeyboardInterrupt):
+        disp(a, b)
+    assert disp(a, b) == 2.0 and len(disp.signatures) == 1
