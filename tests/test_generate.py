@@ -169,9 +169,11 @@ def test_random_levels_use_straight_robot_repulsion():
 @pytest.mark.slow
 @pytest.mark.parametrize("n, m, seed", [(20, 40, 0), (50, 10, 9)])
 def test_suite_levels_that_trapped_robots_now_pass(n, m, seed):
-    """20 x 40 seed 0: a crowd swirled for 1,000+ steps in the pocket before a gap (6 robots stuck
-    with keep-right on); 50 x 10 seed 9: a goal in the slot between an obstacle and the wall took
-    in 17 robots in 3,000 steps (4 robots made no trip). Both now pass ``pfarena check``."""
+    """Two suite levels that once trapped robots pass ``pfarena check`` with no stuck robot and a
+    trip for every robot. When the test was written, 20 x 40 seed 0 had a crowd swirling for
+    1,000+ steps in the pocket before a gap (6 robots stuck with keep-right on) and 50 x 10 seed 9
+    a goal in the slot between an obstacle and the wall (17 arrivals in 3,000 steps, 4 robots with
+    no trip); the generator has since spread places further apart, so these are now other levels."""
     from pfarena.suite import SuiteTask, run_one
 
     row = run_one(SuiteTask(n, m, seed))
