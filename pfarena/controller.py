@@ -54,6 +54,8 @@ BRAKE_MARGIN = 0.25
 BRAKE_REACH_MAX = 50.0
 #: Up to this many robot x (obstacle + wall + robot) pairs, the field and the brake use dense matrices.
 MATRIX_LIMIT = 4096
+#: Unit normals from a robot toward the four walls (the brake's constraints).
+_TOWARD_WALLS = -F.WALL_NORMALS
 
 
 class Controller:
@@ -551,7 +553,8 @@ class Controller:
             v = np.ascontiguousarray(velocity, dtype=np.float64)
             out = np.empty_like(v)
             walls = wclear is not None
-            ok = fast(v, oi, np.ascontiguousarray(onorm), oclear, wclear if walls else np.zeros((n, 4)), ri, rj,
+            ok = fast(v, oi, np.ascontiguousarray(onorm), oclear, wclear if walls else np.zeros((n, 4)), _TOWARD_WALLS,
+                      ri, rj,
                       np.ascontiguousarray(rdiff), rd, self.robot_r, float(self.brake_reach), float(self.brake_reach_rr),
                       float(self.margin), BRAKE_FRACTION / self.dt,
                       2.0 * self.accel if math.isfinite(self.accel) else -1.0, walls, out)
@@ -567,7 +570,7 @@ class Controller:
         if wclear is not None:
             wi, wk = np.nonzero(wclear <= self.brake_reach)
             idx.append(wi)
-            nrm.append(-F.WALL_NORMALS[wk])
+            nrm.append(_TOWARD_WALLS[wk])
             clr.append(wclear[wi, wk])
             share.append(np.ones(len(wi)))
         if len(ri):

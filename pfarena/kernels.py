@@ -96,38 +96,16 @@ def _line_blocked(a, b, length, skip, h, blocked, out):  # pragma: no cover - co
                 break
 
 
-def _best_cells(p, rows, stack, h, reach, jj_out, ii_out, ok_out):  # pragma: no cover - compiled
-    """For each point ``p[k]``, the cell within ``reach`` cells of its own (row-major order, first
-    minimum) with the lowest value in ``stack[rows[k]]``: row ``jj_out``, column ``ii_out``, and
-    ``ok_out`` whether that value is finite (:meth:`NavGrid.downhill`)."""
-    ny, nx = stack.shape[1], stack.shape[2]
-    for k in range(p.shape[0]):
-        i0 = min(max(np.intp(p[k, 0] / h), 0), nx - 1)
-        j0 = min(max(np.intp(p[k, 1] / h), 0), ny - 1)
-        f = rows[k]
-        bj = min(max(j0 - reach, 0), ny - 1)
-        bi = min(max(i0 - reach, 0), nx - 1)
-        best = stack[f, bj, bi]
-        for dj in range(-reach, reach + 1):
-            j = min(max(j0 + dj, 0), ny - 1)
-            for di in range(-reach, reach + 1):
-                i = min(max(i0 + di, 0), nx - 1)
-                v = stack[f, j, i]
-                if v < best:
-                    best, bj, bi = v, j, i
-        jj_out[k] = bj
-        ii_out[k] = bi
-        ok_out[k] = np.isfinite(best)
-
-
-def _guide_points(p, t, rows, stack, frows, h, reach, out):  # pragma: no cover - compiled
-    """:meth:`NavGrid.guide_points`: for each robot ``r`` of ``rows``, at ``p[r]`` with target
-    ``t[r]`` (field ``frows[r]`` of ``stack``), write into ``out[r]`` the point as far away as the
-    target along the heading to the best cell within ``reach`` (as :func:`_best_cells`), where
-    there is one; return how many."""
+def _headings(p, t, sel, stack, frows, h, reach, heading, point):  # pragma: no cover - compiled
+    """:meth:`NavGrid.downhill` and :meth:`NavGrid.guide_points`: for each robot ``r`` of ``sel``
+    at ``p[r]`` (field ``frows[r]`` of ``stack``), the cell within ``reach`` cells of its own
+    (row-major order, first minimum) with the lowest value; ``heading[r]`` the unit vector to its
+    centre where that value is finite (else left as it is), and, when ``point`` has rows,
+    ``point[r]`` the point as far from ``p[r]`` as its target ``t[r]`` along that heading.
+    Returns how many robots got a heading."""
     ny, nx = stack.shape[1], stack.shape[2]
     done = 0
-    for r in rows:
+    for r in sel:
         px, py = p[r, 0], p[r, 1]
         i0 = min(max(np.intp(px / h), 0), nx - 1)
         j0 = min(max(np.intp(py / h), 0), ny - 1)
@@ -149,9 +127,13 @@ def _guide_points(p, t, rows, stack, frows, h, reach, out):  # pragma: no cover 
         norm = math.hypot(vx, vy)
         if not norm > 1e-9:
             continue
-        reach_len = math.hypot(t[r, 0] - px, t[r, 1] - py)
-        out[r, 0] = px + reach_len * (vx / norm)
-        out[r, 1] = py + reach_len * (vy / norm)
+        hx, hy = vx / norm, vy / norm
+        heading[r, 0] = hx
+        heading[r, 1] = hy
+        if point.shape[0]:
+            reach_len = math.hypot(t[r, 0] - px, t[r, 1] - py)
+            point[r, 0] = px + reach_len * hx
+            point[r, 1] = py + reach_len * hy
         done += 1
     return done
 
@@ -411,12 +393,13 @@ def _max_abs(a, b):  # pragma: no cover - compiled
     return m
 
 
-def _brake_pairs(v, oi, onorm, oclear, wclear, ri, rj, rdiff, rd, robot_r, reach, reach_rr, margin, c_brake,
-                 accel2, walls, out):  # pragma: no cover - compiled
+def _brake_pairs(v, oi, onorm, oclear, wclear, toward_walls, ri, rj, rdiff, rd, robot_r, reach, reach_rr, margin,
+                 c_brake, accel2, walls, out):  # pragma: no cover - compiled
     """:meth:`Controller.safe_velocity` on the pair lists of the last field (big teams): the
     constraints in the same order (obstacle pairs, walls row by row, robot pairs), each robot's
-    corrections summed in that order (as ``bincount``). Writes ``out`` ``(N, 2)`` and returns True,
-    or False when there is no constraint at all (``out`` untouched)."""
+    corrections summed in that order (as ``bincount``); ``toward_walls`` ``(4, 2)`` are the unit
+    normals toward the walls. Writes ``out`` ``(N, 2)`` and returns True, or False when there is
+    no constraint at all (``out`` untouched)."""
     n = v.shape[0]
     sx = np.zeros(n)
     sy = np.zeros(n)
@@ -441,9 +424,7 @@ def _brake_pairs(v, oi, onorm, oclear, wclear, ri, rj, rdiff, rd, robot_r, reach
                     c = wclear[a, k]
                     if not c <= reach:
                         continue
-                    nx = -1.0 if k == 0 else (1.0 if k == 1 else 0.0)
-                    ny = -1.0 if k == 2 else (1.0 if k == 3 else 0.0)
-                    nx, ny = (-0.0 if k >= 2 else nx), (-0.0 if k < 2 else ny)
+                    nx, ny = toward_walls[k, 0], toward_walls[k, 1]
                     share = 1.0
                 else:
                     a = ri[e]

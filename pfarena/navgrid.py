@@ -314,12 +314,12 @@ class NavGrid:
             return 0
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
         t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
-        fast = kernels.kernel("guide_points")
-        if fast is not None:  # downhill and the points below, in one compiled call
-            stack, field = self._f32.rows_for(t)  # every robot's: the same as the last step's, mostly
-            return int(fast(p, t, rows, stack, field, float(self.h), LOOKAHEAD, out))
+        stack, field = self._f32.rows_for(t)  # every robot's: the same as the last step's, mostly
+        fast = kernels.kernel("headings")
+        if fast is not None:  # the headings and the points, one compiled call
+            return int(fast(p, t, rows, stack, field, float(self.h), LOOKAHEAD, np.zeros_like(p), out))
         p, t = p[rows], t[rows]
-        heading = self.downhill(p, t)
+        heading = self._headings(p, stack, field[rows])
         ok = np.any(heading != 0.0, axis=1)
         if not np.count_nonzero(ok):
             return 0
@@ -332,26 +332,28 @@ class NavGrid:
         (both ``(K, 2)``); zero where no free cell nearby leads anywhere shorter."""
         p = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
         t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
-        out = np.zeros((len(p), 2))
         if not len(p):
-            return out
-        stack, field = self._f32.rows_for(t)
-        fast = kernels.kernel("best_cells")
+            return np.zeros((0, 2))
+        return self._headings(p, *self._f32.rows_for(t))
+
+    def _headings(self, p: np.ndarray, stack: np.ndarray, field: np.ndarray) -> np.ndarray:
+        """:meth:`downhill` for points ``p`` ``(K, 2)`` whose targets' fields are rows ``field``
+        ``(K,)`` of ``stack``."""
+        out = np.zeros((len(p), 2))
+        fast = kernels.kernel("headings")
         if fast is not None:  # the same cells in the same order, one compiled call
-            bj = np.empty(len(p), dtype=np.intp)
-            bi = np.empty(len(p), dtype=np.intp)
-            finite = np.empty(len(p), dtype=bool)
-            fast(p, field, stack, float(self.h), LOOKAHEAD, bj, bi, finite)
-        else:
-            j, i = self.cell_of(p)
-            dj, di = _offsets(LOOKAHEAD)
-            jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
-            ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
-            d = stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
-            best = np.argmin(d, axis=1)
-            k = np.arange(len(p))
-            finite = np.isfinite(d[k, best])
-            bj, bi = jj[k, best], ii[k, best]
+            fast(p, p, np.arange(len(p)), stack, np.asarray(field, dtype=np.intp), float(self.h), LOOKAHEAD, out,
+                 np.empty((0, 2)))
+            return out
+        j, i = self.cell_of(p)
+        dj, di = _offsets(LOOKAHEAD)
+        jj = np.clip(j[:, None] + dj[None, :], 0, self.ny - 1)
+        ii = np.clip(i[:, None] + di[None, :], 0, self.nx - 1)
+        d = stack[field[:, None], jj, ii]  # (K, 25): one gather for every robot
+        best = np.argmin(d, axis=1)
+        k = np.arange(len(p))
+        finite = np.isfinite(d[k, best])
+        bj, bi = jj[k, best], ii[k, best]
         vec = np.column_stack([(bi + 0.5) * self.h, (bj + 0.5) * self.h]) - p
         norm = np.hypot(vec[:, 0], vec[:, 1])
         ok = finite & (norm > 1e-9)

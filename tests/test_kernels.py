@@ -36,6 +36,16 @@ def _segments(grid: NavGrid, rng, k: int):
     return a, b
 
 
+def _scene(seed: int, k: int):
+    """A random level's grid, ``k`` points around it (as :func:`_segments`) and a place per point."""
+    lv = random_level(30, 25, seed)
+    grid = NavGrid(lv)
+    rng = np.random.default_rng(seed)
+    p, _ = _segments(grid, rng, k)
+    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals, *lv.chargers)])
+    return grid, rng, p, places, places[rng.integers(0, len(places), len(p))]
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_line_blocked_matches_numpy(seed, numpy_only):
     lv = random_level(30, 25, seed)
@@ -53,12 +63,7 @@ def test_line_blocked_matches_numpy(seed, numpy_only):
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_downhill_matches_numpy(seed, numpy_only):
-    lv = random_level(30, 25, seed)
-    grid = NavGrid(lv)
-    rng = np.random.default_rng(seed)
-    p, _ = _segments(grid, rng, 5_000)
-    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals)])
-    t = places[rng.integers(0, len(places), len(p))]
+    grid, _, p, _, t = _scene(seed, 5_000)
     fast = grid.downhill(p, t)
     numpy_only()
     slow = grid.downhill(p, t)
@@ -105,12 +110,7 @@ def test_switch_off(monkeypatch):
 
 @pytest.mark.parametrize("seed", [0, 4])
 def test_guide_points_match_numpy(seed, numpy_only):
-    lv = random_level(30, 25, seed)
-    grid = NavGrid(lv)
-    rng = np.random.default_rng(seed)
-    p, _ = _segments(grid, rng, 5_000)
-    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals, *lv.chargers)])
-    t = places[rng.integers(0, len(places), len(p))]
+    grid, rng, p, _, t = _scene(seed, 5_000)
     rows = np.sort(rng.choice(len(p), len(p) * 3 // 4, replace=False))
     base = rng.normal(size=(len(p), 2))
     fast, slow = base.copy(), base.copy()
@@ -164,12 +164,7 @@ def test_small_team_field_matches_numpy(overrides, size):
 
 @pytest.mark.parametrize("seed", [0, 5])
 def test_path_lengths_match_numpy(seed, numpy_only):
-    lv = random_level(30, 25, seed)
-    grid = NavGrid(lv)
-    rng = np.random.default_rng(seed)
-    p, _ = _segments(grid, rng, 4_000)
-    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals, *lv.chargers)])
-    t = places[rng.integers(0, len(places), len(p))]
+    grid, rng, p, places, t = _scene(seed, 4_000)
     fast, fast_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
     numpy_only()
     slow, slow_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
