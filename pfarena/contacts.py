@@ -202,6 +202,11 @@ class ContactBook:
         """How many pairs touch now (after the latest observed substep)."""
         return len(self._akey)
 
+    def touching_robots(self) -> np.ndarray:
+        """Indices of the robots in a touching pair now (sorted, unique)."""
+        lo, hi = np.divmod(self._akey, self.G)
+        return np.unique(np.concatenate([lo, hi[hi < self.n_robots]]))
+
     # -- per control step ---------------------------------------------------------------------
 
     def start_step(self) -> None:

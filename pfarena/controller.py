@@ -524,6 +524,11 @@ class Controller:
         step = -grad
         if self.noise > 0 and rng is not None:
             step = step + rng.normal(0.0, self.noise, size=step.shape)
+        return self.settle(step, positions, targets)
+
+    def settle(self, step: np.ndarray, positions=None, targets=None) -> np.ndarray:
+        """``step`` ``(N, 2)`` clipped to ``max_step`` and, given ``positions`` and active
+        ``targets``, to ``arrival_gain`` times the distance left."""
         norm = np.hypot(step[:, 0], step[:, 1])
         limit = self.max_step
         if positions is not None and targets is not None:

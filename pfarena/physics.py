@@ -10,20 +10,34 @@ border. Every obstacle and wall has its own static body, so the body ids of a py
 exactly what touched what.
 
 Driving model: a bounded velocity servo, solved with the contacts. Each robot has a kinematic
-*control body* joined to it by a ``PivotJoint`` with ``max_bias = 0`` and ``max_force =
-physics.max_force`` (pymunk's control-body idiom). A control step sets the control body's velocity
-to the commanded ``v* = step / dt``; in every substep pymunk's solver then applies, together with
-the contact impulses, the impulse that brings the robot's velocity to ``v*``, never more than
-``max_force * h`` (see :func:`drive_force` for the one further cap). So the drive is a force in
-every substep, bounded by ``max_force``: a free robot
-accelerates at most at ``max_force / mass``, momentum carries over between steps, and a robot
-resists a push up to its ``max_force`` (the joint and the contacts are one linear system).
+*control body* joined to it by a ``PivotJoint`` with ``max_bias = 0`` (pymunk's control-body
+idiom). A control step sets the control body's velocity to the commanded ``v* = step / dt``; in
+every substep pymunk's solver then applies, together with the contact impulses, the impulse that
+brings the robot's velocity to ``v*``, bounded by the joint's force limit. So the drive is a force
+in every substep, bounded by ``F = physics.max_force`` (see :func:`drive_force` for the one
+further cap): a free robot accelerates at most at ``F / mass``, momentum carries over between
+steps, and a robot resists a push up to its drive's force (the joint and the contacts are one
+linear system).
+
+The drive leads the step. pymunk integrates a substep's positions *before* it solves that
+substep's joints, so without more the first substep of every control step would move at the last
+step's velocity, and a step's travel would be ``v* dt - (v* - v_old) h``: it would depend on the
+substep length ``h = dt / n`` (5 and 20 substeps differed by 15 % of every change of command).
+So a step's drive impulse, at most ``F dt``, is split into ``n + 1`` equal parts at the level's
+substep count ``n``: one is applied as the step begins (the velocity moves toward ``v*`` by at
+most ``F dt / ((n + 1) mass)``, in the same bulk write that sets the commands), and the joint's
+limit is ``F n / (n + 1)`` for the other ``n``. Then, whatever ``n``: a robot that can reach
+``v*`` at once travels exactly ``v* dt``, and one that accelerates at its limit for the whole step
+gains exactly ``F dt / mass`` and travels exactly ``v_old dt + F dt^2 / (2 mass)``, the
+continuous motion (the first parts move it at ``v_old + k F dt / ((n + 1) mass)``, ``k = 1..n``).
+A robot touching something as the step begins gets no lead (it would move the robot into the
+contact before the solver sees it) and its joint the whole ``F`` for that step, as before.
 
 Stability: the servo acts on velocity, not position (``max_bias = 0``), and the solver's impulse
-is the one that zeroes the velocity error, clamped to ``max_force * h``. An unclamped substep is
+is the one that zeroes the velocity error, clamped to the joint's limit. An unclamped substep is
 dead-beat (the error is gone after one substep, for any ``h``); a clamped one removes
-``max_force * h / mass`` of it. The error never changes sign through the servo alone, so the
-drive cannot oscillate or overshoot, whatever the substep count.
+``limit * h / mass`` of it, and so does the lead. The error never changes sign through the servo
+alone, so the drive cannot oscillate or overshoot, whatever the substep count.
 
 Substeps. With speeds bounded by ``v_max = max_step / dt``, ``n = ceil(max_step / (f * r_min))``
 substeps (``f = TUNNEL_FRACTION``; ``r_min`` the smallest robot, obstacle or wall radius) keep
@@ -129,18 +143,29 @@ class World:
             self._g[body.id] = i
             self.bodies.append(body)
         self.drive_force = drive_force(level)
+        #: The joint's share of the drive (module docstring: the drive leads the step).
+        self.joint_force = self.drive_force * self.substeps / (self.substeps + 1)
+        #: The lead: the largest velocity change a step's first part of the drive makes.
+        self.lead_dv = self.drive_force * self.dt / ((self.substeps + 1) * self.mass)
+        #: Each robot's drive force ``(N,)`` (all ``drive_force`` unless :meth:`set_drive_force`)
+        #: and its lead, as above.
+        self._force = np.full(self.n, self.drive_force)
+        self._lead_dv = np.full(self.n, self.lead_dv)
         # The drive: one kinematic control body per robot, joined by a velocity-only servo
         # (module docstring). Control bodies have no shape, so nothing collides with them.
-        self.controls = []
+        self.controls, self.joints = [], []
+        #: robots whose joints have the drive's whole force this step (in contact: :meth:`_hold`)
+        self._full, self._full_count = np.zeros(self.n, dtype=bool), 0
         for body in self.bodies:
             ctrl = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
             ctrl.position = body.position
             joint = pymunk.PivotJoint(ctrl, body, (0.0, 0.0), (0.0, 0.0))
             joint.max_bias = 0.0
-            joint.max_force = self.drive_force
+            joint.max_force = self.joint_force
             joint.collide_bodies = False
             space.add(ctrl, joint)
             self.controls.append(ctrl)
+            self.joints.append(joint)
         for j, o in enumerate(level.obstacles):
             body = pymunk.Body(body_type=pymunk.Body.STATIC)
             if o.shape == "circle":
@@ -367,6 +392,59 @@ class World:
             raise ValueError("velocities: must be finite")
         self._vel = v
 
+    def _lead(self, velocity_command: np.ndarray) -> np.ndarray:
+        """The robots' velocities as the step begins: moved toward ``velocity_command`` by at most
+        :attr:`lead_dv` (the first part of the step's drive, module docstring), except for robots
+        in contact, whose joints then get the drive's whole force (:meth:`_hold`)."""
+        v = self._vel
+        d = velocity_command - v
+        gap = np.hypot(d[:, 0], d[:, 1])
+        lead = self._lead_dv
+        far = gap > lead
+        held = self._hold()
+        if held is None and not np.count_nonzero(far):
+            return velocity_command
+        scale = np.ones_like(gap)
+        scale[far] = lead[far] / gap[far]
+        if held is not None:
+            scale[held] = 0.0
+        d *= scale[:, None]
+        d += v
+        return d
+
+    def _hold(self) -> np.ndarray | None:
+        """The robots touching something as the step begins (None if none). They get no lead: it
+        would move them into the contact before pymunk's solver sees it. Their joints get the
+        drive's whole force instead, so their drive, too, pushes with up to ``F dt`` per step; a
+        joint's limit is written only when its robot's state changes."""
+        book = self.contacts
+        held = book.touching_robots() if book.touching else None
+        if held is None and not self._full_count:
+            return None
+        want = np.zeros(self.n, dtype=bool)
+        if held is not None:
+            want[held] = True
+        changed = np.flatnonzero(want != self._full)
+        self._full = want
+        self._full_count = int(np.count_nonzero(want))
+        self._set_joints(changed)
+        return held
+
+    def _set_joints(self, rows) -> None:
+        share = self.substeps / (self.substeps + 1)
+        for i in rows:
+            self.joints[i].max_force = float(self._force[i] if self._full[i] else self._force[i] * share)
+
+    def set_drive_force(self, robot: int, force: float) -> None:
+        """Give robot ``robot`` (level order) a drive of its own: force limit ``force`` (> 0,
+        finite) instead of :attr:`drive_force`, its lead scaled alike (module docstring)."""
+        force = float(force)
+        if not (math.isfinite(force) and force > 0.0):
+            raise ValueError(f"drive force: must be a finite number > 0, got {force!r}")
+        self._force[robot] = force
+        self._lead_dv[robot] = force * self.dt / ((self.substeps + 1) * self.mass)
+        self._set_joints([robot])
+
     def step(self, velocity_command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance one control step (``dt``) with each robot's drive servoing toward
         ``velocity_command`` ``(N, 2)`` units/s (finite; the caller checks it).
@@ -376,7 +454,7 @@ class World:
         """
         rec = self._ctrl_rec  # every body's record: robots' as last read, so the write keeps them
         rec[self._rows, self._pos_slice] = self._pos
-        rec[self._rows, self._vel_slice] = self._vel
+        rec[self._rows, self._vel_slice] = self._lead(velocity_command)
         rec[self._crows, self._pos_slice] = self._pos
         rec[self._crows, self._vel_slice] = velocity_command
         self._ctrl_buf.set_float_buf(rec.tobytes())

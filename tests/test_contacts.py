@@ -88,7 +88,9 @@ def test_press_held_for_k_steps_is_one_episode_of_k_dt(make_level, K):
     """A robot 0.01 from the right wall moves into it at 1 u/s (so it touches in the first substep
     of step 1), its drive presses it there for K steps, and in step K+1 it is sent away fast enough
     to part in that step's first substep: one episode, steps 1 to K+1, lasting exactly K dt. Its
-    impulse is the momentum it brought plus the drive's full push in every substep it was held."""
+    impulse is the momentum it brought plus the drive's full push in every substep it was held: the
+    joint's share in step 1, which it began untouched, and the whole drive force once it touches as
+    a step begins (pfarena.physics: the drive leads no robot in contact)."""
     lv = make_level(robots=[robot("r1", 20.0 - 0.2 - 0.01)], obstacles=[])
     w = P.World(lv)
     w.set_velocities([[1.0, 0.0]])
@@ -102,7 +104,7 @@ def test_press_held_for_k_steps_is_one_episode_of_k_dt(make_level, K):
     assert (e.kind, e.a, e.b, e.begin_step, e.end_step) == ("robot-wall", 0, 1, 1, K + 1)
     assert e.duration == pytest.approx(K * lv.run.dt, rel=1e-9)
     assert e.impact_speed == pytest.approx(1.0, rel=1e-9)
-    assert e.impulse == pytest.approx(1.0 * 1.0 + w.drive_force * K * lv.run.dt, rel=1e-6)
+    assert e.impulse == pytest.approx(1.0 * 1.0 + (w.joint_force + w.drive_force * (K - 1)) * lv.run.dt, rel=1e-6)
     assert e.x == pytest.approx(20.0, abs=0.02) and e.y == pytest.approx(10.0, abs=1e-9)
     assert 0.0 < e.peak_penetration < P.TUNNEL_FRACTION * 0.2
 
@@ -264,10 +266,11 @@ def test_contacts_doctest():
 
 def test_a_touch_the_drives_part_within_the_substep_is_no_impact(make_level):
     """Two robots 0.02 apart close at 2 u/s each; in that same control step their drives are told to
-    go back, and reverse them within the first substep. The shapes overlap at the end of it (pymunk
-    moves bodies before it solves), so there is an episode, but the contact needed no impulse: its
-    impact speed, the closing speed the contact itself had to stop, is not positive."""
-    lv = make_level(robots=[robot("a", 9.79), robot("b", 10.21)], obstacles=[])
+    go back. The drive's lead (1.4 u/s with max_force 84) leaves them closing at 0.6 u/s each into the
+    first substep, and its joints reverse them within it. The shapes overlap at the end of it
+    (pymunk moves bodies before it solves), so there is an episode, but the contact needed no
+    impulse: its impact speed, the closing speed the contact itself had to stop, is not positive."""
+    lv = make_level({"physics.max_force": 84.0}, robots=[robot("a", 9.79), robot("b", 10.21)], obstacles=[])
     w = P.World(lv)
     w.set_velocities([[2.0, 0.0], [-2.0, 0.0]])
     w.step(np.array([[-3.0, 0.0], [3.0, 0.0]]))

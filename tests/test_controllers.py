@@ -115,9 +115,9 @@ def test_external_commands_are_bounded_to_the_top_speed_and_busy_robots_stay(mak
     assert snap.velocities[0, 0] == pytest.approx(top, rel=1e-6)  # the drive servoed to the bound, not 1e6
     sim.depleted[:] = True
     p = sim.positions
-    for _ in range(30):  # a depleted robot's command is replaced by zero: it coasts to a stop
+    for _ in range(30):  # a depleted robot's command is replaced by zero: its drive stops it
         sim.step(np.array([[top, 0.0]]))
-    assert abs(sim.velocities[0, 0]) < 1e-6 and sim.positions[0, 0] > p[0, 0]
+    assert abs(sim.velocities[0, 0]) < 1e-6 and sim.positions[0, 0] >= p[0, 0]
 
 
 def test_team_state_is_read_only_and_what_a_controller_needs(paper_level):

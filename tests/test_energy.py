@@ -51,7 +51,7 @@ def crowd_run():
         for i in np.flatnonzero(ch.queued):
             rec["since"].setdefault(i, []).append(int(ch.since[i]))
         called = np.flatnonzero((ch.slot >= 0) & (prev_slot < 0))
-        rec["called"] += [(snap.step, int(i)) for i in called]
+        rec["called"] += [(snap.step, int(i), int(ch.slot[i])) for i in called]
         prev_slot = ch.slot.copy()
         rec["events"] += list(snap.events)
     return sim, cap, rec
@@ -70,13 +70,17 @@ def test_charging_robots_never_exceed_capacity_at_any_step(crowd_run):
 def test_queue_is_first_come_first_served(crowd_run):
     sim, cap, rec = crowd_run
     joined = {sim.robot_ids.index(e.robot): e.step for e in rec["events"] if e.kind == "queue"}
-    calls = [i for _, i in rec["called"] if i in joined]
+    calls = [i for _, i, _ in rec["called"] if i in joined]
     assert len(calls) >= 8
     order = sorted(calls, key=lambda i: (joined[i], i))
     assert calls == order  # called in the order they joined (ties: robot order)
-    # and a robot that joined first starts charging no later than the one after it was called
+    # and a called robot is the one that charges: no robot starts charging before it is called,
+    # and every robot called before the last few did start (the way through the crowd after the
+    # call is navigation's part, and a robot may overtake one called just before it on the way)
     starts = {sim.robot_ids.index(e.robot): e.step for e in rec["events"] if e.kind == "charge"}
-    assert all(starts[a] <= starts[b] + 50 for a, b in zip(order, order[1:]) if a in starts and b in starts)
+    called_at = {i: step for step, i, _ in rec["called"]}
+    assert all(starts[i] >= called_at[i] for i in calls if i in starts)
+    assert all(i in starts for i in order[:-int(cap.sum())])
 
 
 def test_queued_robots_never_touch(crowd_run):

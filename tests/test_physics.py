@@ -76,14 +76,18 @@ def test_no_tunnelling_through_thin_obstacle(make_level, max_step, r_obs, x0):
         assert y == 10.0
     assert x >= touch - 1e-6  # ... and it did get there: it is held against it
     # Exactly one episode, robot 0 against obstacle 0, still open: the drive holds it there. Its
-    # impulse is the robot's momentum (elasticity 0, mass 1) plus the drive's full push
-    # (drive_force * h) in every substep since it began.
+    # impulse is the robot's momentum (elasticity 0, mass 1) plus the drive's full push in every
+    # substep since it began: the joint's share (joint_force * h) in the step it began in, the
+    # whole drive_force * h once it touches as a step begins (the drive leads no robot in contact).
     eps = w.contacts.episodes()
     assert [(e.kind, e.a, e.b, e.end_step) for e in eps] == [("robot-obstacle", 0, 0, None)]
-    h = lv.run.dt / w.substeps
+    n = w.substeps
+    h = lv.run.dt / n
     held = round(eps[0].duration / h) + 1  # substeps in contact, the first included
-    assert eps[0].impulse == pytest.approx(lv.physics.robot_mass * max_step / lv.run.dt + held * w.drive_force * h,
-                                           rel=1e-6)
+    first = n - round((eps[0].begin_time - (eps[0].begin_step - 1) * lv.run.dt) / h) + 1
+    first = min(first, held)  # substeps of the first step in contact
+    push = first * w.joint_force * h + (held - first) * w.drive_force * h
+    assert eps[0].impulse == pytest.approx(lv.physics.robot_mass * max_step / lv.run.dt + push, rel=1e-6)
     assert eps[0].impact_speed == pytest.approx(max_step / lv.run.dt, rel=1e-9)
 
 
@@ -164,21 +168,37 @@ def test_sim_wall_contact_event(make_level):
 
 
 def test_unclipped_drive_obeys_the_commanded_velocity(make_level):
-    """Dead-beat drive: after a control step the velocity is the command. Chipmunk moves
-    positions before applying the substep's force, so the displacement is one substep at the old
-    velocity plus the rest of the step at the new one."""
+    """Dead-beat drive: after a control step the velocity is the command, and the step's travel is
+    exactly command * dt: pymunk moves a substep's positions before it solves its joints, and the
+    drive's lead gives the robot the command before the first one. (At 10 or 20 substeps the same
+    level's drive needs more than the lead's share for these changes of command, and its travel is
+    that of a ramp at the force limit: the test below.)"""
     lv = make_level({"physics.max_force": 1e9}, obstacles=[],
                     robots=[{"id": "r1", "x": 5.0, "y": 5.0, "radius": 0.2, "battery": 100}])
     w = P.World(lv)
-    h, dt = w.h, lv.run.dt
-    v_old = np.zeros((1, 2))
+    dt = lv.run.dt
     for v in ([3.0, 1.0], [3.0, 1.0], [-2.0, 4.0], [0.0, 0.0], [0.5, -0.5]):
         v = np.array([v])
         p0 = w.positions
         w.step(v)
         np.testing.assert_allclose(w.velocities, v, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(w.positions - p0, h * v_old + (dt - h) * v, rtol=0, atol=1e-12)
-        v_old = v
+        np.testing.assert_allclose(w.positions - p0, dt * v, rtol=0, atol=1e-12)
+
+
+def test_a_step_at_the_force_limit_travels_as_in_continuous_time(make_level):
+    """A robot accelerating at its drive's limit for a whole step gains F dt / m and travels
+    v_old dt + F dt^2 / (2 m), exactly, for every substep count (the drive's n + 1 equal parts)."""
+    fmax, mass = 4.0, 2.0
+    for substeps in (0, 10, 20, 37):
+        lv = make_level({"physics.max_force": fmax, "physics.robot_mass": mass, "physics.substeps": substeps},
+                        obstacles=[], robots=[{"id": "r1", "x": 5.0, "y": 5.0, "radius": 0.2, "battery": 100}])
+        w = P.World(lv)
+        dt, a = lv.run.dt, fmax / mass
+        for k in range(3):
+            p0, v0 = w.positions[0, 0], w.velocities[0, 0]
+            w.step(np.array([[5.0, 0.0]]))
+            assert w.velocities[0, 0] == pytest.approx(v0 + a * dt, rel=1e-9)
+            assert w.positions[0, 0] - p0 == pytest.approx(v0 * dt + 0.5 * a * dt * dt, rel=1e-9)
 
 
 def test_clipped_drive_accelerates_by_force_over_mass(make_level):
@@ -234,8 +254,7 @@ def test_a_robot_resists_a_push_up_to_its_max_force(make_level):
                   {"id": "b", "x": 10.0, "y": 10.0, "radius": 0.2, "battery": 100}]
         lv = make_level({"physics.max_force": 5.0}, robots=robots, obstacles=[])
         w = P.World(lv)
-        joints = sorted(w.space.constraints, key=lambda j: j.b.position.x)
-        joints[0].max_force = 5.0 * f_a_over_f_b
+        w.set_drive_force(0, 5.0 * f_a_over_f_b)
         speeds = []
         for _ in range(20):
             w.step(np.array([[5.0, 0.0], [0.0, 0.0]]))
@@ -248,9 +267,9 @@ def test_a_robot_resists_a_push_up_to_its_max_force(make_level):
 
 
 def test_robot_states_are_never_written_after_creation(make_level, monkeypatch):
-    """The drive writes only the control bodies: the one bulk write per step hands the robots back
-    exactly the positions and velocities pymunk gave (no teleport), and nothing sets a body's
-    position or velocity one by one."""
+    """The drive writes only the control bodies and the lead: the one bulk write per step hands the
+    robots back exactly the positions pymunk gave (no teleport) and their velocities changed by at
+    most the lead (toward the command), and nothing sets a body's position or velocity one by one."""
     lv = make_level({"physics.max_force": 1e9},
                     robots=[{"id": "r1", "x": 5.0, "y": 5.0, "radius": 0.2, "battery": 100},
                             {"id": "r2", "x": 8.0, "y": 5.0, "radius": 0.2, "battery": 100}])
@@ -267,9 +286,11 @@ def test_robot_states_are_never_written_after_creation(make_level, monkeypatch):
     real_set = pb.set_space_bodies
 
     def spy(space, flags, buf):
-        before = [(tuple(b.position), tuple(b.velocity)) for b in w.bodies]
+        before = [(tuple(b.position), np.array(b.velocity)) for b in w.bodies]
         real_set(space, flags, buf)
-        assert [(tuple(b.position), tuple(b.velocity)) for b in w.bodies] == before
+        assert [tuple(b.position) for b in w.bodies] == [p for p, _ in before]
+        for b, (_, v) in zip(w.bodies, before):
+            assert np.hypot(*(np.array(b.velocity) - v)) <= w.lead_dv * (1 + 1e-12)
 
     monkeypatch.setattr(P.pb, "set_space_bodies", spy)
     for _ in range(5):

@@ -61,9 +61,9 @@ def test_just_above_threshold_heads_for_goal(make_level):
     snap = sim.step()
     assert snap.targets[0] == goal and MODES[snap.modes[0]] == "to_goal"
     step = snap.positions[0] - p0
-    # Straight at the goal. From rest the first substep still moves at the old (zero) velocity
-    # (see test_physics), so the first step is (1 - 1/substeps) of max_step.
-    assert step[0] == pytest.approx(0.5 * (1 - 1 / sim.world.substeps), abs=1e-9) and abs(step[1]) < 1e-9
+    # Straight at the goal, a whole max_step from rest: the drive's lead gives the robot its
+    # commanded velocity before pymunk's first position update (see test_physics).
+    assert step[0] == pytest.approx(0.5, abs=1e-9) and abs(step[1]) < 1e-9
     events = [e for s in sim.run(100) for e in s.events]
     assert [(e.kind, e.other) for e in events][:1] == [("goal", "goal")]
     assert not any(e.kind == "charge" for e in events)
@@ -75,7 +75,7 @@ def test_just_below_threshold_diverts_to_charger_recharges_and_resumes(make_leve
     snap = sim.step()
     assert snap.targets[0] == charger and MODES[snap.modes[0]] == "to_charger"
     d0 = np.linalg.norm(np.array([5.0, 10.0]) - sim.place_pos[charger])
-    first = 0.5 * (1 - 1 / sim.world.substeps)  # from rest, see above
+    first = 0.5  # from rest, see above
     assert np.linalg.norm(snap.positions[0] - sim.place_pos[charger]) == pytest.approx(d0 - first, abs=1e-6)
     snap = run_until(sim, lambda s: any(e.kind == "charge" for e in s.events), 100)
     ev = [e for e in snap.events if e.kind == "charge"][0]

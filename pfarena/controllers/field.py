@@ -5,9 +5,19 @@
 them, on the arrays of a :class:`~pfarena.controllers.base.TeamState`: the escape's bookkeeping
 for robots the stall detector flagged after the last step; the attractor terms of each robot's
 mode; the gradient and the virtual repulsors; the clipped step and the arrival limit; the
-escape's steering; zero for busy robots; velocity = step / dt; the safety brake (as the level's
-``controller.safety`` says). Its results are bit-identical to the simulation's before the protocol
-existed.
+escape's steering; the smoothing (``controller.smoothing``, below); zero for busy robots;
+velocity = step / dt; the safety brake (as the level's ``controller.safety`` says).
+
+Smoothing. The field's step is gradient descent with a unit gain, which is stable only where the
+field's curvature is below 2 per world unit; the obstacles' and the robots' repulsion curve up to
+about 4.5 (``obstacle_amplitude = 10``, ``sigma = 1``), so a robot passing them zigzags: on the
+suite's levels 59 % of robot-steps reversed the last step's direction. The command is therefore
+``s * last + (1 - s) * step`` with ``s = controller.smoothing`` (0.5: 21 % reversals, and 12-15 %
+more trips). The filter restarts (the command is the step itself) when a robot's active target
+changes, so an arrival turns the robot at once, and it holds zero for busy robots. The smoothed
+command is held to the arrival limit again (``arrival_gain`` times the distance left), since a
+lagging command would carry a robot past its target. It runs before the brake, so the brake's
+bound holds for the smoothed command.
 """
 
 from __future__ import annotations
@@ -50,6 +60,25 @@ class FieldController:
         #: Battery (percent) below which a robot on its way to a charger has right of way in the
         #: path escape (:data:`URGENT_SHARE` of the level's beta/alpha).
         self.urgent = URGENT_SHARE * level.switch_threshold
+        self.smoothing = level.controller.smoothing
+        #: The last step's smoothed command (world units per step) and active targets, (N, 2) each.
+        self._last = self._last_target = None
+
+    def _smooth(self, step: np.ndarray, positions: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """``controller.smoothing`` (module docstring): the smoothed command for ``step`` ``(N, 2)``,
+        held to the arrival limit again (a lagging command would carry a robot past its target)."""
+        s = self.smoothing
+        if not s:
+            return step
+        last, before = self._last, self._last_target
+        self._last_target = target.copy()
+        if last is None:
+            return step
+        out = s * last + (1.0 - s) * step
+        moved = np.any(target != before, axis=1)
+        if np.count_nonzero(moved):
+            out[moved] = step[moved]
+        return self.field.settle(out, positions, target)
 
     def command(self, state: TeamState) -> np.ndarray:
         """Velocities ``(N, 2)`` units/s for every robot (module docstring)."""
@@ -77,7 +106,10 @@ class FieldController:
         cmd = ctrl.step(grad, self.rng, p, target)
         urgent = state.to_charger & (state.batteries < self.urgent)  # in a deadlock, the others make way
         cmd = esc.steer(cmd, rep, p, target, urgent)
+        cmd = self._smooth(cmd, p, target)
         if np.count_nonzero(state.busy):
             cmd[state.busy] = 0.0
+        if self.smoothing:
+            self._last = cmd.copy()
         cmd *= self.inv_dt
         return ctrl.safe_velocity(cmd)

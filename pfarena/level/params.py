@@ -68,6 +68,8 @@ PARAMS: tuple[Param, ...] = (
           "world units", 0.0, False, 1e3),
     Param("controller", "arrival_gain", "float", 0.5, "Near its target a robot's step is at most arrival_gain * (distance to the target), so it settles instead of hopping (1: only never past it).",
           "", 0.01, False, 1.0),
+    Param("controller", "smoothing", "float", 0.5, "Each step's command is smoothing x the last step's plus (1 - smoothing) x the field's new step, so a robot does not zigzag where the field curves more sharply than its step can follow; it restarts when the robot's target changes (0: the field's step as it is, the paper).",
+          "", 0.0, False, 0.95),
     Param("controller", "safety", "choice", "brake", "brake: a robot never approaches an obstacle, wall or robot faster than it can stop, sqrt(2 a c), nor closes more than half the clearance c in a step; none: the field's step as it is (the paper).",
           choices=("brake", "none")),
     Param("controller", "keep_right", "float", 30.0, "The robot-robot repulsion is turned this far counter-clockwise, so two robots meeting head-on both pass on the right (0: straight repulsion, the paper).",
@@ -122,7 +124,7 @@ SECTIONS = ("field", "controller", "battery", "physics", "run")
 #: gives any level the literal controller.
 PAPER_LITERAL: dict[str, Any] = {
     "field.obstacle_form": "centre", "field.wall_factor": 0.0, "field.target_zone": 0.0,
-    "controller.arrival_gain": 1.0, "controller.safety": "none", "controller.keep_right": 0.0,
+    "controller.arrival_gain": 1.0, "controller.smoothing": 0.0, "controller.safety": "none", "controller.keep_right": 0.0,
     "controller.escape": "none", "controller.divert": "threshold", "controller.charger_choice": "nearest",
 }
 PARAM_INDEX: dict[str, Param] = {f"{p.section}.{p.key}": p for p in PARAMS}
