@@ -210,6 +210,82 @@ def test_reduced_navigation_suite():
         assert t["trips_per_robot"] > 2.0
 
 
+@pytest.mark.slow
+def test_suite_trips_do_not_depend_on_substeps():
+    """Suite levels, 5 and 20 substeps: trips per robot within 5 % in each size, and the same (zero)
+    contacts. Before the drive's lead and the smoothing, 20 substeps gave 10 % fewer trips."""
+    from pfarena import suite
+
+    sizes, seeds = [(20, 10), (50, 10)], [0, 1]
+    tables = []
+    for n in (0, 20):
+        over = {"physics.substeps": n} if n else None
+        rows = suite.run_suite(suite.tasks(sizes, seeds, 3000, overrides=over), workers=1)
+        assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+        tables.append({(t["robots"], t["obstacles"]): t for t in suite.table(rows)})
+    for size in sizes:
+        a, b = tables[0][size], tables[1][size]
+        assert abs(b["trips_per_robot"] / a["trips_per_robot"] - 1.0) <= 0.05, (size, a["trips_per_robot"], b["trips_per_robot"])
+        for k in ("robot_robot", "robot_obstacle", "robot_wall"):
+            assert a[f"contacts_{k}_per_1k"] == b[f"contacts_{k}_per_1k"] == 0
+
+
+def _reversals(level, steps=300):
+    """Share of robot-steps whose command points against the last step's (cosine < 0)."""
+    sim = Simulation(level)
+    cmds = []
+    real = sim.world.step
+
+    def spy(cmd):
+        cmds.append(np.array(cmd, copy=True))
+        return real(cmd)
+
+    sim.world.step = spy
+    for _ in sim.run(steps):
+        pass
+    c = np.array(cmds)
+    moving = (np.hypot(*c[1:].transpose(2, 0, 1)) > 0) & (np.hypot(*c[:-1].transpose(2, 0, 1)) > 0)
+    dot = np.einsum("tij,tij->ti", c[1:], c[:-1])
+    return float(np.count_nonzero((dot < 0) & moving)) / max(1, int(np.count_nonzero(moving)))
+
+
+def test_smoothing_stops_the_zigzag_on_a_suite_level():
+    """On a generated level the unit-gain gradient step reverses direction on about 60 % of
+    robot-steps (the repulsion curves more than the step can follow); smoothed, on under a third."""
+    from pfarena.generate import random_level
+
+    lv = random_level(20, 10, 0)
+    raw = _reversals(lv.with_overrides({"controller.smoothing": 0.0}))
+    smooth = _reversals(lv)
+    assert lv.controller.smoothing == 0.5
+    assert raw > 0.45 and smooth < 0.3 and smooth < 0.6 * raw, (raw, smooth)
+
+
+def test_smoothing_filters_restarts_at_a_new_target_and_keeps_the_arrival_limit(make_level):
+    """The smoothed command is s * last + (1 - s) * step; where the target changed it is the step
+    itself; and it never exceeds arrival_gain times the distance left."""
+    from pfarena.controllers.field import FieldController
+
+    lv = make_level({"controller.smoothing": 0.25, "controller.arrival_gain": 0.5})
+    fc = FieldController(lv)
+    pos = np.array([[5.0, 5.0], [5.0, 5.0], [5.0, 5.0]])
+    tgt = np.array([[15.0, 5.0], [15.0, 5.0], [5.3, 5.0]])
+    first = np.array([[0.4, 0.0], [0.4, 0.0], [0.1, 0.0]])
+    np.testing.assert_array_equal(fc._smooth(first, pos, tgt), first)  # nothing to smooth yet
+    fc._last = first.copy()
+    step = np.array([[0.0, 0.4], [0.0, 0.4], [0.0, 0.0]])
+    moved = tgt.copy()
+    moved[1] = [5.0, 15.0]  # robot 1 has a new target
+    out = fc._smooth(step, pos, moved)
+    np.testing.assert_allclose(out[0], 0.25 * first[0] + 0.75 * step[0], rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(out[1], step[1])
+    # robot 2: 0.25 * 0.1 = 0.025 along x, within 0.5 * 0.3 of its target
+    np.testing.assert_allclose(out[2], [0.025, 0.0], rtol=0, atol=1e-15)
+    fc._last = np.array([[0.0, 0.0], [0.0, 0.0], [0.5, 0.0]])
+    out = fc._smooth(np.array([[0.0, 0.0], [0.0, 0.0], [0.5, 0.0]]), pos, moved)
+    assert np.hypot(*out[2]) == pytest.approx(0.5 * 0.3, rel=1e-12)  # the arrival limit again
+
+
 def test_brake_matrix_and_pair_paths_agree(make_level):
     """The small-team matrix brake and the pair-list brake give the same safe velocities."""
     rng = np.random.default_rng(9)
