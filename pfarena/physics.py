@@ -26,12 +26,16 @@ substep length ``h = dt / n`` (5 and 20 substeps differed by 15 % of every chang
 So a step's drive impulse, at most ``F dt``, is split into ``n + 1`` equal parts at the level's
 substep count ``n``: one is applied as the step begins (the velocity moves toward ``v*`` by at
 most ``F dt / ((n + 1) mass)``, in the same bulk write that sets the commands), and the joint's
-limit is ``F n / (n + 1)`` for the other ``n``. Then, whatever ``n``: a robot that can reach
+limit is ``F n / (n + 1)`` for the other ``n``. Then, whatever the level's ``n``: a robot that can reach
 ``v*`` at once travels exactly ``v* dt``, and one that accelerates at its limit for the whole step
 gains exactly ``F dt / mass`` and travels exactly ``v_old dt + F dt^2 / (2 mass)``, the
 continuous motion (the first parts move it at ``v_old + k F dt / ((n + 1) mass)``, ``k = 1..n``).
 A robot touching something as the step begins gets no lead (it would move the robot into the
-contact before the solver sees it) and its joint the whole ``F`` for that step, as before.
+contact before the solver sees it) and its joint the whole ``F`` for that step, as before; a robot
+that starts to touch within a step pushes with the joint's share until the step ends. In a step that
+takes more substeps than the level's (a robot faster than the top speed, see below) the step's
+impulse is still at most ``F dt`` but its travel is no longer exactly the continuous one (1.4778
+against 1.48 units for a robot braking from 3 top speeds at 15 instead of 5 substeps).
 
 Stability: the servo acts on velocity, not position (``max_bias = 0``), and the solver's impulse
 is the one that zeroes the velocity error, clamped to the joint's limit. An unclamped substep is

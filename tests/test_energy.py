@@ -81,6 +81,9 @@ def test_queue_is_first_come_first_served(crowd_run):
     called_at = {i: step for step, i, _ in rec["called"]}
     assert all(starts[i] >= called_at[i] for i in calls if i in starts)
     assert all(i in starts for i in order[:-int(cap.sum())])
+    # ... and does not hog its slot: it gets there within 200 steps of its call (the slowest way in
+    # through this crowd took 180 steps)
+    assert all(starts[i] - called_at[i] <= 200 for i in calls if i in starts)
 
 
 def test_queued_robots_never_touch(crowd_run):

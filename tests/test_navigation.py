@@ -286,6 +286,27 @@ def test_smoothing_filters_restarts_at_a_new_target_and_keeps_the_arrival_limit(
     assert np.hypot(*out[2]) == pytest.approx(0.5 * 0.3, rel=1e-12)  # the arrival limit again
 
 
+def test_smoothing_leaves_escapes_at_full_speed_and_skips_a_stale_command(make_level):
+    """An escaping robot near its target keeps its escape's full max_step (the arrival limit is for
+    the field's own step), and a command from before steps the field controller did not make (the
+    simulation was given other commands) is not blended in."""
+    from pfarena.controllers.field import FieldController
+
+    lv = make_level({"controller.smoothing": 0.5, "controller.arrival_gain": 0.1})
+    fc = FieldController(lv)
+    pos = np.array([[5.0, 5.0], [5.0, 5.0]])
+    tgt = np.array([[7.0, 5.0], [7.0, 5.0]])
+    fc._smooth(np.zeros((2, 2)), pos, tgt, np.zeros(2, bool), 0)
+    fc._last = np.array([[0.0, 0.5], [0.0, 0.5]])
+    escape = np.array([[0.5, 0.0], [0.5, 0.0]])  # both robots' steps are max_step
+    out = fc._smooth(escape, pos, tgt, np.array([True, False]), 1)
+    np.testing.assert_allclose(out[0], [0.25, 0.25], rtol=0, atol=1e-15)  # blended, not clipped
+    assert np.hypot(*out[1]) == pytest.approx(0.1 * 2.0, rel=1e-12)  # the field's step: clipped
+    fc._last = np.array([[0.0, 0.5], [0.0, 0.5]])
+    out = fc._smooth(escape, pos, tgt, np.zeros(2, bool), 5)  # steps 2-4 came from elsewhere
+    np.testing.assert_array_equal(out, escape)
+
+
 def test_brake_matrix_and_pair_paths_agree(make_level):
     """The small-team matrix brake and the pair-list brake give the same safe velocities."""
     rng = np.random.default_rng(9)

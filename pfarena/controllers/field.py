@@ -62,23 +62,35 @@ class FieldController:
         self.urgent = URGENT_SHARE * level.switch_threshold
         self.smoothing = level.controller.smoothing
         #: The last step's smoothed command (world units per step) and active targets, (N, 2) each.
-        self._last = self._last_target = None
+        self._last = self._last_target = self._last_step = None
 
-    def _smooth(self, step: np.ndarray, positions: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def _smooth(self, step: np.ndarray, positions: np.ndarray, target: np.ndarray,
+                escaping: np.ndarray | None = None, step_no: int | None = None) -> np.ndarray:
         """``controller.smoothing`` (module docstring): the smoothed command for ``step`` ``(N, 2)``,
-        held to the arrival limit again (a lagging command would carry a robot past its target)."""
+        held to the arrival limit again (a lagging command would carry a robot past its target),
+        except for ``escaping`` robots (bool ``(N,)``), whose escape moves at full ``max_step``.
+        ``step_no``: the control steps done so far; when the last call was not for the step before
+        (the simulation was given commands of another controller meanwhile), nothing is smoothed."""
         s = self.smoothing
         if not s:
             return step
         last, before = self._last, self._last_target
         self._last_target = target.copy()
+        if step_no is not None:
+            fresh = self._last_step is not None and step_no == self._last_step + 1
+            self._last_step = step_no
+            if not fresh:
+                last = None
         if last is None:
             return step
         out = s * last + (1.0 - s) * step
         moved = np.any(target != before, axis=1)
         if np.count_nonzero(moved):
             out[moved] = step[moved]
-        return self.field.settle(out, positions, target)
+        settled = self.field.settle(out, positions, target)
+        if escaping is not None and np.count_nonzero(escaping):
+            settled[escaping] = out[escaping]
+        return settled
 
     def command(self, state: TeamState) -> np.ndarray:
         """Velocities ``(N, 2)`` units/s for every robot (module docstring)."""
@@ -106,7 +118,7 @@ class FieldController:
         cmd = ctrl.step(grad, self.rng, p, target)
         urgent = state.to_charger & (state.batteries < self.urgent)  # in a deadlock, the others make way
         cmd = esc.steer(cmd, rep, p, target, urgent)
-        cmd = self._smooth(cmd, p, target)
+        cmd = self._smooth(cmd, p, target, esc.active, state.step)
         if np.count_nonzero(state.busy):
             cmd[state.busy] = 0.0
         if self.smoothing:
