@@ -362,10 +362,11 @@ class Diversion:
         return out
 
     def choose(self, rows: np.ndarray, positions: np.ndarray, battery: np.ndarray, wait: np.ndarray,
-               crowd: np.ndarray | None = None) -> np.ndarray:
+               crowd: np.ndarray | None = None, avoid: np.ndarray | None = None) -> np.ndarray:
         """Local charger index ``(R,)`` for robots ``rows`` (int indices) that divert now. ``wait``
         ``(C,)`` and ``crowd`` ``(C,)`` (robots committed to each charger) are updated in place as
-        each robot commits (the next one sees the longer queue)."""
+        each robot commits (the next one sees the longer queue). ``avoid`` ``(R,)``: a charger each
+        robot should not choose again if it can reach another one (-1: none)."""
         dist = self.to_chargers(positions[rows])  # (R, C)
         if crowd is None:
             crowd = np.zeros(self.ch.n_chargers)
@@ -382,6 +383,11 @@ class Diversion:
                 score = np.where(ok, score, np.inf)
                 if not ok.any():  # nothing within reach of the battery: the cheapest
                     score = np.where(reach[k], cost, np.inf)
+            if avoid is not None and avoid[k] >= 0:
+                other = score.copy()
+                other[avoid[k]] = np.inf
+                if np.isfinite(other).any():
+                    score = other
             c = int(np.argmin(score)) if np.isfinite(score).any() else int(np.argmin(np.where(reach[k], d, 0)))
             out[k] = c
             crowd[c] += 1

@@ -125,6 +125,11 @@ def check_memory(level: Level) -> None:
                             "use fewer robots")
 
 
+#: A robot on its way to a charger that has come no closer to it by 1 unit for this many control
+#: steps chooses again, leaving that charger out if it can reach another (switch mode, path choice).
+NO_PROGRESS_STEPS = 200
+
+
 class Simulation:
     """One run of a level. ``seed=None`` uses ``level.run.seed``. ``grid``: a
     :class:`~pfarena.navgrid.NavGrid` of the same geometry to use instead of building one (runs of
@@ -195,6 +200,11 @@ class Simulation:
         self.depleted = np.zeros(n, dtype=bool)
         self.stalled = np.zeros(n, dtype=bool)
         self._was_stalled = self.stalled.copy()
+        #: Robots on their way to a charger: the closest they have come to it (straight line) and
+        #: the step they last came 1 unit closer (:meth:`_divert`: a robot that makes no progress for
+        #: NO_PROGRESS_STEPS tries another charger).
+        self._charger_best = np.full(n, np.inf)
+        self._charger_since = np.zeros(n, dtype=np.int64)
         self.charger_of = np.full(n, -1 if not self.has_chargers else self.charger_idx[0], dtype=np.intp)
         self.odometer = np.zeros(n)
         self.energy_used = np.zeros(n)
@@ -462,14 +472,34 @@ class Simulation:
         # in counts against that charger)
         rethink = self.to_charger & self.stalled & ~self._was_stalled & (ch.slot < 0) & ~self._queued
         self._was_stalled = self.stalled.copy()
+        # ... and so does one that has come no closer to its charger for NO_PROGRESS_STEPS (a crowd it
+        # cannot get through need not stall it: it wanders), leaving that charger out if it can reach
+        # another
+        avoid = None
+        if self.by_path and ch.n_chargers > 1:
+            heading = self.to_charger & ~self.charging & (ch.slot < 0) & ~self._queued
+            if np.count_nonzero(heading):
+                rows_h = np.flatnonzero(heading)
+                d = np.hypot(*(self._pos[rows_h] - self._charger_pos[rows_h]).T)
+                closer = d <= self._charger_best[rows_h] - 1.0
+                self._charger_best[rows_h[closer]] = d[closer]
+                self._charger_since[rows_h[closer]] = step_no
+                late = rows_h[step_no - self._charger_since[rows_h] >= NO_PROGRESS_STEPS]
+                if len(late):
+                    rethink[late] = True
+                    avoid = np.full(self.n, -1, dtype=np.intp)
+                    avoid[late] = self.charger_of[late] - self.first_charger
         if (np.count_nonzero(latch) or np.count_nonzero(rethink)) and self.by_path:
             rows = np.flatnonzero(latch | rethink)
             committed = (self.to_charger | self.charging) & ~rethink
             crowd = np.bincount(self.charger_of[committed] - self.first_charger,
                                 minlength=ch.n_chargers).astype(np.float64)
             self.charger_of[rows] = self.first_charger + self.diversion.choose(
-                rows, self._pos, self.battery, wait if wait is not None else np.zeros(ch.n_chargers), crowd)
+                rows, self._pos, self.battery, wait if wait is not None else np.zeros(ch.n_chargers), crowd,
+                None if avoid is None else avoid[rows])
             self._charger_pos = self.place_pos[self.charger_of]
+            self._charger_best[rows] = np.inf  # a new way to a charger: progress counts from here
+            self._charger_since[rows] = step_no
         if np.count_nonzero(latch):
             if not self.by_path:
                 self._update_chargers(latch)
