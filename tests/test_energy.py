@@ -298,3 +298,49 @@ def test_level_set_edits_charger_and_robot_battery_fields(tmp_path, make_level):
     assert main(["level", "set", str(path), "charger", "--capacity", ""]) == 0
     assert load_level(path).chargers[0].capacity is None
     assert main(["level", "set", str(path), "charger", "--capacity", "1.5"]) == 2
+
+
+def _two_chargers(robot_y=10.0):
+    """One robot at 20 % heading for the nearer of two chargers (left one 4 units away, right one 8)."""
+    return parse_level({
+        "format": "pfarena-level", "version": 1, "name": "two-chargers", "world": {"width": 20, "height": 20},
+        "robots": [{"id": "r0", "x": 8.0, "y": robot_y, "radius": 0.2, "battery": 20.0}],
+        "homes": [{"id": "home", "x": 2.0, "y": 18.0}], "goals": [{"id": "goal", "x": 18.0, "y": 18.0}],
+        "chargers": [{"id": "left", "x": 4.0, "y": 10.0}, {"id": "right", "x": 16.0, "y": 10.0}],
+        "field": {"alpha": 0.05, "beta": 1.5}, "controller": {"charger_choice": "least_time"},
+        "battery": {"drain_per_unit": 0.05, "drain_per_second": 0.0},
+    })
+
+
+def test_a_robot_that_makes_no_progress_to_its_charger_tries_another():
+    """A robot whose way to its charger brings it no closer (a crowd it wanders in, not a stall) for
+    NO_PROGRESS_STEPS control steps chooses again, leaving that charger out; one making progress
+    keeps its choice."""
+    from pfarena import sim as S
+
+    sim = Simulation(_two_chargers())
+    sim.step()
+    left, right = sim.first_charger, sim.first_charger + 1
+    assert sim.to_charger[0] and sim.charger_of[0] == left
+    for _ in range(3):  # on its way (4 units at 0.5 a step), getting closer: no change
+        sim.step()
+    assert sim.to_charger[0] and not sim.charging[0]
+    assert sim.charger_of[0] == left
+    # now pretend the last time it came 1 unit closer was NO_PROGRESS_STEPS ago
+    sim._charger_since[0] = sim.step_count + 1 - S.NO_PROGRESS_STEPS
+    sim._charger_best[0] = 0.0  # ... and that it was at the charger's doorstep then
+    sim.step()
+    assert sim.charger_of[0] == right
+    assert np.array_equal(sim.place_pos[sim.charger_of[0]], [16.0, 10.0])
+
+
+def test_the_only_charger_is_kept_when_no_progress_is_made():
+    """With nothing else within reach (one charger), the no-progress rule changes nothing."""
+    lv = _two_chargers()
+    d = lv.to_dict()
+    d["chargers"] = d["chargers"][:1]
+    sim = Simulation(parse_level(d))
+    sim.step()
+    sim._charger_since[0] = sim.step_count + 1 - 10_000
+    sim.step()
+    assert sim.charger_of[0] == sim.first_charger

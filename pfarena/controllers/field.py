@@ -11,10 +11,11 @@ velocity = step / dt; the safety brake (as the level's ``controller.safety`` say
 Smoothing. The field's step is gradient descent with a unit gain, which is stable only where the
 field's curvature is below 2 per world unit; the obstacles' and the robots' repulsion curve up to
 about 4.5 (``obstacle_amplitude = 10``, ``sigma = 1``), so a robot passing them zigzags: on the
-suite's levels 59 % of robot-steps reversed the last step's direction. The command is therefore
-``s * last + (1 - s) * step`` with ``s = controller.smoothing`` (0.5: 21 % reversals, and 12-15 %
-more trips). The filter restarts (the command is the step itself) when a robot's active target
-changes, so an arrival turns the robot at once, and it holds zero for busy robots. The smoothed
+suite's levels 72 % of moving robot-steps reverse the last step's command. The command is therefore
+``s * last + (1 - s) * step`` with ``s = controller.smoothing`` (0.5: 22 % reversals, and 29-55 %
+more trips per robot on the suite than 0; docs/paper-notes.md has the table). The filter restarts
+(the command is the step itself) when a robot's active target changes, so an arrival turns the
+robot at once, and it holds zero for busy robots. The smoothed
 command is held to the arrival limit again (``arrival_gain`` times the distance left), since a
 lagging command would carry a robot past its target. It runs before the brake, so the brake's
 bound holds for the smoothed command.
