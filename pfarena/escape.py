@@ -43,22 +43,26 @@ class Escape:
 
     def __init__(self, level: Level, rng: np.random.Generator):
         c, fp = level.controller, level.field
-        n = len(level.robots)
         self.kind = c.escape
         self.steps = c.escape_steps
         self.max_step = c.max_step
         self.rng = rng
-        self.left = np.zeros(n, dtype=np.int64)  # steps of escape left
-        self.count = np.zeros(n, dtype=np.int64)  # escapes started, per robot
-        self.heading = np.zeros((n, 2))
         self.amp = fp.obstacle_amplitude
         self.denom = 2.0 * fp.obstacle_sigma**2
         self.offset = 0.3 * fp.obstacle_sigma
+        self._level = level
+        self._grid = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every escape and virtual repulsor (a new run on the same level; the grid is kept)."""
+        n = len(self._level.robots)
+        self.left = np.zeros(n, dtype=np.int64)  # steps of escape left
+        self.count = np.zeros(n, dtype=np.int64)  # escapes started, per robot
+        self.heading = np.zeros((n, 2))
         self.vpos = np.zeros((n, VIRTUAL_SLOTS, 2))
         self.vlife = np.zeros((n, VIRTUAL_SLOTS), dtype=np.int64)
         self.started = 0
-        self._level = level
-        self._grid = None
 
     @property
     def active(self) -> np.ndarray:

@@ -192,3 +192,26 @@ def test_the_loader_finds_classes_in_files_and_modules(tmp_path, paper_level):
     with pytest.raises(ControllerError, match="importing .*broken.py failed: ValueError: no config"):
         make_controller(f"{tmp_path}/broken.py:X", paper_level)
 
+
+
+def test_a_field_controller_reused_for_a_new_run_starts_afresh():
+    """One FieldController commanding two runs in turn (an environment's reset): the second run
+    is the run a fresh controller makes, bit for bit; escapes and smoothing do not carry over."""
+    from pfarena.controllers import FieldController
+    from pfarena.generate import random_level
+
+    lv = random_level(20, 40, 0)
+
+    def run(fc, steps=300):
+        sim = Simulation(lv)
+        for _ in range(steps):
+            sim.step(fc.command(sim.team_state()))
+        return sim.positions
+
+    reused = FieldController(lv, np.random.default_rng(0))
+    run(reused)
+    assert reused.escape.started > 0  # the first run left escape state behind
+    reused.rng = reused.escape.rng = np.random.default_rng(0)  # the generator as a fresh one's
+    again = run(reused)
+    fresh = run(FieldController(lv, np.random.default_rng(0)))
+    assert np.array_equal(again, fresh)

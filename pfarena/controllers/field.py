@@ -64,6 +64,7 @@ class FieldController:
         self.smoothing = level.controller.smoothing
         #: The last step's smoothed command (world units per step) and active targets, (N, 2) each.
         self._last = self._last_target = self._last_step = None
+        self._seen = None  # the step of the last state commanded (a smaller one starts a new run)
 
     def _smooth(self, step: np.ndarray, positions: np.ndarray, target: np.ndarray,
                 escaping: np.ndarray | None = None, step_no: int | None = None) -> np.ndarray:
@@ -100,6 +101,12 @@ class FieldController:
                                "construct it as FieldController(level)")
         ctrl, esc = self.field, self.escape
         p = state.positions
+        if self._seen is not None and state.step < self._seen:
+            # an earlier step than the last one seen: a new run (an environment's reset) with this
+            # controller, which starts from no escape and nothing to smooth
+            esc.reset()
+            self._last = self._last_target = self._last_step = None
+        self._seen = state.step
         # the escape's clock and starts, for what the stall detector saw after the last step
         esc.tick()
         if np.count_nonzero(state.stalled):
