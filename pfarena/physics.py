@@ -147,10 +147,11 @@ class World:
             self._g[body.id] = i
             self.bodies.append(body)
         self.drive_force = drive_force(level)
-        #: The joint's share of the drive (module docstring: the drive leads the step).
-        self.joint_force = self.drive_force * self.substeps / (self.substeps + 1)
+        #: The joint's share of the drive, n / (n + 1) (module docstring: the drive leads the step).
+        self._share = self.substeps / (self.substeps + 1)
+        self.joint_force = self.drive_force * self._share
         #: The lead: the largest velocity change a step's first part of the drive makes.
-        self.lead_dv = self.drive_force * self.dt / ((self.substeps + 1) * self.mass)
+        self.lead_dv = self._lead_of(self.drive_force)
         #: Each robot's drive force ``(N,)`` (all ``drive_force`` unless :meth:`set_drive_force`)
         #: and its lead, as above.
         self._force = np.full(self.n, self.drive_force)
@@ -434,10 +435,14 @@ class World:
         self._set_joints(changed)
         return held
 
+    def _lead_of(self, force: float) -> float:
+        """The lead of a drive of this force: ``F dt / ((n + 1) mass)``."""
+        return force * self.dt / ((self.substeps + 1) * self.mass)
+
     def _set_joints(self, rows) -> None:
-        share = self.substeps / (self.substeps + 1)
+        """Write the force limit of these robots' joints: the whole drive while held, else its share."""
         for i in rows:
-            self.joints[i].max_force = float(self._force[i] if self._full[i] else self._force[i] * share)
+            self.joints[i].max_force = float(self._force[i] if self._full[i] else self._force[i] * self._share)
 
     def set_drive_force(self, robot: int, force: float) -> None:
         """Give robot ``robot`` (level order) a drive of its own: force limit ``force`` (> 0,
@@ -446,7 +451,7 @@ class World:
         if not (math.isfinite(force) and force > 0.0):
             raise ValueError(f"drive force: must be a finite number > 0, got {force!r}")
         self._force[robot] = force
-        self._lead_dv[robot] = force * self.dt / ((self.substeps + 1) * self.mass)
+        self._lead_dv[robot] = self._lead_of(force)
         self._set_joints([robot])
 
     def step(self, velocity_command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -63,8 +63,8 @@ class FieldController:
         self.urgent = URGENT_SHARE * level.switch_threshold
         self.smoothing = level.controller.smoothing
         #: The last step's smoothed command (world units per step) and active targets, (N, 2) each.
+        #: ``_last_step``: the step of the last state commanded (a smaller one starts a new run).
         self._last = self._last_target = self._last_step = None
-        self._seen = None  # the step of the last state commanded (a smaller one starts a new run)
 
     def _smooth(self, step: np.ndarray, positions: np.ndarray, target: np.ndarray,
                 escaping: np.ndarray | None = None, step_no: int | None = None) -> np.ndarray:
@@ -73,17 +73,16 @@ class FieldController:
         except for ``escaping`` robots (bool ``(N,)``), whose escape moves at full ``max_step``.
         ``step_no``: the control steps done so far; when the last call was not for the step before
         (the simulation was given commands of another controller meanwhile), nothing is smoothed."""
+        fresh = True
+        if step_no is not None:
+            fresh = self._last_step is not None and step_no == self._last_step + 1
+            self._last_step = step_no
         s = self.smoothing
         if not s:
             return step
         last, before = self._last, self._last_target
         self._last_target = target.copy()
-        if step_no is not None:
-            fresh = self._last_step is not None and step_no == self._last_step + 1
-            self._last_step = step_no
-            if not fresh:
-                last = None
-        if last is None:
+        if last is None or not fresh:
             return step
         out = s * last + (1.0 - s) * step
         moved = np.any(target != before, axis=1)
@@ -101,12 +100,11 @@ class FieldController:
                                "construct it as FieldController(level)")
         ctrl, esc = self.field, self.escape
         p = state.positions
-        if self._seen is not None and state.step < self._seen:
-            # an earlier step than the last one seen: a new run (an environment's reset) with this
-            # controller, which starts from no escape and nothing to smooth
+        if self._last_step is not None and state.step < self._last_step:
+            # an earlier step than the last one commanded: a new run (an environment's reset) with
+            # this controller, which starts from no escape and nothing to smooth (_smooth notes the step)
             esc.reset()
-            self._last = self._last_target = self._last_step = None
-        self._seen = state.step
+            self._last = self._last_target = None
         # the escape's clock and starts, for what the stall detector saw after the last step
         esc.tick()
         if np.count_nonzero(state.stalled):
