@@ -16,3 +16,27 @@ class Terminated(KeyboardInterrupt):
     def __init__(self, signum: int):
         super().__init__(signum)
         self.signum = signum
+
+
+# Signals whose Terminated was raised by the command line's handler and has not yet reached the
+# command's top level. A library that catches BaseException (or C code that clears the error) can
+# swallow the exception; a long loop calls :func:`raise_if_swallowed` once per step so the signal
+# still stops the command, one step later.
+_raised: list[int] = []
+
+
+def note_raised(signum: int) -> None:
+    _raised.append(signum)
+
+
+def note_arrived() -> None:
+    """The Terminated reached the command's top level: nothing is outstanding."""
+    _raised.clear()
+
+
+def raise_if_swallowed() -> None:
+    """Raise Terminated again if one was raised and the command is still running its loop."""
+    if _raised:
+        signum = _raised[0]
+        _raised.clear()
+        raise Terminated(signum)

@@ -700,3 +700,26 @@ def test_a_sigterm_swallowed_by_a_finaliser_is_delivered_again():
             while time.monotonic() < end:  # a long run that only the signal should end
                 sum(range(1000))
     assert seen[0] == signal.SIGTERM
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_a_sigterm_swallowed_by_a_library_stops_the_loop_at_the_next_step():
+    """Code that catches BaseException (a library's ``except:``) can eat the Terminated that
+    SIGTERM raises; the progress bar every long command steps with raises it again."""
+    from pfarena.cli import _terminate_like_ctrl_c
+    from pfarena.cli.common import progress
+    from pfarena.errors import Terminated
+
+    seen: list[int] = []
+    steps = 0
+    with pytest.raises(Terminated):
+        with _terminate_like_ctrl_c(seen), progress(10_000, "t", enabled=False) as bar:
+            for steps in range(10_000):
+                if steps == 5:
+                    try:  # the handler raises in here, and this "library" swallows it
+                        os.kill(os.getpid(), signal.SIGTERM)
+                        sum(range(1000))
+                    except BaseException:
+                        pass
+                bar.update()
+    assert steps == 5 and seen == [signal.SIGTERM]  # stopped at that step's update

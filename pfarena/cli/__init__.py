@@ -20,7 +20,7 @@ import signal
 import sys
 import threading
 
-from ..errors import InputError, Terminated
+from ..errors import InputError, Terminated, note_arrived, note_raised
 from ..level import LevelError
 from . import check, convert, edit, figures, level_cmd, play, report, sweep, validate
 from .common import UsageError
@@ -66,6 +66,7 @@ def _terminate_like_ctrl_c(seen: list[int]):
         if in_hook.is_set():
             return  # inside redeliver itself: the resending thread tries again in a moment
         delivered.set()
+        note_raised(signum)  # checked once per step by the progress bar, should a library swallow it
         raise Terminated(signum)
 
     def resend(signum):
@@ -102,6 +103,7 @@ def _terminate_like_ctrl_c(seen: list[int]):
     try:
         yield
     finally:
+        note_arrived()  # whatever happened, nothing is outstanding for the next command in this process
         sys.unraisablehook = old_hook
         for s, h in old.items():
             signal.signal(s, h)
@@ -131,6 +133,7 @@ def _main(argv: list[str] | None) -> int:
         err(str(e))
         return 2
     except Terminated as e:
+        note_arrived()
         err(f"{signal.Signals(e.signum).name}: terminated; nothing was written")
         return 128 + e.signum
     except KeyboardInterrupt:

@@ -52,9 +52,16 @@ def progress(total: int, desc: str, enabled: bool | None = None):
     """A tqdm bar on stderr with an ETA; silent when stderr is not a terminal (or enabled=False)."""
     from tqdm import tqdm
 
+    from ..errors import raise_if_swallowed
+
+    class Bar(tqdm):
+        def update(self, n=1):
+            raise_if_swallowed()  # a SIGTERM whose exception a library caught still stops the loop
+            return super().update(n)
+
     if enabled is None:
         enabled = sys.stderr.isatty()
-    return tqdm(total=total, desc=desc, unit="step", disable=not enabled, file=sys.stderr,
+    return Bar(total=total, desc=desc, unit="step", disable=not enabled, file=sys.stderr,
                 dynamic_ncols=True, leave=False)
 
 
