@@ -379,17 +379,17 @@ def _path_lengths(p, rows, stack, h, reach, out):  # pragma: no cover - compiled
             out[k, t] = best
 
 
-def _max_abs(a, b):  # pragma: no cover - compiled
-    """``max(abs(a).max(), abs(b).max())`` of two float64 arrays ``(N, 2)`` (NaN if either holds one)."""
+def _max_sq(a, b):  # pragma: no cover - compiled
+    """The largest squared row norm ``x*x + y*y`` over two float64 arrays ``(N, 2)`` (as
+    ``np.einsum("ij,ij->i", v, v).max()`` of each), NaN if either holds one."""
     m = 0.0
     for arr in (a, b):
         for k in range(arr.shape[0]):
-            for j in range(arr.shape[1]):
-                x = abs(arr[k, j])
-                if x != x:
-                    return np.nan
-                if x > m:
-                    m = x
+            s = arr[k, 0] * arr[k, 0] + arr[k, 1] * arr[k, 1]
+            if s != s:
+                return np.nan
+            if s > m:
+                m = s
     return m
 
 

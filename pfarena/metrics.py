@@ -32,7 +32,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .modes import CHARGING, DEPLETED, QUEUED, STALLED, TO_CHARGER
+from .modes import CHARGING, DEPLETED, MODES, QUEUED, STALLED, TO_CHARGER
+
+#: Per mode code: whether a robot in that mode is off its task (on its way to, waiting at or at a
+#: charger, or flat): its downtime.
+_OFF_TASK = np.isin(np.arange(len(MODES)), [TO_CHARGER, QUEUED, CHARGING, DEPLETED])
 
 
 class MetricsCollector:
@@ -66,6 +70,8 @@ class MetricsCollector:
         self._queued_at = np.full(n, -1, dtype=np.int64)
         self.waits: list[list[float]] = [[] for _ in range(n)]
         self.charger_waits: list[list[float]] = [[] for _ in range(c)]
+        self._no_row = np.zeros(c, dtype=np.int64)
+        self._no_row.flags.writeable = False
         self._queue_rows: list[np.ndarray] = []  # per step: (C,) queued robots
         self._charging_rows: list[np.ndarray] = []  # per step: (C,) charging robots
 
@@ -75,14 +81,17 @@ class MetricsCollector:
         modes = snap.modes
         self.stalled_steps += modes == STALLED
         if self.charger_ids:
-            off = (modes == TO_CHARGER) | (modes == QUEUED) | (modes == CHARGING) | (modes == DEPLETED)
-            self.downtime_steps += off
+            self.downtime_steps += _OFF_TASK[modes]
             c = len(self.charger_ids)
-            t = snap.targets - self.first_charger
             q = modes == QUEUED
-            self._queue_rows.append(np.bincount(t[q], minlength=c) if q.any() else np.zeros(c, dtype=np.int64))
             ch = modes == CHARGING
-            self._charging_rows.append(np.bincount(t[ch], minlength=c) if ch.any() else np.zeros(c, dtype=np.int64))
+            if np.count_nonzero(q) or np.count_nonzero(ch):
+                t = snap.targets - self.first_charger
+                self._queue_rows.append(np.bincount(t[q], minlength=c))
+                self._charging_rows.append(np.bincount(t[ch], minlength=c))
+            else:  # nobody at a charger: the same (read-only) row of zeros
+                self._queue_rows.append(self._no_row)
+                self._charging_rows.append(self._no_row)
         self.energy = snap.energy
         for ev in snap.events:
             i = self._index[ev.robot]

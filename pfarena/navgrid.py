@@ -51,7 +51,9 @@ class _FieldStack:
         self.n = 0
         self.row: dict[tuple[float, float], int] = {}
         self._views: dict[tuple[float, float], np.ndarray] = {}  # read-only rows of buf, as handed out
-        self._last: tuple[bytes, np.ndarray] | None = None  # the last call's targets and rows
+        # the last call's targets and rows, per number of targets (callers asking for a whole team's
+        # targets and for a few robots' take turns)
+        self._last: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def keep(self, keys: list[tuple[float, float]], room: int = 0) -> bool:
         """Compute and keep the fields of ``keys`` (not kept yet), if the grid's budget allows all
@@ -87,24 +89,50 @@ class _FieldStack:
 
     def rows_for(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(stack, rows)``: the row of each target's field ``(K,)`` in ``stack``. The targets of
-        one step are mostly the last step's: those are answered from the last call."""
+        one step are mostly the last step's: only the ones that changed since the last call are
+        looked up (a row, once given to a target, stays that target's)."""
         t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
-        key = t.tobytes()
-        if self._last is not None and self._last[0] == key:
-            return self.buf, self._last[1]
-        self.grid.prepare()
-        # distinct targets as complex numbers: a 1-D unique, far cheaper than unique(axis=0)
-        uniq, inv = np.unique(t[:, 0] + 1j * t[:, 1], return_inverse=True)
-        keys = [(z.real, z.imag) for z in uniq.tolist()]  # one look-up per distinct target
-        if not self.keep(keys):
-            got = [self.get(k) for k in keys]
+        last = self._last.get(len(t))
+        if last is not None:
+            changed = np.flatnonzero((t != last[0]).any(axis=1))
+            if not len(changed):
+                return self.buf, last[1]
+            if 4 * len(changed) < len(t):
+                sub = self._kept_rows(t[changed])
+                if sub is not None:
+                    rows = last[1].copy()
+                    rows[changed] = sub
+                    rows.flags.writeable = False
+                    self._last[len(t)] = (t.copy(), rows)
+                    return self.buf, rows
+        rows = self._kept_rows(t)
+        if rows is None:  # over the grid's budget: a stack of this call's fields alone
+            uniq, inv = self._distinct(t)
+            got = [self.get(k) for k in uniq]
             stack = np.stack([(self.source(k) if g is None else g).astype(self.dtype, copy=False)
-                              for k, g in zip(keys, got)])
-            return stack, np.arange(len(keys))[inv.ravel()]
-        rows = np.array([self.row[k] for k in keys], dtype=np.intp)[inv.ravel()]
+                              for k, g in zip(uniq, got)])
+            return stack, np.arange(len(uniq))[inv]
         rows.flags.writeable = False
-        self._last = (key, rows)
+        if len(self._last) >= 8:
+            self._last.clear()
+        self._last[len(t)] = (t.copy(), rows)
         return self.buf, rows
+
+    @staticmethod
+    def _distinct(t: np.ndarray) -> tuple[list[tuple[float, float]], np.ndarray]:
+        """The distinct targets of ``t`` ``(K, 2)`` as keys, and each row's index among them."""
+        # as complex numbers: a 1-D unique, far cheaper than unique(axis=0)
+        uniq, inv = np.unique(t[:, 0] + 1j * t[:, 1], return_inverse=True)
+        return [(z.real, z.imag) for z in uniq.tolist()], inv.ravel()
+
+    def _kept_rows(self, t: np.ndarray) -> np.ndarray | None:
+        """The rows in ``buf`` of the fields of targets ``t`` ``(K, 2)``, computing and keeping
+        those not kept yet; None if the grid's budget cannot keep them all."""
+        self.grid.prepare()
+        keys, inv = self._distinct(t)  # one look-up per distinct target
+        if not self.keep(keys):
+            return None
+        return np.array([self.row[k] for k in keys], dtype=np.intp)[inv]
 
 
 class NavGrid:

@@ -74,7 +74,7 @@ ROBOT, OBSTACLE, WALL = 1, 2, 3
 CONTACT_KINDS = dict(zip(((ROBOT, ROBOT), (ROBOT, OBSTACLE), (ROBOT, WALL)), KINDS))
 
 _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
-_SET_FIELDS = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
+_SET_FIELDS = pb.BodyFields.VELOCITY
 _AF = pb.ArbiterFields
 _ARB_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.POINT_A_1
                | _AF.POINT_B_1 | _AF.DISTANCE_1)
@@ -227,12 +227,14 @@ class World:
         self._rows = slice(0, self.n) if np.array_equal(rows, np.arange(self.n)) else rows
         crows = np.array([where[int(b.id)] for b in self.controls], dtype=np.intp)
         self._crows = slice(self.n, 2 * self.n) if np.array_equal(crows, np.arange(self.n, 2 * self.n)) else crows
-        # The control bodies' records (position, velocity) for the one bulk write per step; the
-        # other bodies' records are written back unchanged.
-        self._ctrl_rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, self._stride).copy()
+        # Every body's velocity for the one bulk write per step (robots' and control bodies' set
+        # there, the other bodies' written back unchanged). Positions are not written: a robot's is
+        # where pymunk left it, and a control body's does not act on its robot (max_bias = 0 and
+        # anchors at the centres: the joint's impulse depends on the velocities alone).
+        rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, self._stride)
+        self._ctrl_rec = np.ascontiguousarray(rec[:, self._vel_slice])
         wlay = pb.get_body_layout(_SET_FIELDS)
-        assert (wlay.float_stride, wlay[pb.BodyFields.POSITION][0], wlay[pb.BodyFields.VELOCITY][0]) == (
-            self._stride, self._pos_slice.start, self._vel_slice.start), "pymunk.batch layouts differ"
+        assert (wlay.float_stride, wlay[pb.BodyFields.VELOCITY][0]) == (2, 0), "pymunk.batch layouts differ"
         self._ctrl_buf = pb.Buffer()
         radii = _sizes(level)
         #: Longest travel of any body in one substep (TUNNEL_FRACTION of the smallest radius).
@@ -371,17 +373,12 @@ class World:
         v = self._vel
         if not self.n:
             return self.substeps
-        # cheap bound first: |v| <= sqrt(2) * max |component|
-        fast = kernels.kernel("max_abs")
-        if fast is not None:
-            top = fast(v, np.ascontiguousarray(velocity_command, dtype=np.float64))
+        fast = kernels.kernel("max_sq")
+        if fast is not None:  # one compiled pass over both
+            peak2 = fast(v, np.ascontiguousarray(velocity_command, dtype=np.float64))
         else:
-            top = max(float(np.abs(v).max()), float(np.abs(velocity_command).max()))
-        bound = 1.4142135623730951 * top
-        if bound * self.dt <= self.max_travel * self.substeps:
-            return self.substeps
-        peak2 = max(float(np.einsum("ij,ij->i", v, v).max()),
-                    float(np.einsum("ij,ij->i", velocity_command, velocity_command).max()))
+            peak2 = max(float(np.einsum("ij,ij->i", v, v).max()),
+                        float(np.einsum("ij,ij->i", velocity_command, velocity_command).max()))
         need = math.ceil(math.sqrt(peak2) * self.dt / self.max_travel - 1e-9)
         if need <= self.substeps:
             return self.substeps
@@ -461,11 +458,9 @@ class World:
         Returns the rows in :attr:`contacts` of the episodes that began, and of those that ended,
         during the step.
         """
-        rec = self._ctrl_rec  # every body's record: robots' as last read, so the write keeps them
-        rec[self._rows, self._pos_slice] = self._pos
-        rec[self._rows, self._vel_slice] = self._lead(velocity_command)
-        rec[self._crows, self._pos_slice] = self._pos
-        rec[self._crows, self._vel_slice] = velocity_command
+        rec = self._ctrl_rec  # every body's velocity (static bodies' unchanged)
+        rec[self._rows] = self._lead(velocity_command)
+        rec[self._crows] = velocity_command
         self._ctrl_buf.set_float_buf(rec.tobytes())
         pb.set_space_bodies(self.space, _SET_FIELDS, self._ctrl_buf)
         n = self.substeps_for(velocity_command)

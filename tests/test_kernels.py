@@ -172,12 +172,13 @@ def test_path_lengths_match_numpy(seed, numpy_only):
     assert fast.tobytes() == slow.tobytes() and fast_each.tobytes() == slow_each.tobytes()
 
 
-def test_max_abs_matches_numpy():
+def test_max_sq_matches_numpy():
     rng = np.random.default_rng(3)
-    fast = kernels.kernel("max_abs")
+    fast = kernels.kernel("max_sq")
     for _ in range(50):
         a, b = rng.normal(0, 10, (int(rng.integers(1, 40)), 2)), rng.normal(0, 10, (int(rng.integers(1, 40)), 2))
-        assert fast(a, b) == max(float(np.abs(a).max()), float(np.abs(b).max()))
+        want = max(float(np.einsum("ij,ij->i", a, a).max()), float(np.einsum("ij,ij->i", b, b).max()))
+        assert fast(a, b) == want  # bit for bit: the substep count must not depend on numba
     a[0, 1] = np.nan
     assert np.isnan(fast(a, b))
 
@@ -214,7 +215,7 @@ def test_a_signal_during_compilation_is_held_until_the_kernel_is_built():
 
     import numba
 
-    disp = numba.njit(kernels._max_abs)
+    disp = numba.njit(kernels._max_sq)
     real = disp._compile_for_args
 
     def compiling(*args, **kws):
@@ -225,4 +226,4 @@ def test_a_signal_during_compilation_is_held_until_the_kernel_is_built():
     a, b = np.ones((3, 2)), -2.0 * np.ones((2, 2))
     with pytest.raises(KeyboardInterrupt):
         disp(a, b)
-    assert disp(a, b) == 2.0 and len(disp.signatures) == 1
+    assert disp(a, b) == 8.0 and len(disp.signatures) == 1  # (-2, -2): 4 + 4
