@@ -148,8 +148,8 @@ def neighbour_pairs(points: np.ndarray, cutoff: float, tree=None):
 
     tree = cKDTree(points) if tree is None else tree
     pairs = tree.query_pairs(cutoff, output_type="ndarray")
-    i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.intp)
-    j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.intp)
+    i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.intp, copy=False)
+    j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.intp, copy=False)
     return i, j
 
 

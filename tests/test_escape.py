@@ -149,3 +149,23 @@ def test_a_robot_that_must_charge_never_backs_off(make_level):
     ahead = esc.steer(step, np.zeros((1, 2)), pos, tgt, priority=np.array([True]))
     np.testing.assert_allclose(ahead, lv.controller.max_step * heading)
 
+
+
+def test_rows_for_a_few_changed_targets_are_each_targets_own_field(make_level):
+    """The field stack looks up only the targets that changed since its last call with as many
+    targets; whatever the sequence of calls, each row it gives is its own target's field."""
+    g = NavGrid(_behind(make_level))
+    places = np.array([(15.0, 10.0), (2.0, 10.0), (10.0, 17.0), (3.0, 3.0), (-0.0, 5.0), (0.0, 5.0)])
+    fresh = {tuple(p): g._dijkstra((float(p[0]), float(p[1]))) for p in places}
+    rng = np.random.default_rng(4)
+    t = places[rng.integers(0, len(places), 40)]
+    for call in range(60):
+        n = (40, 40, 40, 3)[call % 4]  # calls for a whole team and for a few robots take turns
+        t = t.copy()
+        change = rng.random(len(t)) < (0.02, 0.1, 0.6)[call % 3]  # a few, some, most
+        t[change] = places[rng.integers(0, len(places), int(change.sum()))]
+        asked = t[:n]
+        stack, rows = g._f64.rows_for(asked)
+        assert not rows.flags.writeable and len(rows) == n
+        for k in range(n):
+            np.testing.assert_array_equal(stack[rows[k]], fresh[tuple(asked[k])])
