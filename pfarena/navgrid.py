@@ -128,6 +128,8 @@ class _FieldStack:
     def _kept_rows(self, t: np.ndarray) -> np.ndarray | None:
         """The rows in ``buf`` of the fields of targets ``t`` ``(K, 2)``, computing and keeping
         those not kept yet; None if the grid's budget cannot keep them all."""
+        if not np.isfinite(t).all():  # a NaN is never found again: each call would keep a new field
+            raise ValueError("targets: must be finite")
         self.grid.prepare()
         keys, inv = self._distinct(t)  # one look-up per distinct target
         if not self.keep(keys):

@@ -379,6 +379,10 @@ class World:
         else:
             peak2 = max(float(np.einsum("ij,ij->i", v, v).max()),
                         float(np.einsum("ij,ij->i", velocity_command, velocity_command).max()))
+            if np.isnan(v).any() or np.isnan(velocity_command).any():  # max() above may skip a NaN
+                peak2 = math.nan
+        if not math.isfinite(peak2):  # checked here, before anything reaches pymunk
+            raise ValueError("World.step: the velocities (commanded or the robots') must be finite")
         need = math.ceil(math.sqrt(peak2) * self.dt / self.max_travel - 1e-9)
         if need <= self.substeps:
             return self.substeps
@@ -453,17 +457,18 @@ class World:
 
     def step(self, velocity_command: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance one control step (``dt``) with each robot's drive servoing toward
-        ``velocity_command`` ``(N, 2)`` units/s (finite; the caller checks it).
+        ``velocity_command`` ``(N, 2)`` units/s (finite: a NaN or an infinite value raises
+        ValueError before anything is written).
 
         Returns the rows in :attr:`contacts` of the episodes that began, and of those that ended,
         during the step.
         """
+        n = self.substeps_for(velocity_command)  # first: it refuses a velocity that is not finite
         rec = self._ctrl_rec  # every body's velocity (static bodies' unchanged)
         rec[self._rows] = self._lead(velocity_command)
         rec[self._crows] = velocity_command
         self._ctrl_buf.set_float_buf(rec.tobytes())
         pb.set_space_bodies(self.space, _SET_FIELDS, self._ctrl_buf)
-        n = self.substeps_for(velocity_command)
         self.last_substeps = n
         h = self.dt / n
         book = self.contacts

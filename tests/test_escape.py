@@ -169,3 +169,12 @@ def test_rows_for_a_few_changed_targets_are_each_targets_own_field(make_level):
         assert not rows.flags.writeable and len(rows) == n
         for k in range(n):
             np.testing.assert_array_equal(stack[rows[k]], fresh[tuple(asked[k])])
+
+
+def test_a_nan_target_is_refused_not_kept_again_and_again(make_level):
+    g = NavGrid(_behind(make_level))
+    t = np.array([(15.0, 10.0), (np.nan, 3.0)])
+    for _ in range(3):
+        with pytest.raises(ValueError, match="targets: must be finite"):
+            g.path_lengths(np.array([[3.0, 4.0], [5.0, 5.0]]), t)
+    assert g._f64.n <= 2  # the level's places only (a NaN is never found again: it was kept each call)

@@ -298,6 +298,24 @@ def test_robot_states_are_never_written_after_creation(make_level, monkeypatch):
     assert writes == []
 
 
+@pytest.mark.parametrize("numba", [True, False], ids=["compiled", "numpy"])
+def test_a_nan_velocity_is_refused_before_it_reaches_pymunk(make_level, monkeypatch, numba):
+    """``World.step`` with a NaN in the command (a caller that skipped Simulation's check) raises
+    one clear ValueError, compiled kernels or not, and the space is left as it was."""
+    lv = make_level(robots=[{"id": "r1", "x": 5.0, "y": 5.0, "radius": 0.2, "battery": 100},
+                            {"id": "r2", "x": 8.0, "y": 5.0, "radius": 0.2, "battery": 100}])
+    if not numba:
+        monkeypatch.setattr(P.kernels, "kernel", lambda name: None)
+    w = P.World(lv)
+    w.step(np.array([[1.0, 0.0], [0.0, 1.0]]))
+    before = w.positions
+    for bad in ([[np.nan, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, np.nan]]):
+        with pytest.raises(ValueError, match="must be finite"):
+            w.step(np.array(bad))
+        np.testing.assert_array_equal(w.positions, before)
+        assert all(math.isfinite(c) for b in w.space.bodies for c in b.velocity)  # nothing written
+
+
 # -- displacement per control step ----------------------------------------------------------------
 
 

@@ -723,3 +723,39 @@ def test_a_sigterm_swallowed_by_a_library_stops_the_loop_at_the_next_step():
                         pass
                 bar.update()
     assert steps == 5 and seen == [signal.SIGTERM]  # stopped at that step's update
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_a_sigterm_swallowed_by_a_finaliser_stops_a_loop_once():
+    """The signal resent after a finaliser swallowed its exception is the one stop: the progress
+    bar does not raise it as well, and no resent signal lands during the cleanup or after the
+    handlers are back (the default one would kill the process)."""
+    from pfarena.cli import _terminate_like_ctrl_c
+    from pfarena.cli.common import progress
+    from pfarena.errors import Terminated
+
+    class Finaliser:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler runs inside this finaliser
+            sum(range(1000))
+
+    seen: list[int] = []
+    done: list[str] = []
+    with pytest.raises(Terminated):
+        with _terminate_like_ctrl_c(seen), progress(1_000_000, "t", enabled=False) as bar:
+            try:
+                for step in range(1_000_000):
+                    if step == 5:
+                        Finaliser()
+                    bar.update()
+            except Terminated:
+                done.append("stopped")
+                end = time.monotonic() + 0.5  # a cleanup, while a second stop could still land
+                while time.monotonic() < end:
+                    sum(range(1000))
+                done.append("cleaned up")
+                raise
+    end = time.monotonic() + 0.3  # the default handlers are back: nothing more may arrive
+    while time.monotonic() < end:
+        sum(range(1000))
+    assert done == ["stopped", "cleaned up"] and seen[0] == signal.SIGTERM

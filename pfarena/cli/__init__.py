@@ -60,9 +60,12 @@ def _terminate_like_ctrl_c(seen: list[int]):
 
     in_hook = threading.Event()  # set while redeliver runs: a signal then is sent again later
     delivered = threading.Event()  # set once the handler has raised outside a finaliser
+    closing = threading.Event()  # set as the command ends: a late resent signal is only noted
 
     def handler(signum, frame):
         seen.append(signum)
+        if closing.is_set():
+            return  # the command is ending already (a resent signal still on its way)
         if in_hook.is_set():
             return  # inside redeliver itself: the resending thread tries again in a moment
         delivered.set()
@@ -77,6 +80,7 @@ def _terminate_like_ctrl_c(seen: list[int]):
             os.kill(os.getpid(), signum)
 
     old_hook = sys.unraisablehook
+    resenders: list[threading.Thread] = []
 
     def redeliver(unraisable):
         """A signal's exception raised inside a finaliser (``__del__``, a weakref callback) is
@@ -89,7 +93,10 @@ def _terminate_like_ctrl_c(seen: list[int]):
             delivered.clear()
             in_hook.set()
             try:
-                threading.Thread(target=resend, args=(signum,), daemon=True).start()
+                note_arrived()  # the resending thread delivers it: the progress bar must not as well
+                t = threading.Thread(target=resend, args=(signum,), daemon=True)
+                resenders.append(t)
+                t.start()
             finally:
                 in_hook.clear()
         else:
@@ -103,10 +110,14 @@ def _terminate_like_ctrl_c(seen: list[int]):
     try:
         yield
     finally:
-        note_arrived()  # whatever happened, nothing is outstanding for the next command in this process
+        closing.set()
+        delivered.set()  # a resending thread still running stops, and has sent its last signal ...
+        for t in resenders:
+            t.join(timeout=5.0)
         sys.unraisablehook = old_hook
-        for s, h in old.items():
+        for s, h in old.items():  # ... before the default handlers (which would kill) are back
             signal.signal(s, h)
+        note_arrived()  # whatever happened, nothing is outstanding for the next command in this process
 
 
 def main(argv: list[str] | None = None) -> int:
