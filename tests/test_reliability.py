@@ -251,9 +251,9 @@ def test_sigterm_during_play_removes_every_temporary(tmp_path, overwrite):
         return any(n.startswith(".f.tmp-") for n in names) and any(n.startswith(".t.csv.tmp-") for n in names)
 
     rc, err = _terminate_when(tmp_path, cmd, writing)
-    assert rc == 128 + signal.SIGTERM
+    assert rc == 128 + signal.SIGTERM, f"exit {rc}, stderr: {err!r}"
     assert "SIGTERM" in one_line(err)
-    assert hidden(tmp_path) == []
+    assert hidden(tmp_path) == [], f"stderr: {err!r}"
     if overwrite:
         assert (tmp_path / "t.csv").read_text(encoding="utf-8") == "old trace"
         assert [p.name for p in (tmp_path / "f").iterdir()] == ["old.png"]
@@ -265,7 +265,7 @@ def test_sigterm_during_play_removes_every_temporary(tmp_path, overwrite):
 def test_sigterm_during_report_removes_every_temporary(tmp_path):
     cmd = ["report", str(PAPER), "--out", "r", "--steps", "100000", "--no-compare"]
     rc, err = _terminate_when(tmp_path, cmd, lambda: any(n.startswith(".r.tmp-") for n in hidden(tmp_path)))
-    assert rc == 128 + signal.SIGTERM
+    assert rc == 128 + signal.SIGTERM, f"exit {rc}, stderr: {err!r}"
     one_line(err)
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
