@@ -1,12 +1,14 @@
-"""Compiled kernels for the free-space grid's per-step look-ups, with numba when it is installed.
+"""Compiled kernels for the per-step grid look-ups, the small-team field and the safety brake,
+with numba when it is installed.
 
 A small team's control step is dominated by fixed per-call costs, not by arithmetic: the path
 guide's line-of-sight test (:meth:`pfarena.navgrid.NavGrid.line_blocked`) is a few dozen numpy
 calls per window of samples, for five robots as for five thousand. These kernels do the same
 work in one call each, sample by sample in the same order and with the same floating-point
 operations, so their answers are the numpy versions' bit for bit (``tests/test_kernels.py``
-compares them on random cases). They return integers and booleans only; everything that
-rounds differently between numba and numpy (``hypot``, ``exp``) stays in numpy.
+compares them on random cases, and a run is the same with ``PFARENA_NUMBA=0``). ``exp``, which
+numba does not round as numpy does, stays in numpy: the small-team field is three compiled calls
+around numpy's ``exp``.
 
 numba is optional: without it (or with the environment variable ``PFARENA_NUMBA=0``) the numpy
 versions run, with the same results. Compiled code is cached next to this module, so the
