@@ -98,16 +98,15 @@ class _FieldStack:
             if not len(changed):
                 return self.buf, last[1]
             if 4 * len(changed) < len(t):
-                sub = self._kept_rows(t[changed])
+                sub = self._kept_rows(t[changed])[2]
                 if sub is not None:
                     rows = last[1].copy()
                     rows[changed] = sub
                     rows.flags.writeable = False
                     self._last[len(t)] = (t.copy(), rows)
                     return self.buf, rows
-        rows = self._kept_rows(t)
+        uniq, inv, rows = self._kept_rows(t)
         if rows is None:  # over the grid's budget: a stack of this call's fields alone
-            uniq, inv = self._distinct(t)
             got = [self.get(k) for k in uniq]
             stack = np.stack([(self.source(k) if g is None else g).astype(self.dtype, copy=False)
                               for k, g in zip(uniq, got)])
@@ -125,16 +124,17 @@ class _FieldStack:
         uniq, inv = np.unique(t[:, 0] + 1j * t[:, 1], return_inverse=True)
         return [(z.real, z.imag) for z in uniq.tolist()], inv.ravel()
 
-    def _kept_rows(self, t: np.ndarray) -> np.ndarray | None:
-        """The rows in ``buf`` of the fields of targets ``t`` ``(K, 2)``, computing and keeping
-        those not kept yet; None if the grid's budget cannot keep them all."""
+    def _kept_rows(self, t: np.ndarray) -> tuple[list[tuple[float, float]], np.ndarray, np.ndarray | None]:
+        """``(keys, inv, rows)``: the distinct targets of ``t`` ``(K, 2)`` and each row's index among
+        them (:meth:`_distinct`), and the rows in ``buf`` of their fields, computing and keeping
+        those not kept yet; ``rows`` is None if the grid's budget cannot keep them all."""
         if not np.isfinite(t).all():  # a NaN is never found again: each call would keep a new field
             raise ValueError("targets: must be finite")
         self.grid.prepare()
         keys, inv = self._distinct(t)  # one look-up per distinct target
         if not self.keep(keys):
-            return None
-        return np.array([self.row[k] for k in keys], dtype=np.intp)[inv]
+            return keys, inv, None
+        return keys, inv, np.array([self.row[k] for k in keys], dtype=np.intp)[inv]
 
 
 class NavGrid:

@@ -377,10 +377,8 @@ class World:
         if fast is not None:  # one compiled pass over both
             peak2 = fast(v, np.ascontiguousarray(velocity_command, dtype=np.float64))
         else:
-            peak2 = max(float(np.einsum("ij,ij->i", v, v).max()),
-                        float(np.einsum("ij,ij->i", velocity_command, velocity_command).max()))
-            if np.isnan(v).any() or np.isnan(velocity_command).any():  # max() above may skip a NaN
-                peak2 = math.nan
+            peak2 = float(np.max((np.einsum("ij,ij->i", v, v).max(),  # np.max keeps a NaN
+                                  np.einsum("ij,ij->i", velocity_command, velocity_command).max())))
         if not math.isfinite(peak2):  # checked here, before anything reaches pymunk
             raise ValueError("World.step: the velocities (commanded or the robots') must be finite")
         need = math.ceil(math.sqrt(peak2) * self.dt / self.max_travel - 1e-9)

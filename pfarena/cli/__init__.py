@@ -144,7 +144,6 @@ def _main(argv: list[str] | None) -> int:
         err(str(e))
         return 2
     except Terminated as e:
-        note_arrived()
         err(f"{signal.Signals(e.signum).name}: terminated; nothing was written")
         return 128 + e.signum
     except KeyboardInterrupt:
