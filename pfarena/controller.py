@@ -529,6 +529,14 @@ class Controller:
     def settle(self, step: np.ndarray, positions=None, targets=None) -> np.ndarray:
         """``step`` ``(N, 2)`` clipped to ``max_step`` and, given ``positions`` and active
         ``targets``, to ``arrival_gain`` times the distance left."""
+        if positions is not None and targets is not None:
+            fast = kernels.kernel("settle")
+            if fast is not None:  # the same arithmetic, one compiled call
+                out = np.empty(np.shape(step))
+                fast(np.ascontiguousarray(step, dtype=np.float64), np.ascontiguousarray(positions, dtype=np.float64),
+                     np.ascontiguousarray(targets, dtype=np.float64), float(self.max_step),
+                     float(self.arrival_gain), out)
+                return out
         norm = np.hypot(step[:, 0], step[:, 1])
         limit = self.max_step
         if positions is not None and targets is not None:

@@ -114,16 +114,21 @@ class Escape:
         needs it (or for the other strategies)."""
         if self.kind != "path" or not len(positions):
             return None
-        rows = np.arange(len(positions)) if moving is None else np.flatnonzero(moving)
+        g = self.grid
+        out = np.array(targets, dtype=np.float64, copy=True)
+        done = g.guide_all(positions, out, moving)
+        if done is not None:  # compiled: the test and the points in one call
+            return out if done else None
+        if moving is not None and np.count_nonzero(moving) < len(moving):
+            rows = np.flatnonzero(moving)
+            if not len(rows):
+                return None
+            rows = rows[g.line_blocked(positions[rows], targets[rows])]
+        else:  # every robot (the usual case): no subsets to take
+            rows = np.flatnonzero(g.line_blocked(positions, targets))
         if not len(rows):
             return None
-        g = self.grid
-        p, t = (positions, targets) if moving is None else (positions[rows], targets[rows])
-        blocked = g.line_blocked(p, t)
-        if not np.count_nonzero(blocked):
-            return None
-        out = np.array(targets, dtype=np.float64, copy=True)
-        if not g.guide_points(positions, targets, rows[blocked], out):
+        if not g.guide_points(positions, targets, rows, out):
             return None
         return out
 

@@ -59,83 +59,133 @@ def kernel(name: str):
     if fn is None:
         if not enabled():
             return None
-        njit, py = _state["numba"].njit, globals()["_" + name]
-        try:
-            fn = njit(cache=True, nogil=True)(py)
-        except RuntimeError:  # no writable place for numba's cache: compile in each process instead
-            fn = njit(nogil=True)(py)
-        fn._compile_for_args = _deferring(fn._compile_for_args)
-        _state[name] = fn
+        njit = _state["numba"].njit
+        if "helpers" not in _state:  # the kernels' own helpers, compiled once (numba calls them inline)
+            for helper in _HELPERS:
+                if not hasattr(globals()[helper], "py_func"):  # not compiled yet
+                    globals()[helper] = _compiled(njit, globals()[helper])
+            _state["helpers"] = True
+        py = globals()["_" + name]
+        fn = _state[name] = _compiled(njit, py)
     return fn
+
+
+def _compiled(njit, py):
+    """``py`` compiled by numba, cached on disk where it can be, its compilation signal-safe."""
+    try:
+        fn = njit(cache=True, nogil=True)(py)
+    except RuntimeError:  # no writable place for numba's cache: compile in each process instead
+        fn = njit(nogil=True)(py)
+    fn._compile_for_args = _deferring(fn._compile_for_args)
+    return fn
+
+
+def _segment_blocked(ax, ay, dx, dy, ln, skip, h, blocked):  # pragma: no cover - compiled
+    """Whether the segment from ``(ax, ay)`` along ``(dx, dy)`` (of length ``ln``) crosses a
+    blocked cell: samples every half cell from ``skip`` to ``ln - skip``
+    (:meth:`NavGrid.line_blocked`)."""
+    ny, nx = blocked.shape
+    ds = 0.5 * h
+    sp = ln - 2.0 * skip
+    if not sp > 0:
+        return False
+    n = np.intp(np.floor(sp / ds)) + 1
+    if n * ds <= sp:
+        n += 1
+    if (n - 1) * ds > sp:
+        n -= 1
+    for s in range(n):
+        u = (skip + s * ds) / ln
+        i = np.intp((ax + u * dx) / h)
+        j = np.intp((ay + u * dy) / h)
+        i = min(max(i, 0), nx - 1)
+        j = min(max(j, 0), ny - 1)
+        if blocked[j, i]:
+            return True
+    return False
+
+
+def _downhill_at(px, py, stack, f, h, reach):  # pragma: no cover - compiled
+    """From ``(px, py)`` on field ``f`` of ``stack``: the cell within ``reach`` cells of its own
+    (row-major order, first minimum) with the lowest value, as ``(ok, hx, hy)``, the unit vector to
+    its centre; ``ok`` False where that value is not finite or the centre is the point itself."""
+    ny, nx = stack.shape[1], stack.shape[2]
+    i0 = min(max(np.intp(px / h), 0), nx - 1)
+    j0 = min(max(np.intp(py / h), 0), ny - 1)
+    bj = min(max(j0 - reach, 0), ny - 1)
+    bi = min(max(i0 - reach, 0), nx - 1)
+    best = stack[f, bj, bi]
+    for dj in range(-reach, reach + 1):
+        j = min(max(j0 + dj, 0), ny - 1)
+        for di in range(-reach, reach + 1):
+            i = min(max(i0 + di, 0), nx - 1)
+            v = stack[f, j, i]
+            if v < best:
+                best, bj, bi = v, j, i
+    if not np.isfinite(best):
+        return False, 0.0, 0.0
+    vx = (bi + 0.5) * h - px
+    vy = (bj + 0.5) * h - py
+    norm = math.hypot(vx, vy)
+    if not norm > 1e-9:
+        return False, 0.0, 0.0
+    return True, vx / norm, vy / norm
+
+
+#: Plain functions the kernels call; compiled before the first kernel is.
+_HELPERS = ("_segment_blocked", "_downhill_at", "_settle_row")
 
 
 def _line_blocked(a, b, length, skip, h, blocked, out):  # pragma: no cover - compiled
     """:meth:`NavGrid.line_blocked` for segments ``a`` -> ``b`` ``(K, 2)`` of ``length`` ``(K,)``:
     ``out[k]`` True when a sample lands in a blocked cell."""
-    ny, nx = blocked.shape
-    ds = 0.5 * h
     for k in range(a.shape[0]):
-        out[k] = False
-        sp = length[k] - 2.0 * skip
-        if not sp > 0:
-            continue
-        n = np.intp(np.floor(sp / ds)) + 1
-        if n * ds <= sp:
-            n += 1
-        if (n - 1) * ds > sp:
-            n -= 1
-        ax, ay = a[k, 0], a[k, 1]
-        dx, dy = b[k, 0] - ax, b[k, 1] - ay
-        ln = length[k]
-        for s in range(n):
-            u = (skip + s * ds) / ln
-            i = np.intp((ax + u * dx) / h)
-            j = np.intp((ay + u * dy) / h)
-            i = min(max(i, 0), nx - 1)
-            j = min(max(j, 0), ny - 1)
-            if blocked[j, i]:
-                out[k] = True
-                break
+        out[k] = _segment_blocked(a[k, 0], a[k, 1], b[k, 0] - a[k, 0], b[k, 1] - a[k, 1], length[k], skip, h,
+                                  blocked)
 
 
 def _headings(p, t, sel, stack, frows, h, reach, heading, point):  # pragma: no cover - compiled
     """:meth:`NavGrid.downhill` and :meth:`NavGrid.guide_points`: for each robot ``r`` of ``sel``
-    at ``p[r]`` (field ``frows[r]`` of ``stack``), the cell within ``reach`` cells of its own
-    (row-major order, first minimum) with the lowest value; ``heading[r]`` the unit vector to its
-    centre where that value is finite (else left as it is), and, when ``point`` has rows,
-    ``point[r]`` the point as far from ``p[r]`` as its target ``t[r]`` along that heading.
-    Returns how many robots got a heading."""
-    ny, nx = stack.shape[1], stack.shape[2]
+    at ``p[r]`` (field ``frows[r]`` of ``stack``), ``heading[r]`` the unit vector toward the lowest
+    cell near it (:func:`_downhill_at`) where there is one (else left as it is), and, when
+    ``point`` has rows, ``point[r]`` the point as far from ``p[r]`` as its target ``t[r]`` along
+    that heading. Returns how many robots got a heading."""
     done = 0
     for r in sel:
         px, py = p[r, 0], p[r, 1]
-        i0 = min(max(np.intp(px / h), 0), nx - 1)
-        j0 = min(max(np.intp(py / h), 0), ny - 1)
-        f = frows[r]
-        bj = min(max(j0 - reach, 0), ny - 1)
-        bi = min(max(i0 - reach, 0), nx - 1)
-        best = stack[f, bj, bi]
-        for dj in range(-reach, reach + 1):
-            j = min(max(j0 + dj, 0), ny - 1)
-            for di in range(-reach, reach + 1):
-                i = min(max(i0 + di, 0), nx - 1)
-                v = stack[f, j, i]
-                if v < best:
-                    best, bj, bi = v, j, i
-        if not np.isfinite(best):
+        ok, hx, hy = _downhill_at(px, py, stack, frows[r], h, reach)
+        if not ok:
             continue
-        vx = (bi + 0.5) * h - px
-        vy = (bj + 0.5) * h - py
-        norm = math.hypot(vx, vy)
-        if not norm > 1e-9:
-            continue
-        hx, hy = vx / norm, vy / norm
         heading[r, 0] = hx
         heading[r, 1] = hy
         if point.shape[0]:
             reach_len = math.hypot(t[r, 0] - px, t[r, 1] - py)
             point[r, 0] = px + reach_len * hx
             point[r, 1] = py + reach_len * hy
+        done += 1
+    return done
+
+
+def _guide(p, t, moving, skip, h, blocked, stack, frows, reach, point):  # pragma: no cover - compiled
+    """:meth:`pfarena.escape.Escape.guide` in one call: for each robot ``r`` (of those ``moving``,
+    bool ``(N,)``, or every one when it is empty) whose segment to its target ``t[r]`` is blocked
+    (:meth:`NavGrid.line_blocked`), ``point[r]`` the point as far away as the target along the
+    shortest path's heading (:meth:`NavGrid.guide_points`). Returns how many points were written."""
+    some = moving.shape[0] > 0
+    done = 0
+    for r in range(p.shape[0]):
+        if some and not moving[r]:
+            continue
+        px, py = p[r, 0], p[r, 1]
+        dx, dy = t[r, 0] - px, t[r, 1] - py
+        ln = math.hypot(dx, dy)
+        if not _segment_blocked(px, py, dx, dy, ln, skip, h, blocked):
+            continue
+        ok, hx, hy = _downhill_at(px, py, stack, frows[r], h, reach)
+        if not ok:
+            continue
+        point[r, 0] = px + ln * hx
+        point[r, 1] = py + ln * hy
         done += 1
     return done
 
@@ -470,3 +520,95 @@ def _brake_pairs(v, oi, onorm, oclear, wclear, toward_walls, ri, rj, rdiff, rd, 
         out[a, 0] *= ratio[a]
         out[a, 1] *= ratio[a]
     return True
+
+
+def _settle_row(sx, sy, px, py, tx, ty, max_step, gain):  # pragma: no cover - compiled
+    """One row of :meth:`pfarena.controller.Controller.settle` with positions and targets: the
+    step ``(sx, sy)`` scaled by ``min(1, limit / max(|step|, 1e-300))``, ``limit`` the smaller of
+    ``max_step`` and ``gain`` times the distance left; NaN-propagating like ``np.minimum`` and
+    ``np.maximum``."""
+    norm = math.hypot(sx, sy)
+    g = gain * math.hypot(tx - px, ty - py)
+    limit = max_step if max_step < g or max_step != max_step else g
+    if g != g:
+        limit = g
+    den = norm if norm > 1e-300 or norm != norm else 1e-300
+    q = limit / den
+    scale = 1.0 if 1.0 < q else q  # np.minimum(1.0, q): NaN when q is
+    if q != q:
+        scale = q
+    return sx * scale, sy * scale
+
+
+def _settle(step, positions, targets, max_step, gain, out):  # pragma: no cover - compiled
+    """:meth:`pfarena.controller.Controller.settle` with positions and targets, into ``out``."""
+    for k in range(step.shape[0]):
+        out[k, 0], out[k, 1] = _settle_row(step[k, 0], step[k, 1], positions[k, 0], positions[k, 1],
+                                           targets[k, 0], targets[k, 1], max_step, gain)
+
+
+def _smooth(step, last, target, before, s, escaping, positions, max_step, gain, out):  # pragma: no cover - compiled
+    """:meth:`pfarena.controllers.field.FieldController._smooth` after its first call: each row
+    ``s * last + (1 - s) * step``, or ``step`` itself where the target changed since ``before``;
+    then settled (:func:`_settle_row`), except for ``escaping`` robots (bool, or empty for none)."""
+    r = 1.0 - s
+    some = escaping.shape[0] > 0
+    for k in range(step.shape[0]):
+        if target[k, 0] != before[k, 0] or target[k, 1] != before[k, 1]:
+            ox, oy = step[k, 0], step[k, 1]
+        else:
+            ox, oy = s * last[k, 0] + r * step[k, 0], s * last[k, 1] + r * step[k, 1]
+        if some and escaping[k]:
+            out[k, 0], out[k, 1] = ox, oy
+        else:
+            out[k, 0], out[k, 1] = _settle_row(ox, oy, positions[k, 0], positions[k, 1], target[k, 0], target[k, 1],
+                                               max_step, gain)
+
+
+def _lead(v, cmd, lead_dv, held, out):  # pragma: no cover - compiled
+    """:meth:`pfarena.physics.World._lead`'s arithmetic: ``out = v + (cmd - v) * scale``, ``scale``
+    ``lead_dv / |cmd - v|`` where that gap exceeds ``lead_dv``, 0 for ``held`` robots (bool, or
+    empty when none is held), else 1. Returns False, with ``out`` untouched, when no robot is far
+    and none is held: the step then takes ``cmd`` itself."""
+    n = v.shape[0]
+    any_held = held.shape[0] > 0
+    far_any = any_held
+    if not far_any:
+        for k in range(n):
+            dx, dy = cmd[k, 0] - v[k, 0], cmd[k, 1] - v[k, 1]
+            if math.hypot(dx, dy) > lead_dv[k]:
+                far_any = True
+                break
+    if not far_any:
+        return False
+    for k in range(n):
+        dx, dy = cmd[k, 0] - v[k, 0], cmd[k, 1] - v[k, 1]
+        gap = math.hypot(dx, dy)
+        scale = 1.0
+        if gap > lead_dv[k]:
+            scale = lead_dv[k] / gap
+        if any_held and held[k]:
+            scale = 0.0
+        out[k, 0] = dx * scale + v[k, 0]
+        out[k, 1] = dy * scale + v[k, 1]
+    return True
+
+
+def _step_distances(new, old, place_pos, charger_of, task_pos, hist, moved, dock2, task2, net2):  # pragma: no cover - compiled
+    """The distances :meth:`pfarena.sim.Simulation.step` judges a step by, for positions ``new``
+    ``(N, 2)`` after it and ``old`` before: ``moved`` ``|new - old|`` (``np.hypot``), and the squared
+    distances (``x*x + y*y``, as ``(d * d).sum(1)``) to each robot's charger ``dock2`` (skipped
+    when ``charger_of`` is empty), to its task target ``task2``, and to where it was ``window``
+    steps ago ``net2`` (``hist`` ``(N, 2)``)."""
+    docks = charger_of.shape[0] > 0
+    for k in range(new.shape[0]):
+        x, y = new[k, 0], new[k, 1]
+        moved[k] = math.hypot(x - old[k, 0], y - old[k, 1])
+        if docks:
+            c = charger_of[k]
+            dx, dy = x - place_pos[c, 0], y - place_pos[c, 1]
+            dock2[k] = dx * dx + dy * dy
+        dx, dy = x - task_pos[k, 0], y - task_pos[k, 1]
+        task2[k] = dx * dx + dy * dy
+        dx, dy = x - hist[k, 0], y - hist[k, 1]
+        net2[k] = dx * dx + dy * dy

@@ -28,6 +28,7 @@ MIN_CELL = 0.25
 MAX_CELLS = 100_000
 #: Cells looked at around a robot's cell, per side, when choosing its heading.
 LOOKAHEAD = 2
+_EVERY = np.zeros(0, dtype=bool)  # the guide kernel's mask: every robot
 #: Memory the distance fields a grid keeps may take in all (a float64 and a float32 stack).
 #: Beyond it a field is computed again each time it is asked for: the same values, only slower.
 FIELD_CACHE_BYTES = 512 * 1024 * 1024
@@ -94,9 +95,10 @@ class _FieldStack:
         t = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
         last = self._last.get(len(t))
         if last is not None:
-            changed = np.flatnonzero((t != last[0]).any(axis=1))
-            if not len(changed):
+            ne = t != last[0]
+            if not ne.any():  # one flat test: mostly nothing changed
                 return self.buf, last[1]
+            changed = np.flatnonzero(ne[:, 0] | ne[:, 1])
             if 4 * len(changed) < len(t):
                 sub = self._kept_rows(t[changed])[2]
                 if sub is not None:
@@ -356,6 +358,19 @@ class NavGrid:
         p, t, heading = p[ok], t[ok], heading[ok]
         out[rows[ok]] = p + np.hypot(*(t - p).T)[:, None] * heading
         return int(np.count_nonzero(ok))
+
+    def guide_all(self, positions: np.ndarray, points: np.ndarray, moving: np.ndarray | None = None) -> int | None:
+        """:meth:`line_blocked` and :meth:`guide_points` in one compiled call, for every robot (or
+        those ``moving``, bool ``(N,)``): ``points`` ``(N, 2)`` holds the targets and gets, for each
+        robot whose segment to its target is blocked, its guide point. Returns how many were
+        written, or None without the compiled kernels."""
+        fast = kernels.kernel("guide")
+        if fast is None:
+            return None
+        p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
+        stack, field = self._f32.rows_for(points)  # every robot's: the same as the last step's, mostly
+        mask = _EVERY if moving is None else np.ascontiguousarray(moving, dtype=bool)
+        return int(fast(p, points, mask, 0.5, float(self.h), self.blocked, stack, field, LOOKAHEAD, points))
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Unit headings ``(K, 2)`` along the shortest paths from ``positions`` to ``targets``

@@ -75,6 +75,7 @@ CONTACT_KINDS = dict(zip(((ROBOT, ROBOT), (ROBOT, OBSTACLE), (ROBOT, WALL)), KIN
 
 _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 _SET_FIELDS = pb.BodyFields.VELOCITY
+_NOT_HELD = np.zeros(0, dtype=bool)  # the lead kernel's mask when no robot is held
 _AF = pb.ArbiterFields
 _ARB_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.POINT_A_1
                | _AF.POINT_B_1 | _AF.DISTANCE_1)
@@ -401,11 +402,17 @@ class World:
         :attr:`lead_dv` (the first part of the step's drive, module docstring), except for robots
         in contact, whose joints then get the drive's whole force (:meth:`_hold`)."""
         v = self._vel
+        held = self._hold()
+        fast = kernels.kernel("lead")
+        if fast is not None:  # the same arithmetic, one compiled call
+            out = np.empty_like(v)
+            c = np.ascontiguousarray(velocity_command, dtype=np.float64)
+            mask = self._full if held is not None else _NOT_HELD
+            return out if fast(v, c, self._lead_dv, mask, out) else velocity_command
         d = velocity_command - v
         gap = np.hypot(d[:, 0], d[:, 1])
         lead = self._lead_dv
         far = gap > lead
-        held = self._hold()
         if held is None and not np.count_nonzero(far):
             return velocity_command
         scale = np.ones_like(gap)

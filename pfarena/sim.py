@@ -29,6 +29,7 @@ from typing import Iterator
 
 import numpy as np
 
+from . import kernels
 from .controller import Controller
 from .controllers.base import ControllerError, TeamState, check_command
 from .energy import Batteries, Chargers, Diversion
@@ -36,6 +37,7 @@ from .errors import InputError
 from .level import Level
 from .modes import CHARGING, DEPLETED, MODES, QUEUED, STALLED, TO_CHARGER, TO_GOAL, TO_HOME  # noqa: F401 (re-exported)
 from .physics import World, drive_force
+from .records import maker
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,10 @@ class Snapshot:
     contact_points: np.ndarray = field(default_factory=lambda: _NO_POINTS)
     contact_new: np.ndarray = field(default_factory=lambda: _NO_NEW)
 
+
+_new_snapshot = maker(Snapshot)  # Snapshot(...) without the frozen dataclass's per-field __init__
+_new_state = maker(TeamState)
+_NO_ROWS = np.zeros(0, dtype=np.intp)
 
 _NO_POINTS = np.zeros((0, 2))
 _NO_POINTS.flags.writeable = False
@@ -213,6 +219,7 @@ class Simulation:
         self._switched = (self._none, self._none)
         self._charger_tree = None
         self._label_key = None
+        self._target_pos = (None, None)  # (targets, their positions) for the team state, read-only
         self._history = np.repeat(self._pos[None], self.window, axis=0)
         self._window_start = np.zeros(n, dtype=np.int64)  # step at which each robot's stall window began
         self._last_events: tuple[Event, ...] = ()
@@ -273,10 +280,14 @@ class Simulation:
                 a.flags.writeable = False
             views.append(a)
         pos, bat, to_charger, busy, stalled, task_pos, charger_pos = views
-        return TeamState(self.step_count, self.time, self.dt, self.max_speed, pos, self.world.velocities, bat,
-                         modes, targets, self.place_pos[targets], task_pos, charger_pos, to_charger, busy, stalled,
-                         self.ctrl.robot_r, self.ctrl.obstacles, self.ctrl.obs_r,
-                         (self.level.width, self.level.height), self._sense_cache, shaped_obstacles=self._shaped)
+        if self._target_pos[0] is not targets:  # the targets' positions change with the targets
+            tp = self.place_pos[targets]
+            tp.flags.writeable = False
+            self._target_pos = (targets, tp)
+        return _new_state(self.step_count, self.time, self.dt, self.max_speed, pos, self.world.velocities, bat,
+                          modes, targets, self._target_pos[1], task_pos, charger_pos, to_charger, busy, stalled,
+                          self.ctrl.robot_r, self.ctrl.obstacles, self.ctrl.obs_r,
+                          (self.level.width, self.level.height), self._sense_cache, {}, self._shaped)
 
     def _command(self, command, busy: np.ndarray, any_busy: int) -> np.ndarray:
         """The velocities ``(N, 2)`` units/s that go to the physics this step: ``command`` or the
@@ -379,8 +390,8 @@ class Simulation:
         for a in arrays:
             a.flags.writeable = False
         pos, vel, bat, odo, used = arrays
-        return Snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events, used,
-                        *self._contact_points)
+        return _new_snapshot(self.step_count, self.time, pos, vel, bat, modes, targets, odo, self._last_events, used,
+                             *self._contact_points)
 
     @property
     def contacts(self):
@@ -551,8 +562,8 @@ class Simulation:
         self._note_contact_points(contacts)
 
         new_pos = self.world.positions
-        delta = new_pos - self._pos
-        moved = np.hypot(delta[:, 0], delta[:, 1])
+        slot = step_no % self.window
+        moved, dock2, task2, net2 = self._distances(new_pos, self._history[slot])
         self._pos = new_pos
         self.odometer += moved
         self.step_count = step_no
@@ -578,9 +589,7 @@ class Simulation:
         # when it holds one
         start = done = self._none
         if self.has_chargers:
-            dock = self.place_pos[self.charger_of]
-            dc = self._pos - dock
-            near = (dc * dc).sum(1) <= self.arrival_r2
+            near = dock2 <= self.arrival_r2
             if np.count_nonzero(near):
                 if self.energy_rule:
                     start = near & self.to_charger & ~idle
@@ -614,8 +623,7 @@ class Simulation:
         self.battery = battery
 
         # task arrivals (not while heading to or sitting at a charger)
-        dt_ = self._pos - self._task_pos
-        arrived = (dt_ * dt_).sum(1) <= self.arrival_r2
+        arrived = task2 <= self.arrival_r2
         was_home = self.heading_home
         task = None
         if np.count_nonzero(arrived):
@@ -631,10 +639,7 @@ class Simulation:
         restart = arrived | start | done | called
         if np.count_nonzero(restart):
             self._window_start[restart] = step_no
-        slot = step_no % self.window
-        net = self._pos - self._history[slot]
         self._history[slot] = self._pos
-        net2 = (net * net).sum(1)
         stalled = net2 < np.where(self.stalled, self.unstall_d2, self.stall_d2)
         if np.count_nonzero(stalled):
             stalled &= (step_no - self._window_start) >= self.window
@@ -650,6 +655,28 @@ class Simulation:
         snap = self.snapshot()
         self._metrics.update(snap)
         return snap
+
+    def _distances(self, new_pos: np.ndarray, then: np.ndarray):
+        """``(moved, dock2, task2, net2)`` for the positions ``new_pos`` after a step: the distance
+        each robot moved, its squared distances to its charger (None without chargers) and to its
+        task target, and to ``then`` (where it was ``window`` steps ago), ``(N,)`` each."""
+        fast = kernels.kernel("step_distances")
+        if fast is not None:  # the same arithmetic, one compiled call
+            n = self.n
+            moved, task2, net2 = np.empty(n), np.empty(n), np.empty(n)
+            dock2 = np.empty(n) if self.has_chargers else None
+            fast(new_pos, self._pos, self.place_pos, self.charger_of if self.has_chargers else _NO_ROWS,
+                 self._task_pos, then, moved, dock2 if dock2 is not None else moved, task2, net2)
+            return moved, dock2, task2, net2
+        delta = new_pos - self._pos
+        moved = np.hypot(delta[:, 0], delta[:, 1])
+        dock2 = None
+        if self.has_chargers:
+            dc = new_pos - self.place_pos[self.charger_of]
+            dock2 = (dc * dc).sum(1)
+        dt_ = new_pos - self._task_pos
+        net = new_pos - then
+        return moved, dock2, (dt_ * dt_).sum(1), (net * net).sum(1)
 
     def _note_contact_points(self, changed: bool) -> None:
         """The contact points of the step for its snapshot (nothing to do while nothing touches)."""

@@ -227,3 +227,139 @@ def test_a_signal_during_compilation_is_held_until_the_kernel_is_built():
     with pytest.raises(KeyboardInterrupt):
         disp(a, b)
     assert disp(a, b) == 8.0 and len(disp.signatures) == 1  # (-2, -2): 4 + 4
+
+
+@pytest.mark.parametrize("seed", [1, 6])
+def test_escape_guide_matches_numpy(seed, numpy_only):
+    """The path guide in one compiled call (line test and guide points together) against the
+    numpy line test plus guide points, for every robot and for a subset."""
+    from pfarena.escape import Escape
+
+    lv = random_level(400, 40, seed).with_overrides({"controller.escape": "path"})
+    rng = np.random.default_rng(seed)
+    esc = Escape(lv, rng)
+    esc._grid = NavGrid(lv)
+    n = len(lv.robots)
+    p = rng.uniform(-0.3, [lv.width + 0.3, lv.height + 0.3], (n, 2))
+    places = np.array([[q.x, q.y] for q in (*lv.homes, *lv.goals, *lv.chargers)])
+    t = places[rng.integers(0, len(places), n)]
+    t[:5] = p[:5]  # at the target: nothing to guide
+    moving = rng.random(n) < 0.7
+    fast = [esc.guide(p, t), esc.guide(p, t, moving), esc.guide(p, t, np.ones(n, dtype=bool))]
+    numpy_only()
+    slow = [esc.guide(p, t), esc.guide(p, t, moving), esc.guide(p, t, np.ones(n, dtype=bool))]
+    assert all(s is not None for s in slow) and (slow[0] != t).any(axis=1).sum() > n // 10
+    for a, b in zip(fast, slow):
+        assert a.tobytes() == b.tobytes()
+    assert esc.guide(p, t, np.zeros(n, dtype=bool)) is None
+
+
+def _steps(rng, n):
+    """Steps, positions and targets around a 0.1-unit step, with the edge cases: a zero step, a
+    robot on its target, a huge step and a tiny one."""
+    step = rng.normal(0.0, 0.1, (n, 2))
+    pos = rng.uniform(0.0, 10.0, (n, 2))
+    tgt = pos + rng.normal(0.0, 0.3, (n, 2))
+    step[0] = 0.0
+    tgt[1] = pos[1]
+    step[2] *= 1e6
+    step[3] *= 1e-300
+    return step, pos, tgt
+
+
+def test_settle_and_smoothing_match_numpy(numpy_only):
+    """The step's clip (settle) and the command smoothing, compiled against numpy: targets that
+    changed since the last step, robots escaping, and the edge cases of :func:`_steps`."""
+    from pfarena.controllers.field import FieldController
+
+    lv = random_level(40, 10, 3).with_overrides({"controller.smoothing": 0.6})
+    n = len(lv.robots)
+    rng = np.random.default_rng(11)
+    calls = []
+    for k in range(6):
+        step, pos, tgt = _steps(rng, n)
+        calls.append((step, pos, tgt, rng.random(n) < 0.2 if k % 2 else None, k + 1))
+    moved = calls[3][2].copy()
+    for k in range(2, 6):  # the same targets as the step before, but for a few
+        calls[k] = (calls[k][0], calls[k][1], calls[k - 1][2] if k != 3 else moved, calls[k][3], k + 1)
+    calls[3][2][:4] += 0.5
+
+    def run():
+        fc = FieldController(lv)
+        out = [fc.field.settle(s, p, t) for s, p, t, _, _ in calls]
+        for s, p, t, esc, no in calls:
+            out.append(fc._smooth(s, p, t, esc, no))
+            fc._last = out[-1].copy()  # as FieldController.command keeps it
+        return out
+
+    fast = run()
+    numpy_only()
+    slow = run()
+    assert not np.array_equal(slow[-1], calls[-1][0])  # smoothed, not the step as given
+    for a, b in zip(fast, slow):
+        assert a.tobytes() == b.tobytes()
+
+
+def test_lead_matches_numpy(numpy_only):
+    """The drive's lead (World._lead) compiled against numpy: nobody far (the command itself),
+    some robots far, and robots held by a contact."""
+    from pfarena.physics import World
+
+    lv = random_level(30, 10, 4)
+    rng = np.random.default_rng(2)
+    world = World(lv)
+    n = world.n
+    lead = world._lead_dv
+    cases = []
+    for held in (None, np.array([0, 3, 7])):
+        for spread in (0.0, 1.0, 50.0):
+            v = rng.normal(0.0, 1.0, (n, 2))
+            cases.append((v, v + rng.normal(0.0, spread, (n, 2)) * lead[:, None], held))
+
+    def run():
+        out = []
+        for v, c, held in cases:
+            world._vel = v
+            full = np.zeros(n, dtype=bool)
+            if held is not None:
+                full[held] = True
+            world._full = full
+            world._hold = lambda held=held: held
+            out.append(world._lead(c))
+        return out
+
+    fast = run()
+    numpy_only()
+    slow = run()
+    assert fast[0] is cases[0][1]  # nobody far, nobody held: the command itself
+    for a, b in zip(fast, slow):
+        assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("level", ["paper.json", "paper-sum.json", None])
+def test_step_distances_match_numpy(level, numpy_only):
+    """The distances a step is judged by (moved, to the charger, to the task target, over the stall
+    window), compiled against numpy; ``None``: a level without chargers."""
+    from pathlib import Path
+
+    from pfarena.level import load_level, parse_level
+    from pfarena.sim import Simulation
+
+    if level:
+        lv = load_level(Path(__file__).resolve().parent.parent / "levels" / level)
+    else:
+        d = random_level(25, 5, 1).to_dict()
+        d["chargers"] = []
+        lv = parse_level(d)
+    sim = Simulation(lv)
+    for _ in range(20):
+        sim.step()
+    rng = np.random.default_rng(5)
+    new = sim._pos + rng.normal(0.0, 0.05, sim._pos.shape)
+    then = sim._history[3].copy()
+    fast = sim._distances(new, then)
+    numpy_only()
+    slow = sim._distances(new, then)
+    assert (fast[1] is None) == (slow[1] is None) == (not sim.has_chargers)
+    for a, b in zip(fast, slow):
+        assert (a is None and b is None) or a.tobytes() == b.tobytes()

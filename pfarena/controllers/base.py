@@ -17,11 +17,13 @@ reproducible from its seed). The same object may be set up again for another run
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .. import kernels
 from ..errors import InputError
 
 #: A command whose speed exceeds ``max_speed`` by more than this fraction is scaled down to it.
@@ -126,6 +128,20 @@ class Controller(Protocol):
     def command(self, state: TeamState) -> np.ndarray: ...
 
 
+def _peak_sq(cmd: np.ndarray) -> float | None:
+    """The largest squared speed ``x*x + y*y`` of ``cmd`` ``(N, 2)`` (NaN if it holds one), None
+    for no rows."""
+    if not len(cmd):
+        return None
+    fast = kernels.kernel("max_sq")
+    if fast is not None:
+        return fast(cmd, _NO_ROWS)
+    return float(np.einsum("ij,ij->i", cmd, cmd).max())
+
+
+_NO_ROWS = np.zeros((0, 2))
+
+
 def check_command(command, n: int, max_speed: float, robot_ids=None, who: str = "command",
                   quantity: str = "velocity", unit: str = "units/s") -> np.ndarray:
     """``command`` as a fresh ``(N, 2)`` float64 array of velocities bounded to ``max_speed``
@@ -142,6 +158,11 @@ def check_command(command, n: int, max_speed: float, robot_ids=None, who: str = 
     if a.shape != (n, 2):
         raise CommandError(f"{who}: expected shape ({n}, 2) (a {quantity} per robot, {unit}), got {a.shape}")
     cmd = np.array(a, dtype=np.float64)  # a fresh copy: the caller's array is never changed
+    lim = max_speed * (1.0 + SPEED_SLACK)
+    peak = _peak_sq(cmd)
+    if peak is not None and peak <= lim * lim < math.inf:  # finite and within a finite bound: the usual case
+        return cmd
+    s2 = np.einsum("ij,ij->i", cmd, cmd)
     finite = np.isfinite(cmd)
     if not finite.all():
         i = int(np.flatnonzero(~finite.all(axis=1))[0])
@@ -150,8 +171,6 @@ def check_command(command, n: int, max_speed: float, robot_ids=None, who: str = 
         count = int(np.count_nonzero(~finite.all(axis=1)))
         more = f" (and {count - 1} more robot{'s' if count > 2 else ''})" if count > 1 else ""
         raise CommandError(f"{who}: {name} has a non-finite {quantity} ({bad}){more}; commands must be finite")
-    s2 = np.einsum("ij,ij->i", cmd, cmd)
-    lim = max_speed * (1.0 + SPEED_SLACK)
     fast = s2 > lim * lim
     if np.count_nonzero(fast):
         cmd[fast] *= (max_speed / np.sqrt(s2[fast]))[:, None]

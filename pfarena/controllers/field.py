@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import kernels
 from ..controller import Controller
 from ..escape import Escape
 from ..level import Level
@@ -33,6 +34,7 @@ from .base import TeamState
 #: A robot heading for a charger with less than this share of beta/alpha left never backs off in
 #: the path escape (:meth:`pfarena.escape.Escape.steer`).
 URGENT_SHARE = 0.5
+_NONE = np.zeros(0, dtype=bool)  # the smoothing kernel's mask when no robot escapes
 
 
 class FieldController:
@@ -84,9 +86,18 @@ class FieldController:
         self._last_target = target.copy()
         if last is None or not fresh:
             return step
+        fast = kernels.kernel("smooth")
+        if fast is not None and last.shape == np.shape(step) == before.shape:  # the same arithmetic, one call
+            settled = np.empty(np.shape(step))
+            c = self.field
+            fast(np.ascontiguousarray(step, dtype=np.float64), last, np.ascontiguousarray(target, dtype=np.float64),
+                 before, float(s), _NONE if escaping is None else escaping, np.ascontiguousarray(positions, dtype=np.float64),
+                 float(c.max_step), float(c.arrival_gain), settled)
+            return settled
         out = s * last + (1.0 - s) * step
-        moved = np.any(target != before, axis=1)
-        if np.count_nonzero(moved):
+        ne = target != before
+        if ne.any():  # a robot whose target changed starts from its new step
+            moved = ne[:, 0] | ne[:, 1]
             out[moved] = step[moved]
         settled = self.field.settle(out, positions, target)
         if escaping is not None and np.count_nonzero(escaping):
