@@ -261,6 +261,52 @@ def test_sigterm_during_play_removes_every_temporary(tmp_path, overwrite):
         assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
+# SIGTERM sent at the first Python call inside the initialisation of a pybind11 module of
+# matplotlib's (argv[1]; ft2font builds its enums with Python's enum module), then the command
+_SIGTERM_IN_MODULE_INIT = """
+import os, signal, sys
+import importlib._bootstrap_external as be
+target = sys.argv.pop(1)
+state = {"in": False, "sent": False}
+orig = be.ExtensionFileLoader.exec_module
+def exec_module(self, module):
+    state["in"] = module.__name__ == target
+    try:
+        return orig(self, module)
+    finally:
+        state["in"] = False
+be.ExtensionFileLoader.exec_module = exec_module
+def profile(frame, event, arg):
+    if state["in"] and event == "call" and "importlib" not in frame.f_code.co_filename:
+        sys.setprofile(None)
+        state["sent"] = True
+        os.kill(os.getpid(), signal.SIGTERM)
+sys.setprofile(profile)
+from pfarena.cli import main
+rc = main(sys.argv[1:])
+sys.exit(rc if state["sent"] else 99)
+"""
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+@pytest.mark.parametrize("module, cmd", [
+    ("matplotlib.ft2font", ["play", str(PAPER), "--frames", "f", "--trace", "t.csv", "--steps", "2", "--every", "1",
+                            "--scale", "5"]),
+    ("matplotlib.backends._backend_agg", ["report", str(PAPER), "--out", "r", "--steps", "20", "--no-compare"]),
+], ids=["play-ft2font", "report-backend_agg"])
+def test_sigterm_while_matplotlib_initialises_ends_cleanly(tmp_path, module, cmd):
+    """pybind11 turns an exception raised while its module initialises into "ImportError:
+    initialization failed", and the half-made module aborts the interpreter at exit (exit -6 with
+    a traceback): the commands import matplotlib with signals held, so the SIGTERM is raised after."""
+    proc = subprocess.run([sys.executable, "-c", _SIGTERM_IN_MODULE_INIT, module, *cmd], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    if proc.returncode == 99:
+        pytest.skip(f"{module}'s initialisation runs no Python code in this matplotlib")
+    assert proc.returncode == 128 + signal.SIGTERM, f"exit {proc.returncode}, stderr: {proc.stderr!r}"
+    assert "SIGTERM" in one_line(proc.stderr)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 @pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
 def test_sigterm_during_report_removes_every_temporary(tmp_path):
     cmd = ["report", str(PAPER), "--out", "r", "--steps", "100000", "--no-compare"]

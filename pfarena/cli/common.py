@@ -65,6 +65,25 @@ def progress(total: int, desc: str, enabled: bool | None = None):
                 dynamic_ncols=True, leave=False)
 
 
+#: What the commands that draw with matplotlib import first (:func:`import_held`).
+PLOTTING = ("matplotlib", "matplotlib.backends.backend_agg", "matplotlib.figure")
+
+
+def import_held(*modules: str) -> None:
+    """Import ``modules`` with SIGINT/SIGTERM held until they are loaded (then raised as usual).
+    matplotlib's compiled modules (``ft2font``, ``_backend_agg``) are pybind11 ones whose
+    initialisation runs Python code: a Terminated raised in there becomes "ImportError:
+    initialization failed" (a traceback, not exit 143), and the half-initialised module aborts
+    the interpreter as it exits."""
+    import importlib
+
+    from ..output import signals_deferred
+
+    with signals_deferred():
+        for name in modules:
+            importlib.import_module(name)
+
+
 SET_HELP = ("set a parameter for this run, e.g. field.beta=3 or controller.mode=sum (repeatable; keys "
             "as in docs/level-format.md; the level file is not changed)")
 

@@ -10,10 +10,12 @@ from __future__ import annotations
 import argparse
 
 from .common import (
+    PLOTTING,
     UsageError,
     add_controller_args,
     apply_sets,
     controller_factory,
+    import_held,
     load,
     progress,
 )
@@ -80,6 +82,7 @@ def run(args) -> int:
         args.compare = False
         factory(level)  # a controller that cannot be built fails before any output
         extra["controller"] = factory
+    import_held(*PLOTTING)  # before any output: a signal in matplotlib's set-up waits for it
     runs = 2 if args.compare else 1
     with Outputs() as outs, progress(steps * runs, "figures", args.progress) as bar:
         outs.protect(args.level)

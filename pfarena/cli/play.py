@@ -20,6 +20,7 @@ from .common import (
     apply_sets,
     check_extension,
     controller_factory,
+    import_held,
     load,
     nonneg_int,
     positive_int,
@@ -143,7 +144,10 @@ def run(args) -> int:
         for name, endings in EXTENSIONS.items():
             if getattr(args, name):
                 check_extension(f"--{name}", getattr(args, name), endings, _FORMAT_NAMES[name])
-        # the heavy set-up comes after every output path was checked, so a bad path fails fast
+        # the heavy set-up comes after every output path was checked, so a bad path fails fast;
+        # matplotlib (the frames' palette) is imported with signals held (import_held)
+        if want_frames:
+            import_held("matplotlib")
         renderer = FrameRenderer(level, scale=args.scale, trail=args.trail, legend=args.legend) if want_frames else None
         sim = Simulation(level, seed=args.seed, controller=controller, brake=args.brake)
         view = None

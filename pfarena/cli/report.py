@@ -6,7 +6,7 @@ base64 data URIs: one file to mail or upload), ``metrics.json`` and ``figures/``
 
 from __future__ import annotations
 
-from .common import apply_sets, load, progress
+from .common import PLOTTING, apply_sets, import_held, load, progress
 from .figures import add_run_args, check_run_args, command_line, png_summary
 
 
@@ -25,6 +25,7 @@ def run(args) -> int:
     level = apply_sets(load(args.level), args.sets)
     steps = check_run_args(args, level)
     cmd = command_line(args, "report")
+    import_held(*PLOTTING)  # before any output: a signal in matplotlib's set-up waits for it
     runs = 2 if args.compare else 1
     with Outputs() as outs, progress(steps * runs, "report", args.progress) as bar:
         outs.protect(args.level)

@@ -11,7 +11,16 @@ import argparse
 import os
 import sys
 
-from .common import UsageError, add_controller_args, controller_factory, load, nonneg_int, positive_int
+from .common import (
+    PLOTTING,
+    UsageError,
+    add_controller_args,
+    controller_factory,
+    import_held,
+    load,
+    nonneg_int,
+    positive_int,
+)
 
 
 def register(sub) -> None:
@@ -208,6 +217,7 @@ def run(args) -> int:
         first = next(r for r in res.rows if r["status"] != "ok")
         print(f"  first error (seed {first['seed']}): {first['error']}")
     if args.plots:
+        import_held(*PLOTTING)  # a signal in matplotlib's set-up waits for it (import_held)
         title = sources[0].level.name if n_levels == 1 else f"{n_levels} levels"
         for path in sw.plot_summary(res.rows, keys, args.metric, out, heatmap=heat, title=title):
             print(f"  plot: {path}")
