@@ -37,6 +37,7 @@ Arrays are ``(N, ...)`` over robots.
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
@@ -44,6 +45,14 @@ import numpy as np
 from . import field as F
 from . import kernels, shapes
 from .level import Level
+
+#: The compiled small-team field's parameters, in order (pfarena.kernels), and where each call puts
+#: the arguments that change from call to call.
+_GEO_PARAMS = tuple(inspect.signature(kernels._matrix_geometry).parameters)
+_FLD_PARAMS = tuple(inspect.signature(kernels._matrix_field).parameters)
+_GEO_P = _GEO_PARAMS.index("p")
+_FLD_PER_CALL = tuple(_FLD_PARAMS.index(k) for k in ("p", "e_s", "e_c", "e_r", "fade_to", "att_pos", "att_k", "att_w",
+                                                      "brake", "grad", "rep"))
 
 MODES = ("sum", "switch")
 #: The brake lets a robot close at most this fraction of a clearance in one control step.
@@ -360,34 +369,64 @@ class Controller:
                 self._inside_slope = -self._u0 / self.sigma
                 self._row = np.zeros(rb)
                 self._allowed_buf = np.zeros((n, rb + n))
+                self._compiled_args(n, m)
+
+    def _compiled_args(self, n: int, m: int) -> None:
+        """The compiled field's argument lists (by the kernels' parameter names), with every
+        argument that is the same each call (the level's constants and the buffers) in place; a
+        call fills in the rest (:data:`_PER_CALL`)."""
+        sig2 = self.sigma * self.sigma
+        self._centre = self.form == "centre" and m > 0 and self.obs_amp != 0.0
+        self._robots = n > 1 and self.rob_amp != 0.0
+        self._e = (np.zeros_like(self._arg_s), np.zeros_like(self._arg_c), np.zeros_like(self._arg_r))
+        a = math.radians(self.keep_right)
+        common = dict(obstacles=self.obstacles, out=self._out, clear=self._clear, sigma=float(self.sigma))
+        geo = dict(common, radii=self._radii, r=self.robot_r, width=float(self.width), height=float(self.height),
+                   c_static=-0.5 / sig2, c_centre=-1.0 / self.obs_denom, c_robot=-1.0 / self.rob_denom,
+                   arg_s=self._arg_s, arg_c=self._arg_c, arg_r=self._arg_r)
+        fld = dict(common, amp=self._amp_static, u0=self._u0, clear_cut=float(self.clear_cut), c_slope=-1.0 / sig2,
+                   inside_slope=self._inside_slope, centre=self._centre, obs_amp=float(self.obs_amp),
+                   obs_cut2=self.obs_cut * self.obs_cut, c_centre_grad=-2.0 / self.obs_denom,
+                   zone2=self.zone * self.zone if self.zone > 0 else 0.0, robots=self._robots,
+                   c_w=-2.0 * self.rob_amp / self.rob_denom, rob_cut2=self.rob_cut * self.rob_cut,
+                   rot=self.keep_right != 0, rot_c=math.cos(a), rot_s=math.sin(a), eps2=self.eps * self.eps,
+                   margin=float(self.margin), c_brake=BRAKE_FRACTION / self.dt,
+                   accel2=2.0 * self.accel if math.isfinite(self.accel) else -1.0, share=self._share,
+                   allowed=self._allowed_buf, row=self._row)
+        self._geo_args = [geo.get(k) for k in _GEO_PARAMS]
+        self._fld_args = [fld.get(k) for k in _FLD_PARAMS]
+        missing = [k for i, k in enumerate(_GEO_PARAMS) if k not in geo and i != _GEO_P] + \
+                  [k for i, k in enumerate(_FLD_PARAMS) if k not in fld and i not in _FLD_PER_CALL]
+        if missing:  # a kernel parameter with no argument (a renamed one): say so instead of a typing error
+            raise RuntimeError(f"Controller: no argument for the compiled field's {', '.join(missing)}")
 
     def _gradients_compiled(self, positions: np.ndarray, att_pos, att_k, att_w, fade_to):
         """:meth:`_gradients_matrix` in three compiled calls around numpy's exp: the same values,
         bit for bit (``tests/test_kernels.py``)."""
         geo, fld, _ = self._kernels
-        n, m = len(positions), len(self.obstacles)
+        n = len(positions)
         p = np.ascontiguousarray(positions, dtype=np.float64)
-        sig2 = self.sigma * self.sigma
-        geo(p, self.obstacles, self._radii, self.robot_r, float(self.width), float(self.height), float(self.sigma),
-            -0.5 / sig2, -1.0 / self.obs_denom, -1.0 / self.rob_denom, self._out, self._clear,
-            self._arg_s, self._arg_c, self._arg_r)
-        centre = self.form == "centre" and m > 0 and self.obs_amp != 0.0
-        robots = n > 1 and self.rob_amp != 0.0
-        e_s = np.exp(self._arg_s)
-        e_c = np.exp(self._arg_c) if centre else self._arg_c
-        e_r = np.exp(self._arg_r) if robots else self._arg_r
-        rot = self.keep_right != 0
-        a = math.radians(self.keep_right)
+        args = self._geo_args
+        args[_GEO_P] = p
+        geo(*args)
+        e_s, e_c, e_r = self._e
+        np.exp(self._arg_s, out=e_s)
+        if self._centre:
+            np.exp(self._arg_c, out=e_c)
+        else:
+            e_c = self._arg_c
+        if self._robots:
+            np.exp(self._arg_r, out=e_r)
+        else:
+            e_r = self._arg_r
         grad, rep = np.empty((n, 2)), np.empty((n, 2))
-        accel2 = 2.0 * self.accel if math.isfinite(self.accel) else -1.0
-        fld(p, self.obstacles, self._clear, self._out, e_s, e_c, e_r, self._amp_static, self._u0, float(self.sigma),
-            float(self.clear_cut), -1.0 / sig2, self._inside_slope, centre, float(self.obs_amp),
-            self.obs_cut * self.obs_cut, -2.0 / self.obs_denom, self.zone * self.zone if self.zone > 0 else 0.0,
-            np.ascontiguousarray(fade_to, dtype=np.float64), robots, -2.0 * self.rob_amp / self.rob_denom,
-            self.rob_cut * self.rob_cut, rot, math.cos(a), math.sin(a),
-            np.ascontiguousarray(att_pos, dtype=np.float64), np.ascontiguousarray(att_k, dtype=np.float64),
-            np.ascontiguousarray(att_w, dtype=np.float64), self.eps * self.eps, self.brake, float(self.margin),
-            BRAKE_FRACTION / self.dt, accel2, self._share, grad, rep, self._allowed_buf, self._row)
+        args = self._fld_args
+        for k, v in zip(_FLD_PER_CALL, (p, e_s, e_c, e_r, np.ascontiguousarray(fade_to, dtype=np.float64),
+                                        np.ascontiguousarray(att_pos, dtype=np.float64),
+                                        np.ascontiguousarray(att_k, dtype=np.float64),
+                                        np.ascontiguousarray(att_w, dtype=np.float64), self.brake, grad, rep)):
+            args[k] = v
+        fld(*args)
         self._pairs = None
         if self.brake:
             self._matrix = self._allowed_buf

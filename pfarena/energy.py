@@ -61,8 +61,10 @@ class Batteries:
     def drain(self, moved: np.ndarray, dt: float, busy: np.ndarray, queued: np.ndarray) -> np.ndarray:
         """Percent used this step ``(N,)``: distance always costs; time costs ``per_second``, or
         ``idle`` while queued, and nothing while ``busy`` (charging or flat)."""
-        rate = np.where(queued, self.idle, self.per_second)
-        rate[busy] = 0.0
+        rate = self.per_second
+        if np.count_nonzero(queued) or np.count_nonzero(busy):
+            rate = np.where(queued, self.idle, self.per_second)
+            rate[busy] = 0.0
         return self.per_unit * moved + rate * dt
 
 

@@ -74,24 +74,35 @@ class MetricsCollector:
         self._no_row.flags.writeable = False
         self._queue_rows: list[np.ndarray] = []  # per step: (C,) queued robots
         self._charging_rows: list[np.ndarray] = []  # per step: (C,) charging robots
+        self._run_modes, self._run_len = None, 0  # the modes of the last steps, and how many steps
+        self._row_modes = self._row_targets = self._rows = None  # the last step's queue rows and what they are of
 
     def update(self, snap) -> None:
         self.last = snap
         np.minimum(self.min_battery, snap.batteries, out=self.min_battery)
         modes = snap.modes
-        self.stalled_steps += modes == STALLED
+        # Modes change on events, not every step, and a snapshot's modes and targets are the same
+        # (read-only) arrays until they do: the per-mode counts are added once per run of equal
+        # modes (_add_run), and a step with the last step's modes and targets has its queue rows.
+        if modes is not self._run_modes:
+            self._add_run()
+            self._run_modes = modes
+        self._run_len += 1
         if self.charger_ids:
-            self.downtime_steps += _OFF_TASK[modes]
-            c = len(self.charger_ids)
-            q = modes == QUEUED
-            ch = modes == CHARGING
-            if np.count_nonzero(q) or np.count_nonzero(ch):
-                t = snap.targets - self.first_charger
-                self._queue_rows.append(np.bincount(t[q], minlength=c))
-                self._charging_rows.append(np.bincount(t[ch], minlength=c))
-            else:  # nobody at a charger: the same (read-only) row of zeros
-                self._queue_rows.append(self._no_row)
-                self._charging_rows.append(self._no_row)
+            if modes is not self._row_modes or snap.targets is not self._row_targets:
+                self._row_modes, self._row_targets = modes, snap.targets
+                c = len(self.charger_ids)
+                q = modes == QUEUED
+                ch = modes == CHARGING
+                if np.count_nonzero(q) or np.count_nonzero(ch):
+                    t = snap.targets - self.first_charger
+                    self._rows = (np.bincount(t[q], minlength=c), np.bincount(t[ch], minlength=c))
+                    for row in self._rows:
+                        row.flags.writeable = False
+                else:  # nobody at a charger: the same (read-only) row of zeros
+                    self._rows = (self._no_row, self._no_row)
+            self._queue_rows.append(self._rows[0])
+            self._charging_rows.append(self._rows[1])
         self.energy = snap.energy
         for ev in snap.events:
             i = self._index[ev.robot]
@@ -118,6 +129,16 @@ class MetricsCollector:
                 self.min_battery[i] = min(self.min_battery[i], ev.value)
             elif ev.kind == "depleted":
                 self.depleted_at.setdefault(ev.robot, ev.step)
+
+    def _add_run(self) -> None:
+        """Add the steps since the modes last changed to the per-mode counts (stalled steps, and
+        downtime when the level has chargers)."""
+        k, modes = self._run_len, self._run_modes
+        if k:
+            self.stalled_steps += (modes == STALLED) * k
+            if self.charger_ids:
+                self.downtime_steps += _OFF_TASK[modes] * k
+        self._run_len = 0
 
     def queue_series(self) -> tuple[np.ndarray, np.ndarray]:
         """Queued and charging robots per charger at every step recorded: two ``(S, C)`` int arrays."""
@@ -146,6 +167,7 @@ class MetricsCollector:
         return out
 
     def result(self) -> dict:
+        self._add_run()
         snap = self.last
         counts, ctime = self.book.per_robot()
         episodes = self.book.stats()

@@ -588,9 +588,10 @@ class Simulation:
         # rule, is below beta/alpha), in sum mode when below beta/alpha; with limited slots only
         # when it holds one
         start = done = self._none
-        if self.has_chargers:
-            near = dock2 <= self.arrival_r2
-            if np.count_nonzero(near):
+        near = dock2 <= self.arrival_r2 if self.has_chargers else None
+        any_near = near is not None and np.count_nonzero(near)
+        if any_near or (near is not None and np.count_nonzero(self.charging)):  # else nothing starts or charges
+            if any_near:
                 if self.energy_rule:
                     start = near & self.to_charger & ~idle
                 elif self.switch:
@@ -626,9 +627,11 @@ class Simulation:
         arrived = task2 <= self.arrival_r2
         was_home = self.heading_home
         task = None
-        if np.count_nonzero(arrived):
+        any_arrived = np.count_nonzero(arrived)
+        if any_arrived:
             arrived &= ~(self.to_charger | idle)
-            if np.count_nonzero(arrived):
+            any_arrived = np.count_nonzero(arrived)
+            if any_arrived:
                 task = self.task_targets
                 self.heading_home = was_home ^ arrived
                 self._task_pos = self.place_pos[self.task_targets]
@@ -636,9 +639,11 @@ class Simulation:
         # stalls: net motion over the last `window` steps. Arriving, starting or finishing a charge
         # restarts a robot's window (a robot that turned at its goal, or sat at the charger, has not
         # stalled), and a stalled robot must move twice stall_distance to count as moving again.
-        restart = arrived | start | done | called
-        if np.count_nonzero(restart):
-            self._window_start[restart] = step_no
+        some = [m for m in (start, done, called) if m is not self._none]
+        if any_arrived or some:
+            restart = arrived | start | done | called
+            if np.count_nonzero(restart):
+                self._window_start[restart] = step_no
         self._history[slot] = self._pos
         stalled = net2 < np.where(self.stalled, self.unstall_d2, self.stall_d2)
         if np.count_nonzero(stalled):
@@ -648,7 +653,8 @@ class Simulation:
         self.stalled = stalled  # the field controller's escape starts from it (pfarena.controllers.field)
 
         events = ()
-        if contacts or any_flat or np.count_nonzero(arrived | start | done | changed | joined):
+        if (contacts or any_flat or any_arrived or np.count_nonzero(changed)
+                or any(np.count_nonzero(m) for m in (start, done, joined) if m is not self._none)):
             events = self._events(step_no, arrived, was_home, task, start, done, flat, stalled & changed,
                                   changed & ~stalled, began, ended, joined)
         self._last_events = events
