@@ -69,6 +69,10 @@ class Escape:
         """Robots escaping now, ``(N,)`` bool."""
         return self.left > 0
 
+    def escaping(self) -> np.ndarray | None:
+        """:attr:`active`, or None when no robot is escaping (the usual step)."""
+        return self.left > 0 if np.count_nonzero(self.left) else None
+
     def start(self, rows: np.ndarray, positions: np.ndarray) -> None:
         """Begin an escape for the robots in ``rows`` (bool ``(N,)``: stalled, not escaping)."""
         if self.kind == "none" or not np.count_nonzero(rows):
@@ -175,6 +179,7 @@ class Escape:
         """One control step has passed."""
         if self.kind == "none":
             return
-        np.maximum(self.left - 1, 0, out=self.left)
+        if np.count_nonzero(self.left):
+            np.maximum(self.left - 1, 0, out=self.left)
         if self.kind == "virtual":
             np.maximum(self.vlife - 1, 0, out=self.vlife)

@@ -122,6 +122,11 @@ class _FieldStack:
     @staticmethod
     def _distinct(t: np.ndarray) -> tuple[list[tuple[float, float]], np.ndarray]:
         """The distinct targets of ``t`` ``(K, 2)`` as keys, and each row's index among them."""
+        if len(t) <= 16:  # a few (a small team, or the targets that changed): a dict is cheaper than a sort
+            rows = [tuple(r) for r in t.tolist()]
+            index: dict[tuple[float, float], int] = {}
+            inv = np.array([index.setdefault(r, len(index)) for r in rows], dtype=np.intp)
+            return list(index), inv
         # as complex numbers: a 1-D unique, far cheaper than unique(axis=0)
         uniq, inv = np.unique(t[:, 0] + 1j * t[:, 1], return_inverse=True)
         return [(z.real, z.imag) for z in uniq.tolist()], inv.ravel()

@@ -233,10 +233,11 @@ class World:
         # where pymunk left it, and a control body's does not act on its robot (max_bias = 0 and
         # anchors at the centres: the joint's impulse depends on the velocities alone).
         rec = np.frombuffer(self._buf.float_buf(), dtype=np.float64).reshape(-1, self._stride)
-        self._ctrl_rec = np.ascontiguousarray(rec[:, self._vel_slice])
+        self._ctrl_rec = rec[:, self._vel_slice].copy()  # C-contiguous, owned: the write buffer's storage
         wlay = pb.get_body_layout(_SET_FIELDS)
         assert (wlay.float_stride, wlay[pb.BodyFields.VELOCITY][0]) == (2, 0), "pymunk.batch layouts differ"
         self._ctrl_buf = pb.Buffer()
+        self._ctrl_buf.set_float_buf(self._ctrl_rec)  # shared, not copied: a step writes _ctrl_rec in place
         radii = _sizes(level)
         #: Longest travel of any body in one substep (TUNNEL_FRACTION of the smallest radius).
         self.max_travel = TUNNEL_FRACTION * min(radii)
@@ -472,7 +473,6 @@ class World:
         rec = self._ctrl_rec  # every body's velocity (static bodies' unchanged)
         rec[self._rows] = self._lead(velocity_command)
         rec[self._crows] = velocity_command
-        self._ctrl_buf.set_float_buf(rec.tobytes())
         pb.set_space_bodies(self.space, _SET_FIELDS, self._ctrl_buf)
         self.last_substeps = n
         h = self.dt / n

@@ -481,7 +481,9 @@ class Simulation:
             latch = cand & (self.battery < self.threshold)
         # a robot on its way to a charger that has just stalled chooses again (the crowd it is stuck
         # in counts against that charger)
-        rethink = self.to_charger & self.stalled & ~self._was_stalled & (ch.slot < 0) & ~self._queued
+        rethink = self._none
+        if np.count_nonzero(self.stalled):
+            rethink = self.to_charger & self.stalled & ~self._was_stalled & (ch.slot < 0) & ~self._queued
         self._was_stalled = self.stalled.copy()
         # ... and so does one that has come no closer to its charger for NO_PROGRESS_STEPS (a crowd it
         # cannot get through need not stall it: it wanders), leaving that charger out if it can reach
@@ -497,6 +499,7 @@ class Simulation:
                 self._charger_since[rows_h[closer]] = step_no
                 late = rows_h[step_no - self._charger_since[rows_h] >= NO_PROGRESS_STEPS]
                 if len(late):
+                    rethink = rethink.copy()  # never self._none itself
                     rethink[late] = True
                     avoid = np.full(self.n, -1, dtype=np.intp)
                     avoid[late] = self.charger_of[late] - self.first_charger

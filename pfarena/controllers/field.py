@@ -123,7 +123,8 @@ class FieldController:
         pos, k, w = ctrl.attractors(state.task_positions, state.charger_positions, state.batteries,
                                     state.to_charger)
         target = pos[:, 0]
-        guided = esc.guide(p, target, ~state.busy)
+        any_busy = np.count_nonzero(state.busy)
+        guided = esc.guide(p, target, ~state.busy if any_busy else None)
         if guided is not None:
             pos = pos.copy()
             pos[:, 0] = guided
@@ -133,10 +134,12 @@ class FieldController:
             grad += virtual
             rep += virtual
         cmd = ctrl.step(grad, self.rng, p, target)
-        urgent = state.to_charger & (state.batteries < self.urgent)  # in a deadlock, the others make way
-        cmd = esc.steer(cmd, rep, p, target, urgent)
-        cmd = self._smooth(cmd, p, target, esc.active, state.step)
-        if np.count_nonzero(state.busy):
+        escaping = esc.escaping()
+        if escaping is not None:
+            urgent = state.to_charger & (state.batteries < self.urgent)  # in a deadlock, the others make way
+            cmd = esc.steer(cmd, rep, p, target, urgent)
+        cmd = self._smooth(cmd, p, target, escaping, state.step)
+        if any_busy:
             cmd[state.busy] = 0.0
         if self.smoothing:
             self._last = cmd.copy()
