@@ -594,16 +594,22 @@ def _lead(v, cmd, lead_dv, held, out):  # pragma: no cover - compiled
     return True
 
 
-def _step_distances(new, old, place_pos, charger_of, task_pos, hist, moved, dock2, task2, net2):  # pragma: no cover - compiled
-    """The distances :meth:`pfarena.sim.Simulation.step` judges a step by, for positions ``new``
-    ``(N, 2)`` after it and ``old`` before: ``moved`` ``|new - old|`` (``np.hypot``), and the squared
-    distances (``x*x + y*y``, as ``(d * d).sum(1)``) to each robot's charger ``dock2`` (skipped
-    when ``charger_of`` is empty), to its task target ``task2``, and to where it was ``window``
-    steps ago ``net2`` (``hist`` ``(N, 2)``)."""
+def _step_motion(new, old, place_pos, charger_of, task_pos, hist, per_unit, per_second, idle, queued, busy, dt,
+                 battery, odometer, energy, dock2, task2, net2, after):  # pragma: no cover - compiled
+    """What a step's motion does to each robot, for positions ``new`` ``(N, 2)`` after it and ``old``
+    before (:meth:`pfarena.sim.Simulation._motion`): the distance moved (``np.hypot``) is added to
+    ``odometer``; the squared distances (``x*x + y*y``, as ``(d * d).sum(1)``) to the robot's
+    charger ``dock2`` (skipped when ``charger_of`` is empty), to its task target ``task2`` and to
+    where it was ``window`` steps ago ``net2`` (``hist``); the battery drain (``per_unit`` per unit
+    moved, plus ``per_second`` or ``idle`` while ``queued``, none while ``busy``, times ``dt``, as
+    :meth:`pfarena.energy.Batteries.drain`) gives the battery ``after`` and adds
+    ``min(drain, battery)`` to ``energy``. Returns how many robots are at or below 0."""
     docks = charger_of.shape[0] > 0
+    flat = 0
     for k in range(new.shape[0]):
         x, y = new[k, 0], new[k, 1]
-        moved[k] = math.hypot(x - old[k, 0], y - old[k, 1])
+        moved = math.hypot(x - old[k, 0], y - old[k, 1])
+        odometer[k] += moved
         if docks:
             c = charger_of[k]
             dx, dy = x - place_pos[c, 0], y - place_pos[c, 1]
@@ -612,3 +618,46 @@ def _step_distances(new, old, place_pos, charger_of, task_pos, hist, moved, dock
         task2[k] = dx * dx + dy * dy
         dx, dy = x - hist[k, 0], y - hist[k, 1]
         net2[k] = dx * dx + dy * dy
+        rate = per_second[k]
+        if queued[k]:
+            rate = idle[k]
+        if busy[k]:
+            rate = 0.0
+        d = per_unit[k] * moved + rate * dt
+        b = battery[k]
+        after[k] = b - d
+        if after[k] <= 0.0:
+            flat += 1
+        used = d if d <= b else b  # np.minimum(d, b): NaN when either is
+        if d != d or b != b:
+            used = d + b
+        energy[k] += used
+    return flat
+
+
+def _labels_same(home, to_charger, stalled, queued, charging, depleted, charger_of, home_idx, goal_idx, codes,
+                 modes, targets):  # pragma: no cover - compiled
+    """Whether each robot's mode and target (:meth:`pfarena.sim.Simulation._labels`) are still
+    ``modes`` and ``targets``: the mode is to_home or to_goal by ``home``, overridden in turn by
+    ``codes`` ``(5,)`` (to_charger, stalled, queued, charging, depleted) where those flags are set;
+    the target is ``charger_of`` heading for or at a charger, else the home or goal place."""
+    if modes.shape[0] != home.shape[0]:
+        return False
+    for k in range(home.shape[0]):
+        m = 1 if home[k] else 0
+        if to_charger[k]:
+            m = codes[0]
+        if stalled[k]:
+            m = codes[1]
+        if queued[k]:
+            m = codes[2]
+        if charging[k]:
+            m = codes[3]
+        if depleted[k]:
+            m = codes[4]
+        t = home_idx[k] if home[k] else goal_idx[k]
+        if to_charger[k] or charging[k]:
+            t = charger_of[k]
+        if m != modes[k] or t != targets[k]:
+            return False
+    return True

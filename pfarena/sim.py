@@ -85,6 +85,8 @@ class Snapshot:
 _new_snapshot = maker(Snapshot)  # Snapshot(...) without the frozen dataclass's per-field __init__
 _new_state = maker(TeamState)
 _NO_ROWS = np.zeros(0, dtype=np.intp)
+#: The mode codes the labels kernel sets, in the order _labels applies them.
+_LABEL_CODES = np.array([TO_CHARGER, STALLED, QUEUED, CHARGING, DEPLETED], dtype=np.int64)
 
 _NO_POINTS = np.zeros((0, 2))
 _NO_POINTS.flags.writeable = False
@@ -218,7 +220,7 @@ class Simulation:
         self._switched_for = -1  # the step whose mode switches are made (see _switch_modes)
         self._switched = (self._none, self._none)
         self._charger_tree = None
-        self._label_key = None
+        self._label_key = self._labels_cache = None
         self._target_pos = (None, None)  # (targets, their positions) for the team state, read-only
         self._history = np.repeat(self._pos[None], self.window, axis=0)
         self._window_start = np.zeros(n, dtype=np.int64)  # step at which each robot's stall window began
@@ -365,9 +367,18 @@ class Simulation:
     def _labels(self) -> tuple[np.ndarray, np.ndarray]:
         """Modes and targets, recomputed only when the state they derive from changed (they change
         on events, not every step)."""
-        key = b"".join(a.tobytes() for a in (self.heading_home, self.to_charger, self.charging, self.depleted,
-                                             self.stalled, self.charger_of, self._queued))
-        if key != self._label_key:
+        cached = self._labels_cache
+        fast = kernels.kernel("labels_same")
+        if fast is not None:  # one compiled pass: are the cached modes and targets still right?
+            if cached is not None and fast(self.heading_home, self.to_charger, self.stalled, self._queued,
+                                           self.charging, self.depleted, self.charger_of, self.home_idx,
+                                           self.goal_idx, _LABEL_CODES, *cached):
+                return cached
+            key = None
+        else:
+            key = b"".join(a.tobytes() for a in (self.heading_home, self.to_charger, self.charging, self.depleted,
+                                                 self.stalled, self.charger_of, self._queued))
+        if key is None or key != self._label_key:
             m = self.heading_home.astype(np.int8)  # TO_GOAL = 0, TO_HOME = 1
             for mask, code in ((self.to_charger, TO_CHARGER), (self.stalled, STALLED), (self._queued, QUEUED),
                                (self.charging, CHARGING), (self.depleted, DEPLETED)):
@@ -566,16 +577,12 @@ class Simulation:
 
         new_pos = self.world.positions
         slot = step_no % self.window
-        moved, dock2, task2, net2 = self._distances(new_pos, self._history[slot])
+        # the odometer, the battery (distance always costs; time costs unless charging or flat, idle
+        # drain while queued) and the distances the step is judged by
+        dock2, task2, net2, battery, any_flat = self._motion(new_pos, self._history[slot], busy)
         self._pos = new_pos
-        self.odometer += moved
         self.step_count = step_no
-
-        # battery: distance always costs; time costs unless charging or flat (idle drain while queued)
-        drain = self.bat.drain(moved, self.dt, busy, self._queued)
-        battery = self.battery - drain
         flat = self._none
-        any_flat = np.count_nonzero(battery <= 0.0)
         if any_flat:
             flat = (battery <= 0.0) & ~self.depleted
             np.maximum(battery, 0.0, out=battery)
@@ -584,7 +591,6 @@ class Simulation:
             self.to_charger &= ~self.depleted
             if self.limited:
                 self.chargers.release(flat)
-        self.energy_used += np.minimum(drain, self.battery)
         idle = self.charging | self.depleted
 
         # charging at the robot's charger: in switch mode when it diverted (or, under the threshold
@@ -665,27 +671,36 @@ class Simulation:
         self._metrics.update(snap)
         return snap
 
-    def _distances(self, new_pos: np.ndarray, then: np.ndarray):
-        """``(moved, dock2, task2, net2)`` for the positions ``new_pos`` after a step: the distance
-        each robot moved, its squared distances to its charger (None without chargers) and to its
-        task target, and to ``then`` (where it was ``window`` steps ago), ``(N,)`` each."""
-        fast = kernels.kernel("step_distances")
+    def _motion(self, new_pos: np.ndarray, then: np.ndarray, busy: np.ndarray):
+        """The step's motion to ``new_pos`` (from :attr:`_pos`): adds the distance moved to the
+        odometer and the battery used to ``energy_used``, and returns ``(dock2, task2, net2,
+        battery, flat)``: each robot's squared distance to its charger (None without chargers),
+        to its task target and to ``then`` (where it was ``window`` steps ago), its battery after
+        the step's drain (:meth:`pfarena.energy.Batteries.drain`), ``(N,)`` each, and how many
+        batteries are at or below 0."""
+        fast = kernels.kernel("step_motion")
         if fast is not None:  # the same arithmetic, one compiled call
-            n = self.n
-            moved, task2, net2 = np.empty(n), np.empty(n), np.empty(n)
+            n, b = self.n, self.bat
+            task2, net2, battery = np.empty(n), np.empty(n), np.empty(n)
             dock2 = np.empty(n) if self.has_chargers else None
-            fast(new_pos, self._pos, self.place_pos, self.charger_of if self.has_chargers else _NO_ROWS,
-                 self._task_pos, then, moved, dock2 if dock2 is not None else moved, task2, net2)
-            return moved, dock2, task2, net2
+            flat = fast(new_pos, self._pos, self.place_pos, self.charger_of if self.has_chargers else _NO_ROWS,
+                        self._task_pos, then, b.per_unit, b.per_second, b.idle, self._queued, busy, float(self.dt),
+                        self.battery, self.odometer, self.energy_used, task2 if dock2 is None else dock2, task2,
+                        net2, battery)
+            return dock2, task2, net2, battery, flat
         delta = new_pos - self._pos
         moved = np.hypot(delta[:, 0], delta[:, 1])
+        self.odometer += moved
         dock2 = None
         if self.has_chargers:
             dc = new_pos - self.place_pos[self.charger_of]
             dock2 = (dc * dc).sum(1)
         dt_ = new_pos - self._task_pos
         net = new_pos - then
-        return moved, dock2, (dt_ * dt_).sum(1), (net * net).sum(1)
+        drain = self.bat.drain(moved, self.dt, busy, self._queued)
+        battery = self.battery - drain
+        self.energy_used += np.minimum(drain, self.battery)
+        return dock2, (dt_ * dt_).sum(1), (net * net).sum(1), battery, np.count_nonzero(battery <= 0.0)
 
     def _note_contact_points(self, changed: bool) -> None:
         """The contact points of the step for its snapshot (nothing to do while nothing touches)."""

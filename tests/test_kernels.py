@@ -337,9 +337,10 @@ def test_lead_matches_numpy(numpy_only):
 
 
 @pytest.mark.parametrize("level", ["paper.json", "paper-sum.json", None])
-def test_step_distances_match_numpy(level, numpy_only):
-    """The distances a step is judged by (moved, to the charger, to the task target, over the stall
-    window), compiled against numpy; ``None``: a level without chargers."""
+def test_step_motion_matches_numpy(level, numpy_only):
+    """What a step's motion does (odometer, battery drain and energy used, the distances to the
+    charger, the task target and over the stall window), compiled against numpy, with robots
+    queued, busy and running flat; ``None``: a level without chargers."""
     from pathlib import Path
 
     from pfarena.level import load_level, parse_level
@@ -355,11 +356,59 @@ def test_step_distances_match_numpy(level, numpy_only):
     for _ in range(20):
         sim.step()
     rng = np.random.default_rng(5)
+    n = sim.n
     new = sim._pos + rng.normal(0.0, 0.05, sim._pos.shape)
     then = sim._history[3].copy()
-    fast = sim._distances(new, then)
+    sim._queued = rng.random(n) < 0.3
+    busy = rng.random(n) < 0.3
+    sim.battery = sim.battery.copy()
+    sim.battery[0] = 1e-9  # runs flat
+    odo, used = sim.odometer.copy(), sim.energy_used.copy()
+
+    def run():
+        sim.odometer, sim.energy_used = odo.copy(), used.copy()
+        return sim._motion(new, then, busy), sim.odometer, sim.energy_used
+
+    (fast, fast_odo, fast_used) = run()
     numpy_only()
-    slow = sim._distances(new, then)
-    assert (fast[1] is None) == (slow[1] is None) == (not sim.has_chargers)
-    for a, b in zip(fast, slow):
+    (slow, slow_odo, slow_used) = run()
+    assert (fast[0] is None) == (slow[0] is None) == (not sim.has_chargers)
+    assert fast[4] == slow[4] >= 1
+    for a, b in zip(fast[:4] + (fast_odo, fast_used), slow[:4] + (slow_odo, slow_used)):
         assert (a is None and b is None) or a.tobytes() == b.tobytes()
+    assert not np.array_equal(slow_odo, odo) and not np.array_equal(slow_used, used)
+
+
+def test_labels_match_numpy(numpy_only):
+    """Modes and targets (Simulation._labels) with the compiled check of the cached ones against
+    numpy's: random flags, the cache kept while nothing changes and redone when one flag does."""
+    from pfarena.sim import Simulation
+
+    sim = Simulation(random_level(40, 5, 2))
+    rng = np.random.default_rng(9)
+    n = sim.n
+    states = []
+    for _ in range(6):
+        flags = {k: rng.random(n) < 0.25 for k in ("heading_home", "to_charger", "stalled", "_queued", "charging",
+                                                     "depleted")}
+        flags["charger_of"] = sim.charger_idx[rng.integers(0, len(sim.charger_idx), n)]
+        states.append(flags)
+
+    def run():
+        out = []
+        sim._labels_cache = sim._label_key = None
+        for flags in states:
+            for k, v in flags.items():
+                setattr(sim, k, v.copy())
+            first = sim._labels()
+            assert sim._labels() is first  # nothing changed: the cached arrays
+            out.append(first)
+            sim.stalled = ~sim.stalled  # one flag changes: new arrays
+            assert sim._labels() is not first
+        return out
+
+    fast = run()
+    numpy_only()
+    slow = run()
+    for (fm, ft), (sm, st) in zip(fast, slow):
+        assert fm.tobytes() == sm.tobytes() and ft.tobytes() == st.tobytes()
