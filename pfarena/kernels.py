@@ -595,17 +595,21 @@ def _lead(v, cmd, lead_dv, held, out):  # pragma: no cover - compiled
 
 
 def _step_motion(new, old, place_pos, charger_of, task_pos, hist, per_unit, per_second, idle, queued, busy, dt,
-                 battery, odometer, energy, dock2, task2, net2, after):  # pragma: no cover - compiled
+                 battery, odometer, energy, reach2, stalled, stall2, unstall2, near, arrived, still, after,
+                 counts):  # pragma: no cover - compiled
     """What a step's motion does to each robot, for positions ``new`` ``(N, 2)`` after it and ``old``
     before (:meth:`pfarena.sim.Simulation._motion`): the distance moved (``np.hypot``) is added to
-    ``odometer``; the squared distances (``x*x + y*y``, as ``(d * d).sum(1)``) to the robot's
-    charger ``dock2`` (skipped when ``charger_of`` is empty), to its task target ``task2`` and to
-    where it was ``window`` steps ago ``net2`` (``hist``); the battery drain (``per_unit`` per unit
-    moved, plus ``per_second`` or ``idle`` while ``queued``, none while ``busy``, times ``dt``, as
-    :meth:`pfarena.energy.Batteries.drain`) gives the battery ``after`` and adds
-    ``min(drain, battery)`` to ``energy``. Returns how many robots are at or below 0."""
+    ``odometer``; the battery drain (``per_unit`` per unit moved, plus ``per_second`` or ``idle``
+    while ``queued``, none while ``busy``, times ``dt``, as :meth:`pfarena.energy.Batteries.drain`)
+    gives the battery ``after`` and adds ``min(drain, battery)`` to ``energy``; ``near`` its
+    charger and ``arrived`` at its task target are squared distances (``x*x + y*y``, as
+    ``(d * d).sum(1)``) within ``reach2`` (``near`` skipped when ``charger_of`` is empty), and
+    ``still`` is its squared net motion since ``hist`` under ``unstall2`` if ``stalled`` else
+    ``stall2``. ``counts`` gets how many batteries are at or below 0, near, arrived, still, and
+    ``stalled``."""
     docks = charger_of.shape[0] > 0
-    flat = 0
+    for i in range(5):
+        counts[i] = 0
     for k in range(new.shape[0]):
         x, y = new[k, 0], new[k, 1]
         moved = math.hypot(x - old[k, 0], y - old[k, 1])
@@ -613,11 +617,15 @@ def _step_motion(new, old, place_pos, charger_of, task_pos, hist, per_unit, per_
         if docks:
             c = charger_of[k]
             dx, dy = x - place_pos[c, 0], y - place_pos[c, 1]
-            dock2[k] = dx * dx + dy * dy
+            near[k] = dx * dx + dy * dy <= reach2
+            counts[1] += near[k]
         dx, dy = x - task_pos[k, 0], y - task_pos[k, 1]
-        task2[k] = dx * dx + dy * dy
+        arrived[k] = dx * dx + dy * dy <= reach2
+        counts[2] += arrived[k]
         dx, dy = x - hist[k, 0], y - hist[k, 1]
-        net2[k] = dx * dx + dy * dy
+        still[k] = dx * dx + dy * dy < (unstall2 if stalled[k] else stall2)
+        counts[3] += still[k]
+        counts[4] += stalled[k]
         rate = per_second[k]
         if queued[k]:
             rate = idle[k]
@@ -627,12 +635,11 @@ def _step_motion(new, old, place_pos, charger_of, task_pos, hist, per_unit, per_
         b = battery[k]
         after[k] = b - d
         if after[k] <= 0.0:
-            flat += 1
+            counts[0] += 1
         used = d if d <= b else b  # np.minimum(d, b): NaN when either is
         if d != d or b != b:
             used = d + b
         energy[k] += used
-    return flat
 
 
 def _labels_same(home, to_charger, stalled, queued, charging, depleted, charger_of, home_idx, goal_idx, codes,

@@ -579,7 +579,8 @@ class Simulation:
         slot = step_no % self.window
         # the odometer, the battery (distance always costs; time costs unless charging or flat, idle
         # drain while queued) and the distances the step is judged by
-        dock2, task2, net2, battery, any_flat = self._motion(new_pos, self._history[slot], busy)
+        near, arrived, still, battery, (any_flat, any_near, any_arrived, any_still, any_was) = \
+            self._motion(new_pos, self._history[slot], busy)
         self._pos = new_pos
         self.step_count = step_no
         flat = self._none
@@ -597,8 +598,6 @@ class Simulation:
         # rule, is below beta/alpha), in sum mode when below beta/alpha; with limited slots only
         # when it holds one
         start = done = self._none
-        near = dock2 <= self.arrival_r2 if self.has_chargers else None
-        any_near = near is not None and np.count_nonzero(near)
         if any_near or (near is not None and np.count_nonzero(self.charging)):  # else nothing starts or charges
             if any_near:
                 if self.energy_rule:
@@ -633,10 +632,8 @@ class Simulation:
         self.battery = battery
 
         # task arrivals (not while heading to or sitting at a charger)
-        arrived = task2 <= self.arrival_r2
         was_home = self.heading_home
         task = None
-        any_arrived = np.count_nonzero(arrived)
         if any_arrived:
             arrived &= ~(self.to_charger | idle)
             any_arrived = np.count_nonzero(arrived)
@@ -654,11 +651,11 @@ class Simulation:
             if np.count_nonzero(restart):
                 self._window_start[restart] = step_no
         self._history[slot] = self._pos
-        stalled = net2 < np.where(self.stalled, self.unstall_d2, self.stall_d2)
-        if np.count_nonzero(stalled):
+        stalled = still
+        if any_still:
             stalled &= (step_no - self._window_start) >= self.window
             stalled &= ~(idle | self._queued)
-        changed = stalled ^ self.stalled
+        changed = stalled ^ self.stalled if any_still or any_was else self._none
         self.stalled = stalled  # the field controller's escape starts from it (pfarena.controllers.field)
 
         events = ()
@@ -673,34 +670,41 @@ class Simulation:
 
     def _motion(self, new_pos: np.ndarray, then: np.ndarray, busy: np.ndarray):
         """The step's motion to ``new_pos`` (from :attr:`_pos`): adds the distance moved to the
-        odometer and the battery used to ``energy_used``, and returns ``(dock2, task2, net2,
-        battery, flat)``: each robot's squared distance to its charger (None without chargers),
-        to its task target and to ``then`` (where it was ``window`` steps ago), its battery after
-        the step's drain (:meth:`pfarena.energy.Batteries.drain`), ``(N,)`` each, and how many
-        batteries are at or below 0."""
+        odometer and the battery used to ``energy_used``, and returns ``(near, arrived, still,
+        battery, counts)``: whether each robot is within the arrival radius of its charger (None
+        without chargers) and of its task target, whether it moved less than the stall distance
+        (twice that while stalled) since ``then`` (where it was ``window`` steps ago), its battery
+        after the step's drain (:meth:`pfarena.energy.Batteries.drain`), ``(N,)`` each, and how
+        many batteries are at or below 0, robots near, arrived, still and stalled before."""
         fast = kernels.kernel("step_motion")
+        n, r2 = self.n, self.arrival_r2
         if fast is not None:  # the same arithmetic, one compiled call
-            n, b = self.n, self.bat
-            task2, net2, battery = np.empty(n), np.empty(n), np.empty(n)
-            dock2 = np.empty(n) if self.has_chargers else None
-            flat = fast(new_pos, self._pos, self.place_pos, self.charger_of if self.has_chargers else _NO_ROWS,
-                        self._task_pos, then, b.per_unit, b.per_second, b.idle, self._queued, busy, float(self.dt),
-                        self.battery, self.odometer, self.energy_used, task2 if dock2 is None else dock2, task2,
-                        net2, battery)
-            return dock2, task2, net2, battery, flat
+            b = self.bat
+            arrived, still, battery = np.empty(n, dtype=bool), np.empty(n, dtype=bool), np.empty(n)
+            near = np.empty(n, dtype=bool) if self.has_chargers else None
+            counts = np.empty(5, dtype=np.int64)
+            fast(new_pos, self._pos, self.place_pos, self.charger_of if self.has_chargers else _NO_ROWS,
+                 self._task_pos, then, b.per_unit, b.per_second, b.idle, self._queued, busy, float(self.dt),
+                 self.battery, self.odometer, self.energy_used, float(r2), self.stalled, float(self.stall_d2),
+                 float(self.unstall_d2), arrived if near is None else near, arrived, still, battery, counts)
+            return near, arrived, still, battery, counts.tolist()
         delta = new_pos - self._pos
         moved = np.hypot(delta[:, 0], delta[:, 1])
         self.odometer += moved
-        dock2 = None
+        near = None
         if self.has_chargers:
             dc = new_pos - self.place_pos[self.charger_of]
-            dock2 = (dc * dc).sum(1)
+            near = (dc * dc).sum(1) <= r2
         dt_ = new_pos - self._task_pos
         net = new_pos - then
+        arrived = (dt_ * dt_).sum(1) <= r2
+        still = (net * net).sum(1) < np.where(self.stalled, self.unstall_d2, self.stall_d2)
         drain = self.bat.drain(moved, self.dt, busy, self._queued)
         battery = self.battery - drain
         self.energy_used += np.minimum(drain, self.battery)
-        return dock2, (dt_ * dt_).sum(1), (net * net).sum(1), battery, np.count_nonzero(battery <= 0.0)
+        counts = [np.count_nonzero(battery <= 0.0), 0 if near is None else np.count_nonzero(near),
+                  np.count_nonzero(arrived), np.count_nonzero(still), np.count_nonzero(self.stalled)]
+        return near, arrived, still, battery, counts
 
     def _note_contact_points(self, changed: bool) -> None:
         """The contact points of the step for its snapshot (nothing to do while nothing touches)."""

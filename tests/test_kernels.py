@@ -338,9 +338,9 @@ def test_lead_matches_numpy(numpy_only):
 
 @pytest.mark.parametrize("level", ["paper.json", "paper-sum.json", None])
 def test_step_motion_matches_numpy(level, numpy_only):
-    """What a step's motion does (odometer, battery drain and energy used, the distances to the
-    charger, the task target and over the stall window), compiled against numpy, with robots
-    queued, busy and running flat; ``None``: a level without chargers."""
+    """What a step's motion does (odometer, battery drain and energy used, near the charger, at the
+    target, still over the stall window), compiled against numpy, with robots queued, busy,
+    stalled, running flat, and at the arrival radius's edge; ``None``: a level without chargers."""
     from pathlib import Path
 
     from pfarena.level import load_level, parse_level
@@ -357,9 +357,16 @@ def test_step_motion_matches_numpy(level, numpy_only):
         sim.step()
     rng = np.random.default_rng(5)
     n = sim.n
+    r = lv.controller.arrival_radius
     new = sim._pos + rng.normal(0.0, 0.05, sim._pos.shape)
+    new[1] = sim._task_pos[1] + [r, 0.0]  # on the edge (up to rounding)
+    new[2] = sim._task_pos[2] + [0.5 * r, 0.0]
+    if sim.has_chargers:
+        new[3] = sim.place_pos[sim.charger_of[3]] + [0.0, 0.5 * r]
     then = sim._history[3].copy()
+    then[4] = new[4]  # has not moved: still
     sim._queued = rng.random(n) < 0.3
+    sim.stalled = rng.random(n) < 0.3
     busy = rng.random(n) < 0.3
     sim.battery = sim.battery.copy()
     sim.battery[0] = 1e-9  # runs flat
@@ -373,9 +380,10 @@ def test_step_motion_matches_numpy(level, numpy_only):
     numpy_only()
     (slow, slow_odo, slow_used) = run()
     assert (fast[0] is None) == (slow[0] is None) == (not sim.has_chargers)
-    assert fast[4] == slow[4] >= 1
+    assert list(fast[4]) == list(slow[4]) and slow[4][0] >= 1 and slow[4][2] >= 1 and slow[4][3] >= 1
+    assert not sim.has_chargers or slow[4][1] >= 1
     for a, b in zip(fast[:4] + (fast_odo, fast_used), slow[:4] + (slow_odo, slow_used)):
-        assert (a is None and b is None) or a.tobytes() == b.tobytes()
+        assert (a is None and b is None) or (a.dtype == b.dtype and a.tobytes() == b.tobytes())
     assert not np.array_equal(slow_odo, odo) and not np.array_equal(slow_used, used)
 
 
