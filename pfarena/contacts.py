@@ -47,6 +47,9 @@ _INT_FIELDS = ("a", "b", "kind", "begin_step", "end_step")
 _BEGIN_TIME, _END_TIME, _X, _Y, _IMPACT, _PEN, _IMPULSE, _LAST_X, _LAST_Y = range(len(_FLOAT_FIELDS))
 _END_STEP = _INT_FIELDS.index("end_step")
 _COLUMN = {**{f: (True, k) for k, f in enumerate(_FLOAT_FIELDS)}, **{f: (False, k) for k, f in enumerate(_INT_FIELDS)}}
+#: No episode rows (read-only): what a step without contact changes gives.
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,8 @@ class ContactBook:
     def step_changes(self) -> tuple[np.ndarray, np.ndarray]:
         """Rows of the episodes that began, and of those that ended, since :meth:`start_step`
         (an episode begun and ended within the step is in both)."""
+        if self.count == self._step_first and not self._ended:  # the usual step: no change
+            return _NO_ROWS, _NO_ROWS
         began = np.arange(self._step_first, self.count)
         ended = np.concatenate(self._ended) if self._ended else began[:0]
         return began, ended

@@ -222,6 +222,7 @@ class Simulation:
         self._charger_tree = None
         self._label_key = self._labels_cache = None
         self._target_pos = (None, None)  # (targets, their positions) for the team state, read-only
+        self._views: dict[int, np.ndarray] = {}  # read-only views for the team state (_read_only)
         self._history = np.repeat(self._pos[None], self.window, axis=0)
         self._window_start = np.zeros(n, dtype=np.int64)  # step at which each robot's stall window began
         self._last_events: tuple[Event, ...] = ()
@@ -275,13 +276,15 @@ class Simulation:
     def _team_state(self) -> TeamState:
         modes, targets = self._labels()
         views = []
-        for a in (self._pos, self.battery, self.to_charger | self.charging, self.depleted | self.charging,
-                  self.stalled, self._task_pos, self._charger_pos if self.has_chargers else None):
-            if a is not None:
-                a = a.view()
-                a.flags.writeable = False
+        for a in (self._pos, self.battery, self.stalled):
+            a = a.view()
+            a.flags.writeable = False
             views.append(a)
-        pos, bat, to_charger, busy, stalled, task_pos, charger_pos = views
+        pos, bat, stalled = views
+        to_charger, busy = self.to_charger | self.charging, self.depleted | self.charging  # fresh: no views needed
+        to_charger.flags.writeable = busy.flags.writeable = False
+        task_pos = self._read_only(self._task_pos)
+        charger_pos = self._read_only(self._charger_pos) if self.has_chargers else None
         if self._target_pos[0] is not targets:  # the targets' positions change with the targets
             tp = self.place_pos[targets]
             tp.flags.writeable = False
@@ -290,6 +293,17 @@ class Simulation:
                           modes, targets, self._target_pos[1], task_pos, charger_pos, to_charger, busy, stalled,
                           self.ctrl.robot_r, self.ctrl.obstacles, self.ctrl.obs_r,
                           (self.level.width, self.level.height), self._sense_cache, {}, self._shaped)
+
+    def _read_only(self, a: np.ndarray) -> np.ndarray:
+        """A read-only view of ``a``, kept while ``a`` is the same array (the places' positions
+        change on events only)."""
+        v = self._views.get(id(a))
+        if v is None or v.base is not a:
+            if len(self._views) > 8:
+                self._views.clear()
+            v = self._views[id(a)] = a.view()
+            v.flags.writeable = False
+        return v
 
     def _command(self, command, busy: np.ndarray, any_busy: int) -> np.ndarray:
         """The velocities ``(N, 2)`` units/s that go to the physics this step: ``command`` or the
