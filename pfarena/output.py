@@ -201,7 +201,13 @@ def signals_deferred():
     """Hold SIGINT/SIGTERM while outputs are moved or cleaned up, so a second Ctrl-C cannot leave
     a half-committed or half-removed output. A held signal is re-raised when the block ends (so
     Ctrl-C still ends in KeyboardInterrupt). Only the main thread can install handlers; elsewhere
-    this is a no-op."""
+    this is a no-op.
+
+    Setting the handlers up and putting them back is done whatever signals arrive meanwhile:
+    ``signal.signal`` first runs the handler of a signal already pending, and a handler can also
+    run after any call; what one raises there (Terminated, KeyboardInterrupt) is kept, every
+    handler is still changed (setting one twice is harmless), the block still runs, and that
+    exception is raised as the block ends."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -210,21 +216,46 @@ def signals_deferred():
     def hold(signum, frame):
         held.append(signum)
 
-    old = {}
-    for s in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(s) is None:  # a handler installed outside Python: cannot be restored, leave it
-            continue
+    old: dict = {}
+    early = None
+    todo = [signal.SIGINT, signal.SIGTERM]
+    while todo:  # no call outside the try: an exception raised in a handler is caught wherever it lands
         try:
-            old[s] = signal.signal(s, hold)
+            while todo:
+                s = todo[0]
+                if s not in old:
+                    h = signal.getsignal(s)
+                    if h is None:  # a handler installed outside Python: cannot be restored, leave it
+                        del todo[0]
+                        continue
+                    old[s] = h
+                signal.signal(s, hold)
+                del todo[0]
         except (ValueError, OSError):  # pragma: no cover - platform without the signal
-            pass
+            old.pop(todo.pop(0), None)
+        except BaseException as e:
+            if early is None:
+                early = e
     try:
         yield
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        late = None
+        todo = [signal.SIGINT, signal.SIGTERM]
+        while todo:
+            try:
+                while todo:
+                    if todo[0] in old:
+                        signal.signal(todo[0], old[todo[0]])
+                    del todo[0]
+            except BaseException as e:  # a signal arriving as its own handler is back
+                if late is None:
+                    late = e
+        if early is not None:
+            raise early
         if held:
             signal.raise_signal(held[0])
+        if late is not None:
+            raise late
 
 
 _signals_deferred = signals_deferred  # the earlier private name

@@ -805,3 +805,196 @@ def test_a_sigterm_swallowed_by_a_finaliser_stops_a_loop_once():
     while time.monotonic() < end:
         sum(range(1000))
     assert done == ["stopped", "cleaned up"] and seen[0] == signal.SIGTERM
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_a_second_sigterm_while_the_first_is_cleaned_up_is_only_noted():
+    """The signal resent after a finaliser swallowed one can cross its own delivery (the thread's
+    wait ends as the main thread takes the signal), and a user can send SIGTERM twice: while the
+    first one is being handled, a later one must not cut its cleanup short."""
+    from pfarena.cli import _terminate_like_ctrl_c
+    from pfarena.errors import Terminated
+
+    seen: list[int] = []
+    done: list[str] = []
+    with pytest.raises(Terminated):
+        with _terminate_like_ctrl_c(seen):
+            try:
+                signal.raise_signal(signal.SIGTERM)
+            except Terminated:
+                signal.raise_signal(signal.SIGTERM)  # the second one, in the middle of the cleanup
+                done.append("cleaned up")
+                raise
+    assert done == ["cleaned up"] and seen == [signal.SIGTERM, signal.SIGTERM]
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_a_second_sigterm_as_the_command_reports_the_first_still_exits_143(capsys, monkeypatch):
+    """A second SIGTERM landing in the top level's ``except Terminated`` would escape ``main``
+    with a traceback and the interpreter's exit code instead of 143."""
+    import pfarena.cli as cli
+
+    def parser():
+        signal.raise_signal(signal.SIGTERM)  # the first: the command stops
+
+    def err(message):
+        signal.raise_signal(signal.SIGTERM)  # the second, while the first one is reported
+        print(f"pfarena: error: {message}", file=sys.stderr)
+
+    monkeypatch.setattr(cli, "build_parser", parser)
+    monkeypatch.setattr(cli, "err", err)
+    from pfarena.errors import Terminated
+
+    try:
+        rc, _, err_text = run_cli(capsys, "play")
+    except Terminated:
+        pytest.fail("the second SIGTERM escaped main")
+    assert rc == 128 + signal.SIGTERM
+    assert "SIGTERM" in one_line(err_text)
+
+
+@pytest.fixture
+def handlers_back():
+    """Put SIGINT's and SIGTERM's handlers back after the test, whatever it left."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for s, h in saved.items():
+        signal.signal(s, h)
+
+
+def _signal_while_holding(monkeypatch, when):
+    """Make ``signal.signal`` deliver SIGTERM as ``signals_deferred`` installs its holding handler
+    for ``when``, once per call of the returned ``arm()``: for SIGTERM, pending before the change
+    (``signal.signal`` runs the old handler first); for SIGINT, as the change returns (with SIGTERM
+    not yet held)."""
+    real = signal.signal
+    armed: list[bool] = []
+
+    def fake(signum, handler):
+        holding = getattr(handler, "__qualname__", "").startswith("signals_deferred.")
+        if armed and holding and signum == when:
+            armed.clear()
+            if when == signal.SIGTERM:  # pending before the change: its handler runs first
+                signal.raise_signal(signal.SIGTERM)
+            old = real(signum, handler)
+            signal.raise_signal(signal.SIGTERM)  # arrives as the change returns
+            return old
+        return real(signum, handler)
+
+    monkeypatch.setattr(signal, "signal", fake)
+    return lambda: armed.append(True)
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+@pytest.mark.parametrize("when", [signal.SIGINT, signal.SIGTERM], ids=["holding-INT", "holding-TERM"])
+def test_a_sigterm_pending_as_the_cleanup_holds_signals_still_removes_the_temporaries(tmp_path, monkeypatch, when,
+                                                                                     handlers_back):
+    """A failed run removes its temporaries with signals held; ``signal.signal`` runs a pending
+    signal's handler before it changes anything, so a Terminated raised while the holding is set
+    up must neither skip the removal nor leave a handler (SIGINT's) replaced for good."""
+    from pfarena.cli import _terminate_like_ctrl_c
+    from pfarena.errors import Terminated
+
+    arm = _signal_while_holding(monkeypatch, when)
+    seen: list[int] = []
+    with _terminate_like_ctrl_c(seen):
+        ours = signal.getsignal(signal.SIGTERM)
+        with pytest.raises(Terminated) as ei:
+            with Outputs() as outs:
+                (outs.dir(tmp_path / "f") / "frame_00000.png").write_bytes(b"png")
+                arm()
+                raise OSError(errno.EIO, "the run failed")
+        assert isinstance(ei.value.__context__, OSError)  # raised once the cleanup was done
+        assert signal.getsignal(signal.SIGTERM) is ours
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert list(tmp_path.iterdir()) == []
+    assert seen[0] == signal.SIGTERM
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGINT")
+def test_a_ctrl_c_as_the_held_signals_are_put_back_leaves_none_held(monkeypatch, handlers_back):
+    """Ctrl-C pressed just as SIGINT's handler is back, before SIGTERM's is, raises there; SIGTERM
+    must not stay held (ignored) for the rest of the process."""
+    real = signal.signal
+    sent: list[bool] = []
+
+    def fake(signum, handler):
+        old = real(signum, handler)
+        if signum == signal.SIGINT and handler is signal.default_int_handler and not sent:
+            sent.append(True)
+            signal.raise_signal(signal.SIGINT)
+        return old
+
+    monkeypatch.setattr(signal, "signal", fake)
+    term = signal.getsignal(signal.SIGTERM)
+    ran: list[str] = []
+    with pytest.raises(KeyboardInterrupt):
+        with output.signals_deferred():
+            ran.append("block")
+    assert sent and ran == ["block"]
+    assert signal.getsignal(signal.SIGTERM) is term
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_a_second_sigterm_as_the_cleanup_holds_signals_still_removes_the_temporaries(tmp_path, monkeypatch,
+                                                                                    handlers_back):
+    """The same for a second SIGTERM landing in the holding's set-up while a first one's
+    cleanup runs: the first Terminated reaches the top, the temporaries are gone."""
+    from pfarena.cli import _terminate_like_ctrl_c
+    from pfarena.errors import Terminated
+
+    arm = _signal_while_holding(monkeypatch, signal.SIGINT)
+    seen: list[int] = []
+    with _terminate_like_ctrl_c(seen):
+        with pytest.raises(Terminated) as ei:
+            with Outputs() as outs:
+                (outs.dir(tmp_path / "f") / "frame_00000.png").write_bytes(b"png")
+                arm()
+                signal.raise_signal(signal.SIGTERM)
+        assert ei.value.__context__ is None  # the first one
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(os.name != "posix", reason="SIGTERM")
+def test_a_frame_worker_whose_start_was_interrupted_is_waited_for(monkeypatch):
+    """SIGTERM landing in ``Thread.start`` (after the thread exists, while it is waited for) left
+    the pool without a record of that worker: the pool's shutdown did not wait for it, and it
+    wrote its frame into the temporary directory while that was being removed."""
+    import threading
+
+    from pfarena.cli import _terminate_like_ctrl_c
+    from pfarena.cli.play import _FrameWriter
+    from pfarena.errors import Terminated
+
+    real_start = threading.Thread.start
+    sent: list[bool] = []
+
+    def start(self):
+        real_start(self)
+        if self.name.startswith("ThreadPoolExecutor") and not sent:
+            sent.append(True)
+            signal.raise_signal(signal.SIGTERM)
+
+    monkeypatch.setattr(threading.Thread, "start", start)
+    log: list[str] = []
+    released = threading.Event()
+
+    def save_png():
+        log.append("start")
+        released.wait(1.0)  # a frame being written
+        log.append("end")
+
+    seen: list[int] = []
+    with pytest.raises(Terminated):
+        with _terminate_like_ctrl_c(seen), _FrameWriter() as writer:
+            writer.submit(save_png)
+    when_closed = list(log)  # the frames' directory is removed here
+    released.set()
+    for t in threading.enumerate():
+        if t.name.startswith("ThreadPoolExecutor"):
+            t.join(timeout=10)
+    assert sent and seen == [signal.SIGTERM]
+    assert when_closed in ([], ["start", "end"]), "a frame was still being written as the writer closed"
+    assert log == when_closed, "a frame was written after the writer closed"

@@ -50,10 +50,26 @@ def err(message: str) -> None:
     print(f"pfarena: error: {message}", file=sys.stderr)
 
 
+def _interrupted() -> bool:
+    """True while the main thread handles an interruption (Terminated, Ctrl-C's KeyboardInterrupt)
+    or an error raised while it did: the code running then is the interruption's cleanup."""
+    e = sys.exc_info()[1]
+    while e is not None:
+        if isinstance(e, KeyboardInterrupt):  # Terminated included
+            return True
+        e = e.__context__
+    return False
+
+
 @contextlib.contextmanager
 def _terminate_like_ctrl_c(seen: list[int]):
     """SIGTERM and SIGHUP raise :class:`Terminated` (a KeyboardInterrupt) in the main thread, so
-    temporaries are removed as after Ctrl-C. Handlers are put back afterwards."""
+    temporaries are removed as after Ctrl-C. Handlers are put back afterwards.
+
+    Yields ``ended``, to be called (with any argument) as the command returns: a signal after that
+    is only noted. A signal that arrives while an interruption is being handled is only noted too
+    (the user's second, or the one the resending thread sent as its wait ended just when the main
+    thread took the previous one), so that it cannot cut the first one's cleanup short."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -61,13 +77,16 @@ def _terminate_like_ctrl_c(seen: list[int]):
     in_hook = threading.Event()  # set while redeliver runs: a signal then is sent again later
     delivered = threading.Event()  # set once the handler has raised outside a finaliser
     closing = threading.Event()  # set as the command ends: a late resent signal is only noted
+    ended: list = []  # appended to as the command returns (a C call: no handler runs inside it)
 
     def handler(signum, frame):
         seen.append(signum)
-        if closing.is_set():
+        if ended or closing.is_set():
             return  # the command is ending already (a resent signal still on its way)
         if in_hook.is_set():
             return  # inside redeliver itself: the resending thread tries again in a moment
+        if _interrupted():
+            return  # the cleanup of an interruption is running
         delivered.set()
         note_raised(signum)  # checked once per step by the progress bar, should a library swallow it
         raise Terminated(signum)
@@ -108,7 +127,7 @@ def _terminate_like_ctrl_c(seen: list[int]):
             old[s] = signal.signal(s, handler)
     sys.unraisablehook = redeliver
     try:
-        yield
+        yield ended.append
     finally:
         closing.set()
         delivered.set()  # a resending thread still running stops, and has sent its last signal ...
@@ -122,14 +141,15 @@ def _terminate_like_ctrl_c(seen: list[int]):
 
 def main(argv: list[str] | None = None) -> int:
     seen: list[int] = []
-    with _terminate_like_ctrl_c(seen):
-        rc = _main(argv)
+    with _terminate_like_ctrl_c(seen) as ended:
+        rc = _main(argv, ended)
     if seen and rc == 130:  # a command that reports its own interruption (sweep) returns 130
         rc = 128 + seen[0]
     return rc
 
 
-def _main(argv: list[str] | None) -> int:
+def _main(argv: list[str] | None, ended=None) -> int:
+    """Run the command; ``ended`` (if given) is called as it returns, whichever way."""
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args) or 0)
@@ -156,3 +176,6 @@ def _main(argv: list[str] | None) -> int:
     except (ValueError, RuntimeError) as e:
         err(str(e))
         return 1
+    finally:
+        if ended is not None:
+            ended(True)

@@ -370,6 +370,9 @@ class _FrameWriter:
     def __init__(self, workers: int = 2, depth: int = 8):
         from concurrent.futures import ThreadPoolExecutor
 
+        from ..output import signals_deferred
+
+        self.held = signals_deferred
         self.pool = ThreadPoolExecutor(max_workers=workers)
         self.pending = []
         self.depth = depth
@@ -378,7 +381,12 @@ class _FrameWriter:
         return self
 
     def submit(self, fn, *a) -> None:
-        self.pending.append(self.pool.submit(fn, *a))
+        """Queue ``fn(*a)``. Signals are held meanwhile: the pool may start a worker here, and a
+        Terminated raised inside ``Thread.start`` (once the thread runs, before the pool records
+        it) would leave a worker that the pool's shutdown does not wait for, still writing a frame
+        while the temporary directory is removed."""
+        with self.held():
+            self.pending.append(self.pool.submit(fn, *a))
         if len(self.pending) > self.depth:
             self.pending.pop(0).result()
 
