@@ -1,12 +1,15 @@
-"""Compiled kernels for the per-step grid look-ups, the small-team field and the safety brake,
-with numba when it is installed.
+"""Compiled kernels for a control step's many small array passes, with numba when it is installed:
+the path guide's grid look-ups, the small-team field, the safety brake, the step's clip and
+smoothing, the drive's lead, what a step's motion does to each robot (odometer, battery, arrival
+and stall tests) and the check of the cached modes and targets.
 
 A small team's control step is dominated by fixed per-call costs, not by arithmetic: the path
 guide's line-of-sight test (:meth:`pfarena.navgrid.NavGrid.line_blocked`) is a few dozen numpy
-calls per window of samples, for five robots as for five thousand. These kernels do the same
-work in one call each, sample by sample in the same order and with the same floating-point
-operations, so their answers are the numpy versions' bit for bit (``tests/test_kernels.py``
-compares them on random cases, and a run is the same with ``PFARENA_NUMBA=0``). ``exp``, which
+calls per window of samples, for five robots as for five thousand, and the bookkeeping after the
+physics was some forty numpy calls on arrays of five. These kernels do the same work in one call
+each, element by element in the same order and with the same floating-point operations, so their
+answers are the numpy versions' bit for bit (``tests/test_kernels.py`` compares each with its
+numpy version on random cases, and a run is the same with ``PFARENA_NUMBA=0``). ``exp``, which
 numba does not round as numpy does, stays in numpy: the small-team field is three compiled calls
 around numpy's ``exp``.
 
