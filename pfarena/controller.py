@@ -560,10 +560,14 @@ class Controller:
         """Stages 1-2: the step ``-grad U`` (plus seeded noise), clipped to ``max_step``, and, given
         ``positions`` and active ``targets`` ``(N, 2)``, to ``arrival_gain`` times the distance left.
         ``(N, 2)`` world units per control step."""
+        return self.settle(self.raw_step(grad, rng), positions, targets)
+
+    def raw_step(self, grad: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Stage 1 before any clip: ``-grad U`` plus the seeded noise, ``(N, 2)``."""
         step = -grad
         if self.noise > 0 and rng is not None:
             step = step + rng.normal(0.0, self.noise, size=step.shape)
-        return self.settle(step, positions, targets)
+        return step
 
     def settle(self, step: np.ndarray, positions=None, targets=None) -> np.ndarray:
         """``step`` ``(N, 2)`` clipped to ``max_step`` and, given ``positions`` and active

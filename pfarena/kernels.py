@@ -568,6 +568,28 @@ def _smooth(step, last, target, before, s, escaping, positions, max_step, gain, 
                                                max_step, gain)
 
 
+def _command_tail(raw, positions, target, last, before, s, use, busy, inv_dt, max_step, gain, out_last,
+                  out):  # pragma: no cover - compiled
+    """:meth:`pfarena.controllers.field.FieldController.command` after the field, when no robot
+    escapes: each row of the raw step settled (:func:`_settle_row`); with ``use``, smoothed with
+    ``last`` (where the target is still ``before``) and settled again (:func:`_smooth`); zero for
+    ``busy`` robots (bool, or empty for none). ``out_last`` gets the step (world units), ``out``
+    the command, ``inv_dt`` times it."""
+    r = 1.0 - s
+    some = busy.shape[0] > 0
+    for k in range(raw.shape[0]):
+        px, py, tx, ty = positions[k, 0], positions[k, 1], target[k, 0], target[k, 1]
+        sx, sy = _settle_row(raw[k, 0], raw[k, 1], px, py, tx, ty, max_step, gain)
+        if use:
+            if not (tx != before[k, 0] or ty != before[k, 1]):
+                sx, sy = s * last[k, 0] + r * sx, s * last[k, 1] + r * sy
+            sx, sy = _settle_row(sx, sy, px, py, tx, ty, max_step, gain)
+        if some and busy[k]:
+            sx, sy = 0.0, 0.0
+        out_last[k, 0], out_last[k, 1] = sx, sy
+        out[k, 0], out[k, 1] = sx * inv_dt, sy * inv_dt
+
+
 def _lead(v, cmd, lead_dv, held, out):  # pragma: no cover - compiled
     """:meth:`pfarena.physics.World._lead`'s arithmetic: ``out = v + (cmd - v) * scale``, ``scale``
     ``lead_dv / |cmd - v|`` where that gap exceeds ``lead_dv``, 0 for ``held`` robots (bool, or

@@ -420,3 +420,48 @@ def test_labels_match_numpy(numpy_only):
     slow = run()
     for (fm, ft), (sm, st) in zip(fast, slow):
         assert fm.tobytes() == sm.tobytes() and ft.tobytes() == st.tobytes()
+
+
+@pytest.mark.parametrize("overrides", [
+    {"controller.noise": 0.02, "controller.smoothing": 0.5},
+    {"controller.smoothing": 0.0},
+    {"controller.escape": "vortex", "controller.smoothing": 0.7},
+])
+def test_command_tail_runs_match_numpy(overrides, numpy_only):
+    """The controller's compiled tail (clip, smoothing, busy robots, units/s) in whole runs, with
+    noise, without smoothing and with an escape that is not the path guide: every position, battery
+    and mode the same as numpy's, in one process."""
+    from pfarena.sim import Simulation
+
+    lv = random_level(12, 8, 4).with_overrides(overrides)
+
+    def run():
+        sim = Simulation(lv, seed=3)
+        snaps = [sim.step() for _ in range(400)]
+        return b"".join(s.positions.tobytes() + s.batteries.tobytes() + s.modes.tobytes() for s in snaps)
+
+    fast = run()
+    numpy_only()
+    assert run() == fast
+
+
+def test_command_tail_matches_numpy_with_busy_robots(numpy_only):
+    """The compiled tail against numpy's on one command with busy (charging) robots and smoothing:
+    the command and the step the smoothing keeps for the next step (zero for a busy robot)."""
+    import copy
+
+    from pfarena.sim import Simulation
+
+    lv = random_level(12, 8, 4).with_overrides({"controller.smoothing": 0.5})
+    sim = Simulation(lv, seed=3)
+    for _ in range(30):
+        sim.step()
+    sim.charging = np.zeros(sim.n, dtype=bool)
+    sim.charging[[1, 4, 7]] = True
+    state = sim._team_state()
+    ctrl = copy.deepcopy(sim.controller)
+    fast, fast_last = sim.controller.command(state), sim.controller._last
+    numpy_only()
+    slow, slow_last = ctrl.command(state), ctrl._last
+    assert fast.tobytes() == slow.tobytes() and fast_last.tobytes() == slow_last.tobytes()
+    assert not fast_last[[1, 4, 7]].any() and fast_last[[0, 2]].any()

@@ -68,6 +68,22 @@ class FieldController:
         #: ``_last_step``: the step of the last state commanded (a smaller one starts a new run).
         self._last = self._last_target = self._last_step = None
 
+    def _smoothing_from(self, target: np.ndarray, step_no: int | None):
+        """``(last, before)``: the last step's command and targets to smooth this step's from, or
+        ``(None, None)`` when nothing is smoothed (no smoothing, the first step, or the last call
+        was not for the step before). Notes ``target`` and ``step_no`` for the next step."""
+        fresh = True
+        if step_no is not None:
+            fresh = self._last_step is not None and step_no == self._last_step + 1
+            self._last_step = step_no
+        if not self.smoothing:
+            return None, None
+        last, before = self._last, self._last_target
+        self._last_target = target.copy()
+        if last is None or not fresh or last.shape != target.shape:  # (a team of another size: a new run)
+            return None, None
+        return last, before
+
     def _smooth(self, step: np.ndarray, positions: np.ndarray, target: np.ndarray,
                 escaping: np.ndarray | None = None, step_no: int | None = None) -> np.ndarray:
         """``controller.smoothing`` (module docstring): the smoothed command for ``step`` ``(N, 2)``,
@@ -75,19 +91,12 @@ class FieldController:
         except for ``escaping`` robots (bool ``(N,)``), whose escape moves at full ``max_step``.
         ``step_no``: the control steps done so far; when the last call was not for the step before
         (the simulation was given commands of another controller meanwhile), nothing is smoothed."""
-        fresh = True
-        if step_no is not None:
-            fresh = self._last_step is not None and step_no == self._last_step + 1
-            self._last_step = step_no
+        last, before = self._smoothing_from(target, step_no)
+        if last is None:
+            return step
         s = self.smoothing
-        if not s:
-            return step
-        last, before = self._last, self._last_target
-        self._last_target = target.copy()
-        if last is None or not fresh:
-            return step
         fast = kernels.kernel("smooth")
-        if fast is not None and last.shape == np.shape(step) == before.shape:  # the same arithmetic, one call
+        if fast is not None:  # the same arithmetic, one call
             settled = np.empty(np.shape(step))
             c = self.field
             fast(np.ascontiguousarray(step, dtype=np.float64), last, np.ascontiguousarray(target, dtype=np.float64),
@@ -103,6 +112,25 @@ class FieldController:
         if escaping is not None and np.count_nonzero(escaping):
             settled[escaping] = out[escaping]
         return settled
+
+    def _tail(self, raw: np.ndarray, p: np.ndarray, target: np.ndarray, state: TeamState, any_busy: int):
+        """The command (units/s) from the raw step ``-grad U`` when no robot escapes: clipped,
+        smoothed and clipped again, zero for busy robots, as :meth:`command` does it step by step,
+        in one compiled call (None without the kernels)."""
+        fast = kernels.kernel("command_tail")
+        if fast is None:
+            return None
+        last, before = self._smoothing_from(target, state.step)
+        use = last is not None
+        c = self.field
+        out_last, out = np.empty(raw.shape), np.empty(raw.shape)
+        fast(raw, np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(target, dtype=np.float64),
+             last if use else raw, before if use else raw, float(self.smoothing), use,
+             state.busy if any_busy else _NONE, float(self.inv_dt), float(c.max_step), float(c.arrival_gain),
+             out_last, out)
+        if self.smoothing:
+            self._last = out_last
+        return out
 
     def command(self, state: TeamState) -> np.ndarray:
         """Velocities ``(N, 2)`` units/s for every robot (module docstring)."""
@@ -133,8 +161,13 @@ class FieldController:
         if virtual is not None:
             grad += virtual
             rep += virtual
-        cmd = ctrl.step(grad, self.rng, p, target)
+        raw = ctrl.raw_step(grad, self.rng)
         escaping = esc.escaping()
+        if escaping is None:
+            cmd = self._tail(raw, p, target, state, any_busy)
+            if cmd is not None:
+                return ctrl.safe_velocity(cmd)
+        cmd = ctrl.settle(raw, p, target)
         if escaping is not None:
             urgent = state.to_charger & (state.batteries < self.urgent)  # in a deadlock, the others make way
             cmd = esc.steer(cmd, rep, p, target, urgent)
