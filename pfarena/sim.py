@@ -248,6 +248,7 @@ class Simulation:
         elif not callable(getattr(controller, "command", None)):
             raise TypeError(f"controller: {type(controller).__name__} has no command(state) method")
         self.controller = controller
+        self._who = (None, "")  # (controller, its name in command errors)
         self.is_field = isinstance(controller, FieldController)
         setup = getattr(controller, "setup", None)
         if callable(setup):
@@ -322,7 +323,12 @@ class Simulation:
 
                 raise ControllerError(f"controller {type(self.controller).__name__}.command raised at step "
                                       f"{self.step_count + 1}: {one_line(e)}") from e
-        who = "step(command)" if external else f"controller {type(self.controller).__name__}.command"
+        if external:
+            who = "step(command)"
+        else:  # the controller's name for the messages, made once per controller
+            if self._who[0] is not self.controller:
+                self._who = (self.controller, f"controller {type(self.controller).__name__}.command")
+            who = self._who[1]
         cmd = check_command(command, self.n, self.max_speed, self.robot_ids, who)
         if any_busy:
             cmd[busy] = 0.0
@@ -606,13 +612,13 @@ class Simulation:
             self.to_charger &= ~self.depleted
             if self.limited:
                 self.chargers.release(flat)
-        idle = self.charging | self.depleted
+        idle = busy if not any_flat else self.charging | self.depleted  # (the same robots unless one ran flat)
 
         # charging at the robot's charger: in switch mode when it diverted (or, under the threshold
         # rule, is below beta/alpha), in sum mode when below beta/alpha; with limited slots only
         # when it holds one
         start = done = self._none
-        if any_near or (near is not None and np.count_nonzero(self.charging)):  # else nothing starts or charges
+        if any_near or (near is not None and any_busy and np.count_nonzero(self.charging)):  # else nothing starts or charges
             if any_near:
                 if self.energy_rule:
                     start = near & self.to_charger & ~idle
@@ -659,8 +665,8 @@ class Simulation:
         # stalls: net motion over the last `window` steps. Arriving, starting or finishing a charge
         # restarts a robot's window (a robot that turned at its goal, or sat at the charger, has not
         # stalled), and a stalled robot must move twice stall_distance to count as moving again.
-        some = [m for m in (start, done, called) if m is not self._none]
-        if any_arrived or some:
+        none = self._none
+        if any_arrived or start is not none or done is not none or called is not none:
             restart = arrived | start | done | called
             if np.count_nonzero(restart):
                 self._window_start[restart] = step_no
@@ -673,8 +679,9 @@ class Simulation:
         self.stalled = stalled  # the field controller's escape starts from it (pfarena.controllers.field)
 
         events = ()
-        if (contacts or any_flat or any_arrived or np.count_nonzero(changed)
-                or any(np.count_nonzero(m) for m in (start, done, joined) if m is not self._none)):
+        if (contacts or any_flat or any_arrived or (changed is not none and np.count_nonzero(changed))
+                or (start is not none and np.count_nonzero(start)) or (done is not none and np.count_nonzero(done))
+                or (joined is not none and np.count_nonzero(joined))):
             events = self._events(step_no, arrived, was_home, task, start, done, flat, stalled & changed,
                                   changed & ~stalled, began, ended, joined)
         self._last_events = events
