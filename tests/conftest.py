@@ -1,9 +1,11 @@
-"""Shared test setup: a headless matplotlib backend and small level fixtures."""
+"""Shared test setup: a headless matplotlib backend, Ctrl-C as Python's default, and small level
+fixtures."""
 
 from __future__ import annotations
 
 import copy
 import json
+import signal
 from pathlib import Path
 
 import matplotlib
@@ -11,6 +13,12 @@ import matplotlib
 matplotlib.use("Agg")
 
 import pytest  # noqa: E402
+
+# The signal tests need Ctrl-C to raise KeyboardInterrupt, here and in the commands they start. A
+# test run launched with SIGINT ignored (by nohup, or as a background job of a non-interactive
+# shell) passes the ignoring on to every process it starts; Python's default is put back instead.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parent.parent
 LEVELS = REPO / "levels"
