@@ -334,7 +334,7 @@ class Controller:
         if len(ri) and self.rob_amp != 0.0:
             near = rd <= self.rob_cut
             g_rr = np.zeros((n, 2))
-            self._accumulate(g_rr, ri[near], rdiff[near], self.rob_amp, self.rob_denom)
+            self._accumulate(g_rr, ri, rdiff, self.rob_amp, self.rob_denom, near)
             rep += F.rotate(g_rr, self.keep_right)
         grad = rep.copy()
         for t in range(att_pos.shape[1]):
@@ -374,7 +374,7 @@ class Controller:
     def _compiled_args(self, n: int, m: int) -> None:
         """The compiled field's argument lists (by the kernels' parameter names), with every
         argument that is the same each call (the level's constants and the buffers) in place; a
-        call fills in the rest (:data:`_PER_CALL`)."""
+        call fills in the rest (:data:`_GEO_P`, :data:`_FLD_PER_CALL`)."""
         sig2 = self.sigma * self.sigma
         self._centre = self.form == "centre" and m > 0 and self.obs_amp != 0.0
         self._robots = n > 1 and self.rob_amp != 0.0
@@ -547,8 +547,18 @@ class Controller:
         return self.gradients(positions, att_pos, att_k, att_w)[0]
 
     @staticmethod
-    def _accumulate(g, i, diff, amp, denom) -> None:
-        """Add the Gaussians' gradient ``-(2A/denom) diff exp(-|diff|^2/denom)`` over pairs to ``g``."""
+    def _accumulate(g, i, diff, amp, denom, near=None) -> None:
+        """Add the Gaussians' gradient ``-(2A/denom) diff exp(-|diff|^2/denom)`` over pairs to ``g``
+        (only the pairs ``near``, bool, when given)."""
+        fast = kernels.kernel("pair_exponents") if near is not None and np.shape(diff) == (len(near), 2) else None
+        if fast is not None:  # the same arithmetic in two compiled passes around numpy's exp
+            sel, arg = np.empty(len(near), dtype=np.intp), np.empty(len(near))
+            m = fast(np.ascontiguousarray(diff, dtype=np.float64), near, float(denom), sel, arg)
+            kernels.kernel("pair_scatter")(i, diff, sel[:m], np.exp(arg[:m]), -2.0 * amp / denom, g,
+                                           np.empty_like(g))
+            return
+        if near is not None:
+            i, diff = i[near], diff[near]
         w = (-2.0 * amp / denom) * np.exp(-np.einsum("pj,pj->p", diff, diff) / denom)
         g[:, 0] += np.bincount(i, weights=w * diff[:, 0], minlength=len(g))
         g[:, 1] += np.bincount(i, weights=w * diff[:, 1], minlength=len(g))
@@ -574,7 +584,8 @@ class Controller:
         ``targets``, to ``arrival_gain`` times the distance left."""
         if positions is not None and targets is not None:
             fast = kernels.kernel("settle")
-            if fast is not None:  # the same arithmetic, one compiled call
+            if fast is not None and np.shape(step) == np.shape(positions) == np.shape(targets) \
+                    and np.ndim(step) == 2:  # the same arithmetic, one compiled call (else numpy broadcasts)
                 out = np.empty(np.shape(step))
                 fast(np.ascontiguousarray(step, dtype=np.float64), np.ascontiguousarray(positions, dtype=np.float64),
                      np.ascontiguousarray(targets, dtype=np.float64), float(self.max_step),

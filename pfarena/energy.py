@@ -60,7 +60,9 @@ class Batteries:
 
     def drain(self, moved: np.ndarray, dt: float, busy: np.ndarray, queued: np.ndarray) -> np.ndarray:
         """Percent used this step ``(N,)``: distance always costs; time costs ``per_second``, or
-        ``idle`` while queued, and nothing while ``busy`` (charging or flat)."""
+        ``idle`` while queued, and nothing while ``busy`` (charging or flat). The compiled step
+        (:func:`pfarena.kernels._step_motion`) applies the same rule; ``tests/test_kernels.py``
+        checks the two agree."""
         rate = self.per_second
         if np.count_nonzero(queued) or np.count_nonzero(busy):
             rate = np.where(queued, self.idle, self.per_second)

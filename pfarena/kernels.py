@@ -693,3 +693,35 @@ def _labels_same(home, to_charger, stalled, queued, charging, depleted, charger_
         if m != modes[k] or t != targets[k]:
             return False
     return True
+
+
+def _pair_exponents(diff, near, denom, sel, arg):  # pragma: no cover - compiled
+    """The exponents of the pair Gaussians (:meth:`pfarena.controller.Controller._accumulate`):
+    for each pair ``p`` that is ``near``, in order, ``sel`` gets ``p`` and ``arg``
+    ``-|diff[p]|^2 / denom`` (``|d|^2`` as ``np.einsum("pj,pj->p")``). Returns how many."""
+    m = 0
+    for p in range(diff.shape[0]):
+        if near[p]:
+            dx, dy = diff[p, 0], diff[p, 1]
+            sel[m] = p
+            arg[m] = -(dx * dx + dy * dy) / denom
+            m += 1
+    return m
+
+
+def _pair_scatter(i, diff, sel, e, c, g, acc):  # pragma: no cover - compiled
+    """Add ``c * e[q] * diff[sel[q]]`` to robot ``i[sel[q]]``'s row of ``g`` ``(N, 2)``: the sums
+    gathered in pair order in ``acc`` (zeroed here), as ``np.bincount`` adds them, then added to
+    ``g`` column by column."""
+    for k in range(acc.shape[0]):
+        acc[k, 0] = 0.0
+        acc[k, 1] = 0.0
+    for q in range(sel.shape[0]):
+        p = sel[q]
+        w = c * e[q]
+        r = i[p]
+        acc[r, 0] += w * diff[p, 0]
+        acc[r, 1] += w * diff[p, 1]
+    for k in range(acc.shape[0]):
+        g[k, 0] = g[k, 0] + acc[k, 0]
+        g[k, 1] = g[k, 1] + acc[k, 1]

@@ -51,7 +51,7 @@ class MetricsCollector:
         self.home = np.zeros(n, dtype=np.int64)
         self.trips = np.zeros(n, dtype=np.int64)
         self.charges = np.zeros(n, dtype=np.int64)
-        self.stalled_steps = np.zeros(n, dtype=np.int64)
+        self._stalled_steps = np.zeros(n, dtype=np.int64)
         self.book = sim.contacts  # contact episodes are read from the run's contact book
         self.min_battery = np.full(n, np.inf)
         self._been_to_goal = np.zeros(n, dtype=bool)
@@ -66,7 +66,7 @@ class MetricsCollector:
         self.battery_capacity = np.array([r.battery_capacity for r in lv.robots], dtype=np.float64)
         c = len(self.charger_ids)
         self.charger_charges = np.zeros(c, dtype=np.int64)
-        self.downtime_steps = np.zeros(n, dtype=np.int64)
+        self._downtime_steps = np.zeros(n, dtype=np.int64)
         self._queued_at = np.full(n, -1, dtype=np.int64)
         self.waits: list[list[float]] = [[] for _ in range(n)]
         self.charger_waits: list[list[float]] = [[] for _ in range(c)]
@@ -135,10 +135,22 @@ class MetricsCollector:
         downtime when the level has chargers)."""
         k, modes = self._run_len, self._run_modes
         if k:
-            self.stalled_steps += (modes == STALLED) * k
+            self._stalled_steps += (modes == STALLED) * k
             if self.charger_ids:
-                self.downtime_steps += _OFF_TASK[modes] * k
+                self._downtime_steps += _OFF_TASK[modes] * k
         self._run_len = 0
+
+    @property
+    def stalled_steps(self) -> np.ndarray:
+        """Steps each robot spent stalled so far ``(N,)``."""
+        self._add_run()
+        return self._stalled_steps
+
+    @property
+    def downtime_steps(self) -> np.ndarray:
+        """Steps each robot spent off its task so far ``(N,)`` (0 without chargers)."""
+        self._add_run()
+        return self._downtime_steps
 
     def queue_series(self) -> tuple[np.ndarray, np.ndarray]:
         """Queued and charging robots per charger at every step recorded: two ``(S, C)`` int arrays."""

@@ -370,9 +370,11 @@ class NavGrid:
         robot whose segment to its target is blocked, its guide point. Returns how many were
         written, or None without the compiled kernels."""
         fast = kernels.kernel("guide")
-        if fast is None:
-            return None
-        p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 2)
+        n = len(points)
+        if fast is None or np.shape(positions) != (n, 2) or np.shape(points) != (n, 2) or points.dtype != np.float64 \
+                or not points.flags.c_contiguous or (moving is not None and np.shape(moving) != (n,)):
+            return None  # (the numpy path, which checks or broadcasts its arguments)
+        p = np.ascontiguousarray(positions, dtype=np.float64)
         stack, field = self._f32.rows_for(points)  # every robot's: the same as the last step's, mostly
         mask = _EVERY if moving is None else np.ascontiguousarray(moving, dtype=bool)
         return int(fast(p, points, mask, 0.5, float(self.h), self.blocked, stack, field, LOOKAHEAD, points))

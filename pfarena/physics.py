@@ -405,7 +405,7 @@ class World:
         v = self._vel
         held = self._hold()
         fast = kernels.kernel("lead")
-        if fast is not None:  # the same arithmetic, one compiled call
+        if fast is not None and np.shape(velocity_command) == v.shape:  # one compiled call (else numpy broadcasts)
             out = np.empty_like(v)
             c = np.ascontiguousarray(velocity_command, dtype=np.float64)
             mask = self._full if held is not None else _NOT_HELD
@@ -467,7 +467,7 @@ class World:
         ValueError before anything is written).
 
         Returns the rows in :attr:`contacts` of the episodes that began, and of those that ended,
-        during the step.
+        during the step (read-only arrays; the same empty one on a step without a change).
         """
         n = self.substeps_for(velocity_command)  # first: it refuses a velocity that is not finite
         rec = self._ctrl_rec  # every body's velocity (static bodies' unchanged)

@@ -26,14 +26,16 @@ from typing import Callable
 
 
 def maker(cls) -> Callable:
-    """``make(*values)``: an instance of the frozen dataclass ``cls`` from its fields' values in
-    declaration order; fields left out take their defaults (a ``default_factory`` is called each
-    time). Only for classes without ``__post_init__`` or ``InitVar`` fields."""
+    """``make(*values)``: an instance of the frozen dataclass ``cls`` from its ``__init__`` fields'
+    values in declaration order; fields left out, and fields with ``init=False``, take their
+    defaults (a ``default_factory`` is called each time). Only for classes without
+    ``__post_init__`` or ``InitVar`` fields."""
     if not dataclasses.is_dataclass(cls) or hasattr(cls, "__post_init__"):
         raise TypeError(f"maker: {cls!r} is not a dataclass without __post_init__")
     fields = [f for f in dataclasses.fields(cls) if f.init]
     names = tuple(f.name for f in fields)
     defaults = [(f.name, f.default, f.default_factory) for f in fields]
+    fixed = [(f.name, f.default, f.default_factory) for f in dataclasses.fields(cls) if not f.init]
     new = object.__new__
 
     def make(*values):
@@ -49,6 +51,11 @@ def maker(cls) -> Callable:
                 d[name] = factory()
             else:
                 raise TypeError(f"{cls.__name__}: missing a value for {name!r}")
+        for name, default, factory in fixed:
+            if default is not dataclasses.MISSING:
+                d[name] = default
+            elif factory is not dataclasses.MISSING:
+                d[name] = factory()
         return obj
 
     return make

@@ -85,8 +85,11 @@ class Snapshot:
 _new_snapshot = maker(Snapshot)  # Snapshot(...) without the frozen dataclass's per-field __init__
 _new_state = maker(TeamState)
 _NO_ROWS = np.zeros(0, dtype=np.intp)
-#: The mode codes the labels kernel sets, in the order _labels applies them.
-_LABEL_CODES = np.array([TO_CHARGER, STALLED, QUEUED, CHARGING, DEPLETED], dtype=np.int64)
+#: The flags that set a robot's mode over to_goal / to_home, in the order _labels applies them (a
+#: later one wins), and their codes for the labels kernel, which takes the flags in this order.
+_LABEL_ORDER = (("to_charger", TO_CHARGER), ("stalled", STALLED), ("_queued", QUEUED), ("charging", CHARGING),
+                ("depleted", DEPLETED))
+_LABEL_CODES = np.array([code for _, code in _LABEL_ORDER], dtype=np.int64)
 
 _NO_POINTS = np.zeros((0, 2))
 _NO_POINTS.flags.writeable = False
@@ -400,8 +403,8 @@ class Simulation:
                                                  self.stalled, self.charger_of, self._queued))
         if key is None or key != self._label_key:
             m = self.heading_home.astype(np.int8)  # TO_GOAL = 0, TO_HOME = 1
-            for mask, code in ((self.to_charger, TO_CHARGER), (self.stalled, STALLED), (self._queued, QUEUED),
-                               (self.charging, CHARGING), (self.depleted, DEPLETED)):
+            for name, code in _LABEL_ORDER:
+                mask = getattr(self, name)
                 if np.count_nonzero(mask):
                     m[mask] = code
             t = np.where(self.to_charger | self.charging, self.charger_of, self.task_targets)
@@ -618,7 +621,8 @@ class Simulation:
         # rule, is below beta/alpha), in sum mode when below beta/alpha; with limited slots only
         # when it holds one
         start = done = self._none
-        if any_near or (near is not None and any_busy and np.count_nonzero(self.charging)):  # else nothing starts or charges
+        # else nothing starts or charges (any_busy first: a charging robot is busy, and it is a count already)
+        if any_near or (near is not None and any_busy and np.count_nonzero(self.charging)):
             if any_near:
                 if self.energy_rule:
                     start = near & self.to_charger & ~idle

@@ -465,3 +465,43 @@ def test_command_tail_matches_numpy_with_busy_robots(numpy_only):
     slow, slow_last = ctrl.command(state), ctrl._last
     assert fast.tobytes() == slow.tobytes() and fast_last.tobytes() == slow_last.tobytes()
     assert not fast_last[[1, 4, 7]].any() and fast_last[[0, 2]].any()
+
+
+def test_pair_gaussians_match_numpy(numpy_only):
+    """The robot-pair Gaussians (Controller._accumulate with its near mask), compiled against numpy,
+    on a big team's pair lists: the same gradient bit for bit."""
+    from pfarena.controller import Controller
+
+    lv = random_level(300, 30, 5)
+    ctrl = Controller(lv, accel=2.0)
+    rng = np.random.default_rng(4)
+    p = rng.uniform(0.0, [lv.width, lv.height], (len(lv.robots), 2))
+    ri, rj, rdiff, rd = ctrl._robot_pairs(p)
+    near = rd <= ctrl.rob_cut
+    assert near.sum() > 100 and (~near).any()
+    g0 = rng.normal(size=(len(p), 2))
+    fast, slow = g0.copy(), g0.copy()
+    ctrl._accumulate(fast, ri, rdiff, ctrl.rob_amp, ctrl.rob_denom, near)
+    numpy_only()
+    ctrl._accumulate(slow, ri, rdiff, ctrl.rob_amp, ctrl.rob_denom, near)
+    assert fast.tobytes() == slow.tobytes() and not np.array_equal(fast, g0)
+
+
+def test_arguments_numpy_broadcasts_take_the_numpy_path():
+    """A call whose arguments numpy would broadcast (one target for every robot, one velocity for
+    every robot) gives numpy's answer, not a compiled read past the end of an array."""
+    from pfarena.controller import Controller
+    from pfarena.physics import World
+
+    lv = random_level(3, 2, 1)
+    ctrl = Controller(lv)
+    pos = np.array([[5.0, 5.0], [6.0, 5.0], [7.0, 5.0]])
+    step = np.full((3, 2), [0.3, 0.0])
+    one = np.array([[5.05, 5.0]])
+    want = step * np.minimum(1.0, np.minimum(ctrl.max_step, ctrl.arrival_gain * np.hypot(*(one - pos).T))
+                             / np.hypot(*step.T))[:, None]
+    assert np.array_equal(ctrl.settle(step, pos, one), want)
+    world = World(lv)
+    world._vel = np.zeros((3, 2))
+    led = world._lead(np.array([[20.0, 0.0]]))
+    assert led.shape == (3, 2) and np.allclose(led[:, 0], led[0, 0]) and led[0, 0] > 0.0

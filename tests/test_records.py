@@ -47,3 +47,15 @@ def test_maker_refuses_what_it_cannot_build():
         make(1, 0.1)
     with pytest.raises(TypeError, match="fields"):
         make(*range(20))
+
+
+def test_fields_outside_init_take_their_defaults():
+    @dataclasses.dataclass(frozen=True)
+    class WithFixed:
+        x: int
+        seen: list = dataclasses.field(default_factory=list, init=False)
+        tag: str = dataclasses.field(default="t", init=False)
+
+    got = records.maker(WithFixed)(3)
+    assert got == WithFixed(3) and got.seen == [] and got.tag == "t"
+    assert got.seen is not records.maker(WithFixed)(3).seen

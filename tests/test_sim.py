@@ -456,3 +456,25 @@ def test_analysis_stall_through_the_simulator(make_level, ctrl_mode):
     else:
         assert events.index("charge") < events.index("goal")
         assert sim.metrics()["robots"]["r1"]["charges"] == 1
+
+
+def test_metrics_counts_are_current_at_every_step():
+    """The collector adds per-mode counts once per run of equal modes: read at any step they are
+    the steps counted so far (stalled, and off task at a charger), as in result()."""
+    from pfarena.generate import random_level
+    from pfarena.modes import CHARGING, DEPLETED, QUEUED, STALLED, TO_CHARGER
+
+    sim = Simulation(random_level(40, 30, 2), seed=2)
+    m = sim._metrics
+    stalled = np.zeros(sim.n, dtype=np.int64)
+    off = np.zeros(sim.n, dtype=np.int64)
+    snap = m.last  # the collector counts the state before the first step too
+    for k in range(600):
+        stalled += snap.modes == STALLED
+        off += np.isin(snap.modes, [TO_CHARGER, QUEUED, CHARGING, DEPLETED])
+        if k % 37 == 0:
+            assert np.array_equal(m.stalled_steps, stalled) and np.array_equal(m.downtime_steps, off)
+        snap = sim.step()
+    assert stalled.sum() > 0 and off.sum() > 0
+    res = sim.metrics()
+    assert res["totals"]["stalled_steps"] == int(m.stalled_steps.sum())

@@ -103,6 +103,7 @@ class FieldController:
                  before, float(s), _NONE if escaping is None else escaping, np.ascontiguousarray(positions, dtype=np.float64),
                  float(c.max_step), float(c.arrival_gain), settled)
             return settled
+        # numpy's version of kernels._smooth and kernels._command_tail (tests/test_kernels.py compares them)
         out = s * last + (1.0 - s) * step
         ne = target != before
         if ne.any():  # a robot whose target changed starts from its new step
