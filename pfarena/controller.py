@@ -292,18 +292,27 @@ class Controller:
             onorm = np.where(od[:, None] > 0, odiff / od[:, None], 0.0)
         oclear = od - self.obs_r[oj] - self.robot_r[oi]
         if len(oi) and self.obs_amp != 0.0:
-            if self.form == "clearance":
+            fast = kernels.kernel("clearance_exponents") if self.form == "clearance" else None
+            if fast is not None:  # the same profile and sums: two compiled passes around numpy's exp
+                sig, sel, arg = float(self.sigma), np.empty(len(oi), dtype=np.intp), np.empty(len(oi))
+                m = fast(oclear, float(self.clear_cut), sig, -0.5 / (sig * sig), sel, arg)
+                u0 = self.obs_amp * math.exp(-0.5)
+                kernels.kernel("clearance_scatter")(oi, np.ascontiguousarray(onorm), oclear, sel[:m],
+                                                    np.exp(arg[:m]), float(self.obs_amp), sig, sig * sig, u0,
+                                                    -u0 / sig, stat, stat_u, np.empty((n, 3)))
+            elif self.form == "clearance":
                 near = oclear <= self.clear_cut
                 u, slope = F.clearance_profile(oclear[near], self.obs_amp, self.sigma)
                 ii, nn = oi[near], onorm[near]
                 stat[:, 0] += np.bincount(ii, weights=slope * nn[:, 0], minlength=n)
                 stat[:, 1] += np.bincount(ii, weights=slope * nn[:, 1], minlength=n)
+                stat_u += np.bincount(ii, weights=u, minlength=n)
             else:
                 near = od <= self.obs_cut
                 ii = oi[near]
                 u = self.obs_amp * np.exp(-od[near] ** 2 / self.obs_denom)
                 self._accumulate(stat, ii, odiff[near], self.obs_amp, self.obs_denom)
-            stat_u += np.bincount(ii, weights=u, minlength=n)
+                stat_u += np.bincount(ii, weights=u, minlength=n)
         si, sclear, snorm = self._shaped_pairs(positions)
         if len(si) and self.obs_amp != 0.0:
             near = sclear <= self.clear_cut

@@ -725,3 +725,47 @@ def _pair_scatter(i, diff, sel, e, c, g, acc):  # pragma: no cover - compiled
     for k in range(acc.shape[0]):
         g[k, 0] = g[k, 0] + acc[k, 0]
         g[k, 1] = g[k, 1] + acc[k, 1]
+
+
+def _clearance_exponents(clear, cut, sigma, c_exp, sel, arg):  # pragma: no cover - compiled
+    """The exponents of :func:`pfarena.field.clearance_profile` for the pairs whose clearance is at
+    most ``cut``, in order: ``sel`` gets each such pair ``p`` and ``arg`` ``u * u * c_exp`` with
+    ``u = max(clear[p], 0) + sigma``. Returns how many."""
+    m = 0
+    for p in range(clear.shape[0]):
+        c = clear[p]
+        if c <= cut:
+            u = (c if c >= 0.0 else 0.0) + sigma
+            sel[m] = p
+            arg[m] = u * u * c_exp
+            m += 1
+    return m
+
+
+def _clearance_scatter(i, norm, clear, sel, ex, amp, sigma, s2, u0, s0, g, gu, acc):  # pragma: no cover - compiled
+    """:func:`pfarena.field.clearance_profile` from the exponentials ``ex`` of
+    :func:`_clearance_exponents` (value ``amp * ex``, slope ``value * (-u / s2)``; inside an
+    obstacle ``u0 + s0 * c`` and ``s0``), summed per robot ``i[p]`` in pair order as
+    ``np.bincount`` does: the slope along ``norm[p]`` added to ``g`` ``(N, 2)``, the value to ``gu``
+    ``(N,)``. ``acc`` ``(N, 3)`` is scratch."""
+    for k in range(acc.shape[0]):
+        acc[k, 0] = 0.0
+        acc[k, 1] = 0.0
+        acc[k, 2] = 0.0
+    for q in range(sel.shape[0]):
+        p = sel[q]
+        c = clear[p]
+        u = (c if c >= 0.0 else 0.0) + sigma
+        e = amp * ex[q]
+        slope = e * (-u / s2)
+        if c < 0.0:
+            e = u0 + s0 * c
+            slope = s0
+        r = i[p]
+        acc[r, 0] += slope * norm[p, 0]
+        acc[r, 1] += slope * norm[p, 1]
+        acc[r, 2] += e
+    for k in range(acc.shape[0]):
+        g[k, 0] = g[k, 0] + acc[k, 0]
+        g[k, 1] = g[k, 1] + acc[k, 1]
+        gu[k] = gu[k] + acc[k, 2]

@@ -505,3 +505,29 @@ def test_arguments_numpy_broadcasts_take_the_numpy_path():
     world._vel = np.zeros((3, 2))
     led = world._lead(np.array([[20.0, 0.0]]))
     assert led.shape == (3, 2) and np.allclose(led[:, 0], led[0, 0]) and led[0, 0] > 0.0
+
+
+@pytest.mark.parametrize("overrides", [{}, {"field.obstacle_form": "centre"}, {"field.wall_factor": 0.0}])
+def test_big_team_field_matches_numpy(overrides, numpy_only):
+    """The pair-list field (teams too big for the matrix path): clearance profiles and robot-pair
+    Gaussians compiled, against numpy, with robots inside obstacles and on obstacle centres."""
+    from pfarena.controller import Controller
+
+    lv = random_level(150, 60, seed=3).with_overrides(overrides)
+    ctrl = Controller(lv, accel=2.0)
+    assert not ctrl.matrix
+    rng = np.random.default_rng(8)
+    n = len(lv.robots)
+    p = rng.uniform(0.0, [lv.width, lv.height], (n, 2))
+    r = lv.robots[0].radius
+    for k, (o, depth) in enumerate(zip(lv.obstacles, (0.002, 0.005, 0.05, 0.3, 1.0, None))):
+        # just inside, deeper, on the centre
+        p[k] = (o.x, o.y) if depth is None else (o.x + o.radius + r - depth, o.y)
+    att = rng.uniform(0, lv.width, (n, 1, 2))
+    att[:6, 0] = p[:6] + 0.05  # their targets close by: the obstacle potential's fade shows in the field
+    args = (p, att, np.full((n, 1), 0.05), np.ones((n, 1)))
+    fast = [a.copy() for a in ctrl.gradients(*args)]
+    numpy_only()
+    slow = ctrl.gradients(*args)
+    for a, b in zip(fast, slow):
+        assert a.tobytes() == b.tobytes()
