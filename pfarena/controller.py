@@ -268,6 +268,13 @@ class Controller:
             np.fill_diagonal(mask, False)
             i, j = np.nonzero(mask)
             return i, j, diff[i, j], np.sqrt(d2[i, j])
+        fast = kernels.kernel("pair_lists")
+        if fast is not None:  # F.neighbour_pairs' order, the offsets and distances in one compiled pass
+            pairs = self._positions_tree(positions).query_pairs(self.rob_search, output_type="ndarray")
+            k = 2 * len(pairs)
+            i, j, diff, d = np.empty(k, dtype=np.intp), np.empty(k, dtype=np.intp), np.empty((k, 2)), np.empty(k)
+            fast(np.ascontiguousarray(positions, dtype=np.float64), pairs, i, j, diff, d)
+            return i, j, diff, d
         i, j = F.neighbour_pairs(positions, self.rob_search, self._positions_tree(positions))
         diff = np.take(positions, i, axis=0) - np.take(positions, j, axis=0)
         return i, j, diff, np.sqrt(np.einsum("pj,pj->p", diff, diff))

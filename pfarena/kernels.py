@@ -769,3 +769,18 @@ def _clearance_scatter(i, norm, clear, sel, ex, amp, sigma, s2, u0, s0, g, gu, a
         g[k, 0] = g[k, 0] + acc[k, 0]
         g[k, 1] = g[k, 1] + acc[k, 1]
         gu[k] = gu[k] + acc[k, 2]
+
+
+def _pair_lists(positions, pairs, i, j, diff, d):  # pragma: no cover - compiled
+    """The robot pairs of :meth:`pfarena.controller.Controller._robot_pairs` from the KD-tree's
+    ``pairs`` ``(P, 2)``: both orders, first ``(a, b)`` for every pair, then ``(b, a)``, with
+    ``diff = p_i - p_j`` and ``d = sqrt(diff . diff)`` (as ``np.sqrt(np.einsum("pj,pj->p"))``)."""
+    m = pairs.shape[0]
+    for q in range(m):
+        a, b = pairs[q, 0], pairs[q, 1]
+        dx, dy = positions[a, 0] - positions[b, 0], positions[a, 1] - positions[b, 1]
+        r = math.sqrt(dx * dx + dy * dy)
+        i[q], j[q], diff[q, 0], diff[q, 1], d[q] = a, b, dx, dy, r
+        ex, ey = positions[b, 0] - positions[a, 0], positions[b, 1] - positions[a, 1]
+        i[m + q], j[m + q], diff[m + q, 0], diff[m + q, 1] = b, a, ex, ey
+        d[m + q] = math.sqrt(ex * ex + ey * ey)

@@ -531,3 +531,27 @@ def test_big_team_field_matches_numpy(overrides, numpy_only):
     slow = ctrl.gradients(*args)
     for a, b in zip(fast, slow):
         assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("n", [2, 3, 400])
+def test_robot_pair_lists_match_numpy(n, numpy_only):
+    """The robot pairs of a big team (both orders, offsets, distances) compiled against numpy's,
+    two robots on one point included."""
+    from pfarena.controller import Controller
+
+    lv = random_level(400, 20, seed=6)
+    ctrl = Controller(lv)
+    rng = np.random.default_rng(n)
+    p = rng.uniform(0.0, [lv.width, lv.height], (n, 2))
+    if n > 2:
+        p[2] = p[1]
+    else:
+        p[1] = p[0] + [0.1, 0.0]
+    ctrl.dense_rob = False  # the KD-tree path, whatever the size
+    fast = [a.copy() for a in ctrl._robot_pairs(p)]
+    ctrl._tree_of = None
+    numpy_only()
+    slow = ctrl._robot_pairs(p)
+    assert len(slow[0]) >= 2
+    for a, b in zip(fast, slow):
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
