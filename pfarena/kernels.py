@@ -550,41 +550,29 @@ def _settle(step, positions, targets, max_step, gain, out):  # pragma: no cover 
                                            targets[k, 0], targets[k, 1], max_step, gain)
 
 
-def _smooth(step, last, target, before, s, escaping, positions, max_step, gain, out):  # pragma: no cover - compiled
-    """:meth:`pfarena.controllers.field.FieldController._smooth` after its first call: each row
-    ``s * last + (1 - s) * step``, or ``step`` itself where the target changed since ``before``;
-    then settled (:func:`_settle_row`), except for ``escaping`` robots (bool, or empty for none)."""
+def _command_tail(step, settle_first, positions, target, last, before, s, use, escaping, busy, inv_dt, max_step,
+                  gain, out_last, out):  # pragma: no cover - compiled
+    """:meth:`pfarena.controllers.field.FieldController.command` after the field: each row of the
+    step settled first (:func:`_settle_row`) when ``settle_first``; with ``use``, smoothed with
+    ``last`` (where the target is still ``before``) and settled again, except for ``escaping``
+    robots (bool, or empty for none), whose escape moves at full length
+    (:meth:`~pfarena.controllers.field.FieldController._smooth`); zero for ``busy`` robots (bool, or
+    empty for none). ``out_last`` gets the step (world units), ``out`` the command, ``inv_dt``
+    times it."""
     r = 1.0 - s
-    some = escaping.shape[0] > 0
+    some_busy = busy.shape[0] > 0
+    some_esc = escaping.shape[0] > 0
     for k in range(step.shape[0]):
-        if target[k, 0] != before[k, 0] or target[k, 1] != before[k, 1]:
-            ox, oy = step[k, 0], step[k, 1]
-        else:
-            ox, oy = s * last[k, 0] + r * step[k, 0], s * last[k, 1] + r * step[k, 1]
-        if some and escaping[k]:
-            out[k, 0], out[k, 1] = ox, oy
-        else:
-            out[k, 0], out[k, 1] = _settle_row(ox, oy, positions[k, 0], positions[k, 1], target[k, 0], target[k, 1],
-                                               max_step, gain)
-
-
-def _command_tail(raw, positions, target, last, before, s, use, busy, inv_dt, max_step, gain, out_last,
-                  out):  # pragma: no cover - compiled
-    """:meth:`pfarena.controllers.field.FieldController.command` after the field, when no robot
-    escapes: each row of the raw step settled (:func:`_settle_row`); with ``use``, smoothed with
-    ``last`` (where the target is still ``before``) and settled again (:func:`_smooth`); zero for
-    ``busy`` robots (bool, or empty for none). ``out_last`` gets the step (world units), ``out``
-    the command, ``inv_dt`` times it."""
-    r = 1.0 - s
-    some = busy.shape[0] > 0
-    for k in range(raw.shape[0]):
         px, py, tx, ty = positions[k, 0], positions[k, 1], target[k, 0], target[k, 1]
-        sx, sy = _settle_row(raw[k, 0], raw[k, 1], px, py, tx, ty, max_step, gain)
+        sx, sy = step[k, 0], step[k, 1]
+        if settle_first:
+            sx, sy = _settle_row(sx, sy, px, py, tx, ty, max_step, gain)
         if use:
             if not (tx != before[k, 0] or ty != before[k, 1]):
                 sx, sy = s * last[k, 0] + r * sx, s * last[k, 1] + r * sy
-            sx, sy = _settle_row(sx, sy, px, py, tx, ty, max_step, gain)
-        if some and busy[k]:
+            if not (some_esc and escaping[k]):
+                sx, sy = _settle_row(sx, sy, px, py, tx, ty, max_step, gain)
+        if some_busy and busy[k]:
             sx, sy = 0.0, 0.0
         out_last[k, 0], out_last[k, 1] = sx, sy
         out[k, 0], out[k, 1] = sx * inv_dt, sy * inv_dt

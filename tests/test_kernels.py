@@ -268,8 +268,11 @@ def _steps(rng, n):
 
 
 def test_settle_and_smoothing_match_numpy(numpy_only):
-    """The step's clip (settle) and the command smoothing, compiled against numpy: targets that
-    changed since the last step, robots escaping, and the edge cases of :func:`_steps`."""
+    """The step's clip (settle) and the controller's tail (clip, smoothing, busy robots, units/s),
+    compiled against numpy: targets that changed since the last step, robots escaping (their step
+    clipped already), busy robots, and the edge cases of :func:`_steps`."""
+    from types import SimpleNamespace
+
     from pfarena.controllers.field import FieldController
 
     lv = random_level(40, 10, 3).with_overrides({"controller.smoothing": 0.6})
@@ -278,18 +281,28 @@ def test_settle_and_smoothing_match_numpy(numpy_only):
     calls = []
     for k in range(6):
         step, pos, tgt = _steps(rng, n)
-        calls.append((step, pos, tgt, rng.random(n) < 0.2 if k % 2 else None, k + 1))
+        esc = None
+        if k % 2:
+            esc = rng.random(n) < 0.2
+            esc[1] = True
+        calls.append((step, pos, tgt, esc, k + 1))
     moved = calls[3][2].copy()
     for k in range(2, 6):  # the same targets as the step before, but for a few
         calls[k] = (calls[k][0], calls[k][1], calls[k - 1][2] if k != 3 else moved, calls[k][3], k + 1)
     calls[3][2][:4] += 0.5
+    calls[5][1][1] = calls[5][2][1]  # robot 1 escaping on its target: the clip would stop it
+
+    busy = rng.random(n) < 0.2
 
     def run():
         fc = FieldController(lv)
         out = [fc.field.settle(s, p, t) for s, p, t, _, _ in calls]
-        for s, p, t, esc, no in calls:
-            out.append(fc._smooth(s, p, t, esc, no))
-            fc._last = out[-1].copy()  # as FieldController.command keeps it
+        for k, (s, p, t, esc, no) in enumerate(calls):
+            state = SimpleNamespace(step=no, busy=busy)
+            settled = esc is not None  # an escaping step comes clipped (and steered)
+            out.append(fc._tail(fc.field.settle(s, p, t) if settled else s.copy(), settled, esc, p, t, state,
+                                int(k % 3 == 0)))
+            out.append(fc._last.copy())  # the step the smoothing keeps
         return out
 
     fast = run()

@@ -34,7 +34,7 @@ from .base import TeamState
 #: A robot heading for a charger with less than this share of beta/alpha left never backs off in
 #: the path escape (:meth:`pfarena.escape.Escape.steer`).
 URGENT_SHARE = 0.5
-_NONE = np.zeros(0, dtype=bool)  # the smoothing kernel's mask when no robot escapes
+_NONE = np.zeros(0, dtype=bool)  # the command tail kernel's mask: no robot
 
 
 class FieldController:
@@ -95,15 +95,7 @@ class FieldController:
         if last is None:
             return step
         s = self.smoothing
-        fast = kernels.kernel("smooth")
-        if fast is not None:  # the same arithmetic, one call
-            settled = np.empty(np.shape(step))
-            c = self.field
-            fast(np.ascontiguousarray(step, dtype=np.float64), last, np.ascontiguousarray(target, dtype=np.float64),
-                 before, float(s), _NONE if escaping is None else escaping, np.ascontiguousarray(positions, dtype=np.float64),
-                 float(c.max_step), float(c.arrival_gain), settled)
-            return settled
-        # numpy's version of kernels._smooth and kernels._command_tail (tests/test_kernels.py compares them)
+        # numpy's version of kernels._command_tail (tests/test_kernels.py compares them)
         out = s * last + (1.0 - s) * step
         ne = target != before
         if ne.any():  # a robot whose target changed starts from its new step
@@ -114,19 +106,28 @@ class FieldController:
             settled[escaping] = out[escaping]
         return settled
 
-    def _tail(self, raw: np.ndarray, p: np.ndarray, target: np.ndarray, state: TeamState, any_busy: int):
-        """The command (units/s) from the raw step ``-grad U`` when no robot escapes: clipped,
-        smoothed and clipped again, zero for busy robots, as :meth:`command` does it step by step,
-        in one compiled call (None without the kernels)."""
+    def _tail(self, step: np.ndarray, settled: bool, escaping: np.ndarray | None, p: np.ndarray,
+              target: np.ndarray, state: TeamState, any_busy: int) -> np.ndarray:
+        """The command (units/s) from this step's ``step`` (world units; the raw ``-grad U``, or
+        already clipped and steered when ``settled``): clipped unless ``settled``, smoothed
+        (:meth:`_smooth`), zero for busy robots. One compiled call, or numpy's step by step."""
         fast = kernels.kernel("command_tail")
         if fast is None:
-            return None
+            cmd = step if settled else self.field.settle(step, p, target)
+            cmd = self._smooth(cmd, p, target, escaping, state.step)
+            if any_busy:
+                cmd[state.busy] = 0.0
+            if self.smoothing:
+                self._last = cmd.copy()
+            cmd *= self.inv_dt
+            return cmd
         last, before = self._smoothing_from(target, state.step)
         use = last is not None
         c = self.field
-        out_last, out = np.empty(raw.shape), np.empty(raw.shape)
-        fast(raw, np.ascontiguousarray(p, dtype=np.float64), np.ascontiguousarray(target, dtype=np.float64),
-             last if use else raw, before if use else raw, float(self.smoothing), use,
+        out_last, out = np.empty(step.shape), np.empty(step.shape)
+        fast(np.ascontiguousarray(step, dtype=np.float64), not settled, np.ascontiguousarray(p, dtype=np.float64),
+             np.ascontiguousarray(target, dtype=np.float64), last if use else step, before if use else step,
+             float(self.smoothing), use, _NONE if escaping is None else escaping,
              state.busy if any_busy else _NONE, float(self.inv_dt), float(c.max_step), float(c.arrival_gain),
              out_last, out)
         if self.smoothing:
@@ -162,20 +163,9 @@ class FieldController:
         if virtual is not None:
             grad += virtual
             rep += virtual
-        raw = ctrl.raw_step(grad, self.rng)
+        step = ctrl.raw_step(grad, self.rng)
         escaping = esc.escaping()
-        if escaping is None:
-            cmd = self._tail(raw, p, target, state, any_busy)
-            if cmd is not None:
-                return ctrl.safe_velocity(cmd)
-        cmd = ctrl.settle(raw, p, target)
-        if escaping is not None:
+        if escaping is not None:  # the escape steers the clipped step (the usual step has no escape)
             urgent = state.to_charger & (state.batteries < self.urgent)  # in a deadlock, the others make way
-            cmd = esc.steer(cmd, rep, p, target, urgent)
-        cmd = self._smooth(cmd, p, target, escaping, state.step)
-        if any_busy:
-            cmd[state.busy] = 0.0
-        if self.smoothing:
-            self._last = cmd.copy()
-        cmd *= self.inv_dt
-        return ctrl.safe_velocity(cmd)
+            step = esc.steer(ctrl.settle(step, p, target), rep, p, target, urgent)
+        return ctrl.safe_velocity(self._tail(step, escaping is not None, escaping, p, target, state, any_busy))
