@@ -275,9 +275,10 @@ class Simulation:
         exactly what the simulation's own controller would."""
         busy = self.depleted | self.charging
         self._switch_modes(busy, np.count_nonzero(busy))
-        return self._team_state()
+        return self._team_state(busy)
 
-    def _team_state(self) -> TeamState:
+    def _team_state(self, busy: np.ndarray) -> TeamState:
+        """The team state; ``busy`` is the step's ``depleted | charging`` (made read-only here)."""
         modes, targets = self._labels()
         views = []
         for a in (self._pos, self.battery, self.stalled):
@@ -285,7 +286,7 @@ class Simulation:
             a.flags.writeable = False
             views.append(a)
         pos, bat, stalled = views
-        to_charger, busy = self.to_charger | self.charging, self.depleted | self.charging  # fresh: no views needed
+        to_charger = self.to_charger | self.charging  # fresh, as busy is: no views needed
         to_charger.flags.writeable = busy.flags.writeable = False
         task_pos = self._read_only(self._task_pos)
         charger_pos = self._read_only(self._charger_pos) if self.has_chargers else None
@@ -316,7 +317,7 @@ class Simulation:
         external = command is not None
         if not external:
             try:
-                command = self.controller.command(self._team_state())
+                command = self.controller.command(self._team_state(busy))
             except (ControllerError, KeyboardInterrupt):
                 raise
             except Exception as e:

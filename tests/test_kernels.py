@@ -471,7 +471,7 @@ def test_command_tail_matches_numpy_with_busy_robots(numpy_only):
         sim.step()
     sim.charging = np.zeros(sim.n, dtype=bool)
     sim.charging[[1, 4, 7]] = True
-    state = sim._team_state()
+    state = sim._team_state(sim.depleted | sim.charging)
     ctrl = copy.deepcopy(sim.controller)
     fast, fast_last = sim.controller.command(state), sim.controller._last
     numpy_only()
