@@ -27,6 +27,11 @@ import numpy as np
 
 _state: dict = {}
 
+#: The empty mask the kernels take for "no robot" where a bool ``(N,)`` mask is optional (no robot
+#: escaping, busy or held; for the guide, every robot moving). Never written; left writeable so the
+#: kernels keep one compiled signature for it and for the masks it stands in for.
+NO_MASK = np.zeros(0, dtype=bool)
+
 
 def enabled() -> bool:
     """Whether the compiled kernels are in use: numba imports, and ``PFARENA_NUMBA`` is not ``0``.

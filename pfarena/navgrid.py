@@ -28,7 +28,6 @@ MIN_CELL = 0.25
 MAX_CELLS = 100_000
 #: Cells looked at around a robot's cell, per side, when choosing its heading.
 LOOKAHEAD = 2
-_EVERY = np.zeros(0, dtype=bool)  # the guide kernel's mask: every robot
 #: Memory the distance fields a grid keeps may take in all (a float64 and a float32 stack).
 #: Beyond it a field is computed again each time it is asked for: the same values, only slower.
 FIELD_CACHE_BYTES = 512 * 1024 * 1024
@@ -376,7 +375,7 @@ class NavGrid:
             return None  # (the numpy path, which checks or broadcasts its arguments)
         p = np.ascontiguousarray(positions, dtype=np.float64)
         stack, field = self._f32.rows_for(points)  # every robot's: the same as the last step's, mostly
-        mask = _EVERY if moving is None else np.ascontiguousarray(moving, dtype=bool)
+        mask = kernels.NO_MASK if moving is None else np.ascontiguousarray(moving, dtype=bool)
         return int(fast(p, points, mask, 0.5, float(self.h), self.blocked, stack, field, LOOKAHEAD, points))
 
     def downhill(self, positions: np.ndarray, targets: np.ndarray) -> np.ndarray:

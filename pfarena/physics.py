@@ -75,7 +75,6 @@ CONTACT_KINDS = dict(zip(((ROBOT, ROBOT), (ROBOT, OBSTACLE), (ROBOT, WALL)), KIN
 
 _IO_FIELDS = pb.BodyFields.BODY_ID | pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
 _SET_FIELDS = pb.BodyFields.VELOCITY
-_NOT_HELD = np.zeros(0, dtype=bool)  # the lead kernel's mask when no robot is held
 _AF = pb.ArbiterFields
 _ARB_FIELDS = (_AF.BODY_A_ID | _AF.BODY_B_ID | _AF.TOTAL_IMPULSE | _AF.CONTACT_COUNT | _AF.POINT_A_1
                | _AF.POINT_B_1 | _AF.DISTANCE_1)
@@ -408,7 +407,7 @@ class World:
         if fast is not None and np.shape(velocity_command) == v.shape:  # one compiled call (else numpy broadcasts)
             out = np.empty_like(v)
             c = np.ascontiguousarray(velocity_command, dtype=np.float64)
-            mask = self._full if held is not None else _NOT_HELD
+            mask = self._full if held is not None else kernels.NO_MASK
             return out if fast(v, c, self._lead_dv, mask, out) else velocity_command
         d = velocity_command - v
         gap = np.hypot(d[:, 0], d[:, 1])

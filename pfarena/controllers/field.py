@@ -34,7 +34,6 @@ from .base import TeamState
 #: A robot heading for a charger with less than this share of beta/alpha left never backs off in
 #: the path escape (:meth:`pfarena.escape.Escape.steer`).
 URGENT_SHARE = 0.5
-_NONE = np.zeros(0, dtype=bool)  # the command tail kernel's mask: no robot
 
 
 class FieldController:
@@ -127,8 +126,8 @@ class FieldController:
         out_last, out = np.empty(step.shape), np.empty(step.shape)
         fast(np.ascontiguousarray(step, dtype=np.float64), not settled, np.ascontiguousarray(p, dtype=np.float64),
              np.ascontiguousarray(target, dtype=np.float64), last if use else step, before if use else step,
-             float(self.smoothing), use, _NONE if escaping is None else escaping,
-             state.busy if any_busy else _NONE, float(self.inv_dt), float(c.max_step), float(c.arrival_gain),
+             float(self.smoothing), use, kernels.NO_MASK if escaping is None else escaping,
+             state.busy if any_busy else kernels.NO_MASK, float(self.inv_dt), float(c.max_step), float(c.arrival_gain),
              out_last, out)
         if self.smoothing:
             self._last = out_last
