@@ -42,8 +42,8 @@ import math
 
 import numpy as np
 
+from . import background, kernels, shapes
 from . import field as F
-from . import kernels, shapes
 from .level import Level
 
 #: The compiled small-team field's parameters, in order (pfarena.kernels), and where each call puts
@@ -63,6 +63,9 @@ BRAKE_MARGIN = 0.25
 BRAKE_REACH_MAX = 50.0
 #: Up to this many robot x (obstacle + wall + robot) pairs, the field and the brake use dense matrices.
 MATRIX_LIMIT = 4096
+#: Teams of at least this many robots (on pair lists) search their neighbours on the background
+#: thread while the step's modes, energy rule and path guide run (:meth:`Controller.prefetch`).
+PREFETCH_MIN = 1000
 #: Unit normals from a robot toward the four walls (the brake's constraints).
 _TOWARD_WALLS = -F.WALL_NORMALS
 
@@ -144,6 +147,8 @@ class Controller:
         self._matrix = None
         self._kernels = None  # the compiled matrix path (_matrix_setup)
         self._tree = self._tree_of = None  # the KD-tree of the positions, and a copy of them
+        self._found: dict = {}  # what prefetch's thread found for those positions ("sdm", "pairs")
+        self._pending = None  # (positions, future) of a prefetch not yet taken
 
     # -- the terms -----------------------------------------------------------------------------
 
@@ -183,13 +188,53 @@ class Controller:
 
     # -- neighbours ------------------------------------------------------------------------------
 
+    def prefetch(self, positions: np.ndarray) -> None:
+        """Start the step's neighbour searches at ``positions`` on the background thread
+        (:mod:`pfarena.background`) for a team on pair lists of at least :data:`PREFETCH_MIN`
+        robots: the KD-tree of the robots, its obstacle pairs and its robot pairs, the same calls
+        :meth:`gradients` would make. :meth:`gradients` takes them when it is called at the same
+        positions (otherwise it searches itself), so the results are the same either way."""
+        n = len(positions)
+        if n < PREFETCH_MIN or self.matrix or (self.dense_obs and self.dense_rob) or not background.available():
+            return
+        if self._tree_of is not None and self._tree_of.shape == positions.shape \
+                and np.array_equal(self._tree_of, positions):
+            return  # found already
+        pos = np.array(positions, dtype=np.float64)  # the thread's own copy
+        obs_tree = self._obstacle_tree() if len(self.obstacles) and not self.dense_obs else None
+        self._pending = (pos, background.submit(self._search, pos, obs_tree))
+
+    def _search(self, pos: np.ndarray, obs_tree) -> tuple:
+        """prefetch's work (on the background thread): the tree, and its pair searches."""
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(pos)
+        found = {}
+        if obs_tree is not None:
+            found["sdm"] = tree.sparse_distance_matrix(obs_tree, self.obs_search, output_type="ndarray")
+        if len(pos) >= 2 and not self.dense_rob:
+            found["pairs"] = tree.query_pairs(self.rob_search, output_type="ndarray")
+        return tree, found
+
+    def _obstacle_tree(self):
+        if self._obs_tree is None:
+            from scipy.spatial import cKDTree
+
+            self._obs_tree = cKDTree(self.obstacles)
+        return self._obs_tree
+
     def _positions_tree(self, positions: np.ndarray):
-        """One KD-tree of this step's robot positions, for both pair searches (built on first use)."""
+        """One KD-tree of this step's robot positions, for both pair searches (built on first use,
+        or taken from :meth:`prefetch`)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:  # taken if it was for these positions (the test below)
+            (self._tree, self._found), self._tree_of = pending[1].result(), pending[0]
         t = self._tree_of
         if t is None or t.shape != positions.shape or not np.array_equal(t, positions):
             from scipy.spatial import cKDTree
 
             self._tree, self._tree_of = cKDTree(positions), np.array(positions, dtype=np.float64)
+            self._found = {}
         return self._tree
 
     def _obstacle_pairs(self, positions: np.ndarray):
@@ -204,12 +249,10 @@ class Controller:
             i, j = np.nonzero(d2 <= self.obs_search * self.obs_search)
             diff = diff[i, j]
             return i, j, diff, np.sqrt(d2[i, j])
-        from scipy.spatial import cKDTree
-
-        if self._obs_tree is None:
-            self._obs_tree = cKDTree(self.obstacles)
         tree = self._positions_tree(positions)
-        sdm = tree.sparse_distance_matrix(self._obs_tree, self.obs_search, output_type="ndarray")
+        sdm = self._found.get("sdm")
+        if sdm is None:
+            sdm = tree.sparse_distance_matrix(self._obstacle_tree(), self.obs_search, output_type="ndarray")
         i = sdm["i"].astype(np.intp)
         j = sdm["j"].astype(np.intp)
         diff = np.take(positions, i, axis=0) - np.take(self.obstacles, j, axis=0)
@@ -270,12 +313,15 @@ class Controller:
             return i, j, diff[i, j], np.sqrt(d2[i, j])
         fast = kernels.kernel("pair_lists")
         if fast is not None:  # F.neighbour_pairs' order, the offsets and distances in one compiled pass
-            pairs = self._positions_tree(positions).query_pairs(self.rob_search, output_type="ndarray")
+            tree = self._positions_tree(positions)
+            pairs = self._found.get("pairs")
+            if pairs is None:
+                pairs = tree.query_pairs(self.rob_search, output_type="ndarray")
             k = 2 * len(pairs)
             i, j, diff, d = np.empty(k, dtype=np.intp), np.empty(k, dtype=np.intp), np.empty((k, 2)), np.empty(k)
             fast(np.ascontiguousarray(positions, dtype=np.float64), pairs, i, j, diff, d)
             return i, j, diff, d
-        i, j = F.neighbour_pairs(positions, self.rob_search, self._positions_tree(positions))
+        i, j = F.neighbour_pairs(positions, self.rob_search, self._positions_tree(positions), self._found.get("pairs"))
         diff = np.take(positions, i, axis=0) - np.take(positions, j, axis=0)
         return i, j, diff, np.sqrt(np.einsum("pj,pj->p", diff, diff))
 

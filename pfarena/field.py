@@ -140,14 +140,16 @@ def gaussian_mix_gradient(points: np.ndarray, centres: np.ndarray, coef: np.ndar
     return out
 
 
-def neighbour_pairs(points: np.ndarray, cutoff: float, tree=None):
+def neighbour_pairs(points: np.ndarray, cutoff: float, tree=None, pairs=None):
     """Pairs ``(i, j)``, both orders, ``i != j``, of points within ``cutoff`` (KD-tree).
+    ``pairs``: the tree's ``query_pairs(cutoff, output_type="ndarray")``, when found already.
 
     The order is deterministic for the same input (the tree is), which keeps sums bit-identical."""
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(points) if tree is None else tree
-    pairs = tree.query_pairs(cutoff, output_type="ndarray")
+    if pairs is None:
+        tree = cKDTree(points) if tree is None else tree
+        pairs = tree.query_pairs(cutoff, output_type="ndarray")
     i = np.concatenate([pairs[:, 0], pairs[:, 1]]).astype(np.intp, copy=False)
     j = np.concatenate([pairs[:, 1], pairs[:, 0]]).astype(np.intp, copy=False)
     return i, j
