@@ -431,9 +431,12 @@ def _path_lengths(p, rows, stack, h, reach, out):  # pragma: no cover - compiled
                 for di in range(-reach, reach + 1):
                     i = min(max(i0 + di, 0), nx - 1)
                     v = stack[f, j, i]
-                    if not v < best:  # the line to the cell only adds (v + step >= v): cannot win
+                    cx = (i + 0.5) * h - px
+                    # the line to the cell is at least as long as either side (hypot(x, y) >= |x|,
+                    # |y|, and + rounds monotonically): a cell that cannot win is not measured
+                    if not v + max(abs(cx), abs(cy)) < best:
                         continue
-                    v = v + math.hypot((i + 0.5) * h - px, cy)
+                    v = v + math.hypot(cx, cy)
                     if v < best:
                         best = v
             out[k, t] = best
