@@ -65,7 +65,7 @@ BRAKE_REACH_MAX = 50.0
 MATRIX_LIMIT = 4096
 #: Teams of at least this many robots (on pair lists) search their neighbours on the background
 #: thread while the step's modes, energy rule and path guide run (:meth:`Controller.prefetch`).
-PREFETCH_MIN = 1000
+PREFETCH_MIN = 2000
 #: Unit normals from a robot toward the four walls (the brake's constraints).
 _TOWARD_WALLS = -F.WALL_NORMALS
 

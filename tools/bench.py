@@ -286,6 +286,7 @@ def main(argv=None) -> int:
         f = time_frames(lv, max(10, int((300 if lv is paper else 40) * q)), scale=scale)
         print(f"frames: {f['frames_per_s']:.1f} PNG frames/s at {f['size']} ({name}, render + encode + write)")
     _print_sweep_batch(q)
+    print(batch_ceiling_line(paper, rows[0][1]["ratio"]))
     if args.only_core:
         return 0
     try:
@@ -304,6 +305,40 @@ def main(argv=None) -> int:
         except ImportError as e:
             print(f"sweep benchmark unavailable: {e}")
     return 0
+
+
+def chipmunk_share(level, steps: int = 2000, repeat: int = 5) -> float:
+    """How much of bare pymunk's time on ``level`` is chipmunk's own C step: ``lib.cpSpaceStep``
+    called directly over ``pymunk.Space.step`` (its Python wrapper), the same substeps on the same
+    space, fastest of ``repeat``."""
+    from pymunk._chipmunk import lib
+
+    sim = Simulation(level)
+    for _ in range(50):
+        sim.step()
+    w = sim.world
+    space, ptr, h, n = w.space, w.space._space, w.h, steps * w.substeps
+    t_py = t_c = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            space.step(h)
+        t_py = min(t_py, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            lib.cpSpaceStep(ptr, h)
+        t_c = min(t_c, time.perf_counter() - t0)
+    return t_c / t_py
+
+
+def batch_ceiling_line(level, ratio: float) -> str:
+    """The most a batch of paper.json runs could gain (docs/speed.md, batched sweeps): each run
+    keeps its own pymunk space (a shared one would solve its contacts in another order), so even
+    a controller and bookkeeping costing nothing leave each run its physics, 1/ratio of a step."""
+    share = chipmunk_share(level)
+    return (f"batch ceiling (paper.json): chipmunk's own step is {share:.0%} of bare pymunk's time, so with a space "
+            f"per run a batch with a free controller could reach at most {ratio:.2f}x the unbatched runs/s "
+            f"(the paper row's ratio), {ratio / share:.2f}x if pymunk's wrapper cost nothing too")
 
 
 def _print_sweep_batch(q: float) -> None:
