@@ -6,14 +6,20 @@ modes, the energy rule and the path guide).
 The thread computes exactly what the main thread would have computed, from a copy of the same
 input, so a run is the same bit for bit with it or without it. It is used only where at least two
 CPUs are available to this process; ``PFARENA_THREADS=1`` (or ``0``) turns it off.
+
+The thread is a daemon: it never holds up the end of the process (an interrupted command exits
+at once, whatever the thread is doing), and work can still be handed to it while Python shuts
+down (a step run from another thread or an ``atexit`` handler).
 """
 
 from __future__ import annotations
 
 import os
-from concurrent.futures import Future, ThreadPoolExecutor
+import queue
+import threading
+from concurrent.futures import Future
 
-_pool: ThreadPoolExecutor | None = None
+_work: queue.SimpleQueue | None = None
 _pid: int | None = None
 
 
@@ -29,11 +35,26 @@ def available() -> bool:
     return cpus >= 2
 
 
+def _serve(work: queue.SimpleQueue) -> None:
+    while True:
+        fut, fn, args = work.get()
+        if not fut.set_running_or_notify_cancel():  # pragma: no cover - nothing cancels
+            continue
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as e:  # handed to whoever waits for the result
+            fut.set_exception(e)
+
+
 def submit(fn, *args) -> Future:
     """Run ``fn(*args)`` on this process's background thread (started on first use, and again in
-    a forked child, which does not inherit the parent's thread)."""
-    global _pool, _pid
-    if _pool is None or _pid != os.getpid():
-        _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pfarena-background")
-        _pid = os.getpid()
-    return _pool.submit(fn, *args)
+    a forked child, which does not inherit the parent's thread). Its result, or its exception,
+    comes back through the returned future."""
+    global _work, _pid
+    if _work is None or _pid != os.getpid():
+        work: queue.SimpleQueue = queue.SimpleQueue()
+        threading.Thread(target=_serve, args=(work,), name="pfarena-background", daemon=True).start()
+        _work, _pid = work, os.getpid()  # only once the thread runs: an interrupted start is retried
+    fut: Future = Future()
+    _work.put((fut, fn, args))
+    return fut

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 
 import numpy as np
 
@@ -148,7 +149,7 @@ class Controller:
         self._kernels = None  # the compiled matrix path (_matrix_setup)
         self._tree = self._tree_of = None  # the KD-tree of the positions, and a copy of them
         self._found: dict = {}  # what prefetch's thread found for those positions ("sdm", "pairs")
-        self._pending = None  # (positions, future) of a prefetch not yet taken
+        self._pending = None  # (positions, future, process id) of a prefetch not yet taken
 
     # -- the terms -----------------------------------------------------------------------------
 
@@ -202,7 +203,7 @@ class Controller:
             return  # found already
         pos = np.array(positions, dtype=np.float64)  # the thread's own copy
         obs_tree = self._obstacle_tree() if len(self.obstacles) and not self.dense_obs else None
-        self._pending = (pos, background.submit(self._search, pos, obs_tree))
+        self._pending = (pos, background.submit(self._search, pos, obs_tree), os.getpid())
 
     def _search(self, pos: np.ndarray, obs_tree) -> tuple:
         """prefetch's work (on the background thread): the tree, and its pair searches."""
@@ -227,8 +228,8 @@ class Controller:
         """One KD-tree of this step's robot positions, for both pair searches (built on first use,
         or taken from :meth:`prefetch`)."""
         pending, self._pending = self._pending, None
-        if pending is not None:  # taken if it was for these positions (the test below)
-            (self._tree, self._found), self._tree_of = pending[1].result(), pending[0]
+        if pending is not None and pending[2] == os.getpid():  # (a forked child has no thread to finish it)
+            (self._tree, self._found), self._tree_of = pending[1].result(), pending[0]  # kept if the positions match
         t = self._tree_of
         if t is None or t.shape != positions.shape or not np.array_equal(t, positions):
             from scipy.spatial import cKDTree

@@ -2,6 +2,10 @@
 what the step would have found itself, so runs are the same bit for bit with it and without it."""
 
 import multiprocessing as mp
+import subprocess
+import sys
+import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -29,18 +33,25 @@ def _trace(steps: int = 25):
 def test_prefetched_runs_are_the_runs_without_it(monkeypatch):
     monkeypatch.setattr(C, "PREFETCH_MIN", 2)
     monkeypatch.setattr(background, "available", lambda: True)
-    calls = []
+    calls, used = [], []
     real = C.Controller._search
+
+    class Found(dict):  # what the step takes from the thread's searches
+        def get(self, key, default=None):
+            used.append(key)
+            return super().get(key, default)
 
     def spy(self, pos, obs_tree):
         calls.append(len(pos))
-        return real(self, pos, obs_tree)
+        tree, found = real(self, pos, obs_tree)
+        return tree, Found(found)
 
     monkeypatch.setattr(C.Controller, "_search", spy)
     sim, with_bg, m_bg = _trace()
     ctrl = sim.controller.field
     assert not ctrl.dense_obs and not ctrl.dense_rob and not ctrl.matrix
     assert len(calls) == 25  # every step's searches ran on the thread ...
+    assert used.count("sdm") == 25 and used.count("pairs") == 25  # ... and the steps took them
     monkeypatch.setattr(background, "available", lambda: False)
     _, alone, m_alone = _trace()
     assert len(calls) == 25  # ... and none without it
@@ -115,3 +126,72 @@ def test_a_forked_child_gets_its_own_thread():
     p.join(60)
     assert p.exitcode == 0
     assert q.get(timeout=5) == 42
+
+
+def _slow_search(real):
+    def slow(self, pos, obs_tree):
+        time.sleep(1.0)
+        return real(self, pos, obs_tree)
+    return slow
+
+
+def _child_pairs(ctrl, p, q):
+    q.put([np.asarray(x).tolist() for x in ctrl._robot_pairs(p)])
+
+
+@pytest.mark.skipif("fork" not in mp.get_all_start_methods(), reason="needs fork")
+def test_a_forked_child_does_not_wait_for_the_parents_search(monkeypatch):
+    """A search started before a fork is the parent's: the child searches itself instead of
+    waiting for a thread it does not have."""
+    monkeypatch.setattr(C, "PREFETCH_MIN", 2)
+    monkeypatch.setattr(background, "available", lambda: True)
+    monkeypatch.setattr(C.Controller, "_search", _slow_search(C.Controller._search))
+    sim = Simulation(_level(), seed=3)
+    ctrl = sim.controller.field
+    p = np.array(sim.world.positions)
+    ctrl.prefetch(p)
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    child = ctx.Process(target=_child_pairs, args=(ctrl, p, q))
+    child.start()
+    child.join(30)
+    if child.is_alive():  # waiting for the parent's search (which its thread would never finish)
+        child.kill()
+        child.join()
+    assert child.exitcode == 0
+    got = q.get(timeout=5)
+    want = ctrl._robot_pairs(p)  # the parent's own, from its thread
+    assert got == [np.asarray(x).tolist() for x in want]
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=60)
+
+
+def test_work_can_be_handed_over_while_python_shuts_down():
+    """A step may run in another thread after the main thread has finished (or from an atexit
+    handler), when Python's own thread pools refuse new work."""
+    r = _python("""
+        import threading
+        from pfarena import background
+
+        def late():
+            threading.main_thread().join()
+            print(background.submit(lambda: 6 * 7).result(timeout=20))
+
+        threading.Thread(target=late).start()
+    """)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["42"]
+
+
+def test_the_process_does_not_wait_for_the_thread_at_exit():
+    r = _python("""
+        import time
+        from pfarena import background
+
+        background.submit(time.sleep, 120)
+        print("submitted")
+    """)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["submitted"]  # (a wait of 120 s would have hit the 60 s timeout)
