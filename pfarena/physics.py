@@ -368,6 +368,18 @@ class World:
         for _ in range(steps * self.substeps):
             space.step(h)
 
+    def bare_c_steps(self, steps: int) -> None:
+        """:meth:`bare_steps` through chipmunk's own ``cpSpaceStep``, without pymunk's Python
+        wrapper around it (its checks of new bodies and its deferred additions, removals and
+        callbacks, none of which a stepped world has): what the physics itself costs, for the
+        bench's batch ceiling. Call :meth:`bare_steps` once first, so the wrapper has checked
+        the bodies."""
+        from pymunk._chipmunk import lib
+
+        ptr, h = self.space._space, self.h
+        for _ in range(steps * self.substeps):
+            lib.cpSpaceStep(ptr, h)
+
     def substeps_for(self, velocity_command: np.ndarray) -> int:
         """Substeps for the next control step: the level's count, or more when a robot is (or is
         commanded to be) faster than ``max_step / dt`` (module docstring)."""

@@ -332,3 +332,23 @@ def test_displacement_per_step_at_most_max_step_on_paper(paper_level):
         prev = snap.positions
     assert contacts == 0  # a contact-free run: the bound is the controller's, not a wall's
     assert worst > 0.99 * paper_level.controller.max_step  # the bound is actually reached
+
+
+def test_bare_c_steps_are_bare_steps_without_the_wrapper():
+    """The bench's batch ceiling times chipmunk's own step; it must be the same physics."""
+    from pathlib import Path
+
+    from pfarena.level import load_level
+
+    level = load_level(Path(__file__).resolve().parents[1] / "levels" / "paper.json")
+    a, b = Simulation(level), Simulation(level)
+    for _ in range(40):
+        a.step()
+        b.step()
+    a.world.bare_steps(30)
+    b.world.bare_steps(1)
+    b.world.bare_c_steps(29)
+    pa = np.array([tuple(x.position) for x in a.world.space.bodies])
+    pb = np.array([tuple(x.position) for x in b.world.space.bodies])
+    assert len(pa) and np.array_equal(pa, pb)
+    assert not np.array_equal(pa, np.array([tuple(x.position) for x in Simulation(level).world.space.bodies]))

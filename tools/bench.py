@@ -308,25 +308,21 @@ def main(argv=None) -> int:
 
 
 def chipmunk_share(level, steps: int = 2000, repeat: int = 5) -> float:
-    """How much of bare pymunk's time on ``level`` is chipmunk's own C step: ``lib.cpSpaceStep``
-    called directly over ``pymunk.Space.step`` (its Python wrapper), the same substeps on the same
-    space, fastest of ``repeat``."""
-    from pymunk._chipmunk import lib
-
+    """How much of bare pymunk's time on ``level`` is chipmunk's own C step: ``cpSpaceStep``
+    called directly (``World.bare_c_steps``) over ``pymunk.Space.step`` (``World.bare_steps``), the
+    same substeps on the same space, fastest of ``repeat``."""
     sim = Simulation(level)
     for _ in range(50):
         sim.step()
     w = sim.world
-    space, ptr, h, n = w.space, w.space._space, w.h, steps * w.substeps
+    w.bare_steps(1)
     t_py = t_c = math.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
-        for _ in range(n):
-            space.step(h)
+        w.bare_steps(steps)
         t_py = min(t_py, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        for _ in range(n):
-            lib.cpSpaceStep(ptr, h)
+        w.bare_c_steps(steps)
         t_c = min(t_c, time.perf_counter() - t0)
     return t_c / t_py
 
