@@ -420,6 +420,10 @@ def _path_lengths(p, rows, stack, h, reach, out):  # pragma: no cover - compiled
     ny, nx = stack.shape[1], stack.shape[2]
     for k in range(p.shape[0]):
         px, py = p[k, 0], p[k, 1]
+        if px != px or py != py:  # NaN, as numpy's sum with the NaN line gives
+            for t in range(out.shape[1]):
+                out[k, t] = np.nan
+            continue
         i0 = min(max(np.intp(px / h), 0), nx - 1)
         j0 = min(max(np.intp(py / h), 0), ny - 1)
         for t in range(out.shape[1]):

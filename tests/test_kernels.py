@@ -165,9 +165,11 @@ def test_small_team_field_matches_numpy(overrides, size):
 @pytest.mark.parametrize("seed", [0, 5])
 def test_path_lengths_match_numpy(seed, numpy_only):
     grid, rng, p, places, t = _scene(seed, 4_000)
+    p[:3] = [[np.nan, 1.0], [2.0, np.nan], [np.inf, 3.0]]  # not a robot's, but the same answers too
     fast, fast_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
     numpy_only()
-    slow, slow_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
+    with np.errstate(invalid="ignore"):  # numpy's cast of the NaN to a cell
+        slow, slow_each = grid.path_lengths(p, t), grid.path_lengths_to_each(p, places)
     assert np.isfinite(slow).mean() > 0.5 and np.isinf(slow).any()  # reachable and cut-off points both
     assert fast.tobytes() == slow.tobytes() and fast_each.tobytes() == slow_each.tobytes()
 
