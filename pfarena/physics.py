@@ -60,6 +60,7 @@ import math
 import numpy as np
 import pymunk
 import pymunk.batch as pb
+from pymunk._chipmunk import lib as _cp
 
 from . import kernels, shapes
 from .contacts import KINDS, ContactBook
@@ -131,6 +132,7 @@ class World:
         # radius; scale it to the smallest shape instead.
         space.collision_slop = 0.05 * min(_sizes(level))
         self.space = space
+        self._space_ptr = space._space  # chipmunk's cpSpace, which step() steps directly
 
         # Robots first (pymunk.batch then lists them first, in level order), then one static body per
         # obstacle and wall, so that an arbiter's body ids say exactly what touched what.
@@ -371,14 +373,11 @@ class World:
     def bare_c_steps(self, steps: int) -> None:
         """:meth:`bare_steps` through chipmunk's own ``cpSpaceStep``, without pymunk's Python
         wrapper around it (its checks of new bodies and its deferred additions, removals and
-        callbacks, none of which a stepped world has): what the physics itself costs, for the
-        bench's batch ceiling. Call :meth:`bare_steps` once first, so the wrapper has checked
-        the bodies."""
-        from pymunk._chipmunk import lib
-
-        ptr, h = self.space._space, self.h
+        callbacks, none of which a stepped world has), as :meth:`step` calls it: what the physics
+        itself costs, for the bench's batch ceiling."""
+        step, ptr, h = _cp.cpSpaceStep, self._space_ptr, self.h
         for _ in range(steps * self.substeps):
-            lib.cpSpaceStep(ptr, h)
+            step(ptr, h)
 
     def substeps_for(self, velocity_command: np.ndarray) -> int:
         """Substeps for the next control step: the level's count, or more when a robot is (or is
@@ -490,14 +489,22 @@ class World:
         book = self.contacts
         book.start_step()
         self._t0, self._step_no = self._step_no * self.dt, self._step_no + 1
-        step = self.space.step
+        # chipmunk's own step, without pymunk's wrapper (a world adds and removes nothing once built,
+        # and its collision callback only takes notes: the wrapper's checks of new bodies and its
+        # deferred additions, removals and callbacks have nothing to do); the space is marked
+        # locked while it steps, as the wrapper does, so that anything that tried would be deferred
+        space, step, ptr = self.space, _cp.cpSpaceStep, self._space_ptr
         # arbiters are read after every substep from the first one in which a pair touches (or
         # began to) until pymunk lists none; the step's reads go to the book together
         listed = bool(book.touching)
-        for k in range(1, n + 1):
-            step(h)
-            if listed or self._dirty:
-                listed = self._read_arbiters(k, n)
+        space._locked = True
+        try:
+            for k in range(1, n + 1):
+                step(ptr, h)
+                if listed or self._dirty:
+                    listed = self._read_arbiters(k, n)
+        finally:
+            space._locked = False
         if self._obs or book.touching:
             self._flush(n, h)
         self._read()
