@@ -330,11 +330,14 @@ def chipmunk_share(level, steps: int = 2000, repeat: int = 5) -> float:
 def batch_ceiling_line(level, ratio: float) -> str:
     """The most a batch of paper.json runs could gain (docs/speed.md, batched sweeps): each run
     keeps its own pymunk space (a shared one would solve its contacts in another order), so even
-    a controller and bookkeeping costing nothing leave each run its physics, 1/ratio of a step."""
+    a batch whose control steps and bookkeeping cost nothing pays each run's chipmunk step, which
+    is ``share / ratio`` of a pfarena step."""
     share = chipmunk_share(level)
-    return (f"batch ceiling (paper.json): chipmunk's own step is {share:.0%} of bare pymunk's time, so with a space "
-            f"per run a batch with a free controller could reach at most {ratio:.2f}x the unbatched runs/s "
-            f"(the paper row's ratio), {ratio / share:.2f}x if pymunk's wrapper cost nothing too")
+    budget = 0.2 - share / ratio  # what a batched control step may cost, as a share of today's step, for 5x
+    return (f"batch ceiling (paper.json): chipmunk's own step, which a pfarena step calls, is {share:.0%} of bare "
+            f"pymunk's time; with a space per run a batch whose control steps cost nothing could reach at most "
+            f"{ratio / share:.2f}x the unbatched runs/s, and 5x only if they cost "
+            + (f"under {budget:.1%} of a step today" if budget > 0 else "less than nothing"))
 
 
 def _print_sweep_batch(q: float) -> None:
