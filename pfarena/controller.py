@@ -198,8 +198,7 @@ class Controller:
         n = len(positions)
         if n < PREFETCH_MIN or self.matrix or (self.dense_obs and self.dense_rob) or not background.available():
             return
-        if self._tree_of is not None and self._tree_of.shape == positions.shape \
-                and np.array_equal(self._tree_of, positions):
+        if self._tree_is_for(positions):
             return  # found already
         pos = np.array(positions, dtype=np.float64)  # the thread's own copy
         obs_tree = self._obstacle_tree() if len(self.obstacles) and not self.dense_obs else None
@@ -224,14 +223,18 @@ class Controller:
             self._obs_tree = cKDTree(self.obstacles)
         return self._obs_tree
 
+    def _tree_is_for(self, positions: np.ndarray) -> bool:
+        """Whether the kept KD-tree (and what was found with it) is of exactly ``positions``."""
+        t = self._tree_of
+        return t is not None and t.shape == positions.shape and np.array_equal(t, positions)
+
     def _positions_tree(self, positions: np.ndarray):
         """One KD-tree of this step's robot positions, for both pair searches (built on first use,
         or taken from :meth:`prefetch`)."""
         pending, self._pending = self._pending, None
         if pending is not None and pending[2] == os.getpid():  # (a forked child has no thread to finish it)
             (self._tree, self._found), self._tree_of = pending[1].result(), pending[0]  # kept if the positions match
-        t = self._tree_of
-        if t is None or t.shape != positions.shape or not np.array_equal(t, positions):
+        if not self._tree_is_for(positions):
             from scipy.spatial import cKDTree
 
             self._tree, self._tree_of = cKDTree(positions), np.array(positions, dtype=np.float64)

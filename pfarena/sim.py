@@ -593,7 +593,7 @@ class Simulation:
         busy = self.depleted | self.charging  # robots that do not move this step
         any_busy = np.count_nonzero(busy)
         if command is None and self.is_field:  # a big team's neighbour searches start on the background thread
-            self.controller.field.prefetch(self._pos)
+            self.controller.prefetch(self._pos)
         joined, called = self._switch_modes(busy, any_busy)
 
         cmd = self._command(command, busy, any_busy)

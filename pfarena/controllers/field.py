@@ -133,6 +133,13 @@ class FieldController:
             self._last = out_last
         return out
 
+    def prefetch(self, positions: np.ndarray) -> None:
+        """Called by :class:`pfarena.sim.Simulation` at the start of a step this controller will
+        command, with the robots' positions: a big team's field starts its neighbour searches on
+        the background thread (:meth:`pfarena.controller.Controller.prefetch`)."""
+        if self.field is not None:
+            self.field.prefetch(positions)
+
     def command(self, state: TeamState) -> np.ndarray:
         """Velocities ``(N, 2)`` units/s for every robot (module docstring)."""
         if self.field is None:
